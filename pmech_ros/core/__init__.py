@@ -1,0 +1,1 @@
+"""The pure numpy core (no rclpy): every node, CLI command and test shares it."""

@@ -1,0 +1,147 @@
+"""Computed-torque ("compensation") control, paper §3 eq. 1 and 5 in their stable form.
+
+Error dynamics (eq. 1): Delta'' + gamma1 Delta' + gamma0 Delta = 0 with Delta = q - q_p, hence
+(ERRATA 1; the printed eq. 5 has "+" signs and a right-half-plane pole)::
+
+    q_ddot = q_ddot_p - gamma1 (q_dot - q_dot_p) - gamma0 (q - q_p)
+
+Gains from the oscillatory link tau^2 D'' + 2 zeta tau D' + D = 0 and t_settle = 3 tau / zeta:
+gamma0 = 1 / tau^2, gamma1 = 2 zeta / tau (zeta = sqrt(2)/2, 0.05 s -> 7200, 120).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from . import dynamics as dyn
+from . import kinematics as kin
+from .kinematics import Array, Geometry
+
+
+def gains(zeta: float, settling_time_s: float) -> tuple[float, float]:
+    """(gamma0, gamma1) for damping zeta and transient time t = 3 tau / zeta."""
+    if zeta <= 0 or settling_time_s <= 0:
+        raise ValueError("zeta and settling time must be > 0")
+    tau = zeta * settling_time_s / 3.0
+    return 1.0 / tau ** 2, 2.0 * zeta / tau
+
+
+def ct_acceleration(err: Array, err_dot: Array, acc_ref: Array, gamma0: float,
+                    gamma1: float) -> Array:
+    """Commanded acceleration that makes the error obey eq. 1 (stable sign, ERRATA 1)."""
+    return acc_ref - gamma1 * err_dot - gamma0 * err
+
+
+@dataclass(frozen=True)
+class Reference:
+    """One reference sample: task space and both joint sets, with rates and accelerations."""
+
+    t: float
+    x: Array
+    x_dot: Array
+    x_ddot: Array
+    q: Array
+    q_dot: Array
+    q_ddot: Array
+    phi: Array
+    phi_dot: Array
+    phi_ddot: Array
+
+
+@dataclass(frozen=True)
+class Measured:
+    """Measured joint state (what drives' encoders give) and the estimated output point."""
+
+    t: float
+    q: Array
+    q_dot: Array
+    phi: Array
+    phi_dot: Array
+    x: Array
+    x_dot: Array
+
+
+@dataclass(frozen=True)
+class Requests:
+    """Torque requests for each way of driving the mechanism.
+
+    ``main``: M if the main drives alone act (CT in q); ``aux``: M* if the auxiliary drives alone
+    act, main drives torque-free (CT in phi); ``task_force``: W of a task-space CT law, for the
+    redundant allocation. Non-finite requests (at a set's own singularity) are reported as 0
+    with ``aux_valid`` / ``main_valid`` False.
+    """
+
+    t: float
+    main: Array
+    aux: Array
+    task_force: Array
+    main_valid: bool
+    aux_valid: bool
+
+
+def estimate_point(geom: Geometry, q: Array, phi: Array, previous: Array) -> Array:
+    """Output point from both encoder sets: of the main FK's and the aux FK's two assemblies,
+    the candidate that satisfies both sets of constraints best (ties: nearest to previous).
+
+    Main FK alone is ambiguous at its type II, aux FK alone at A, D, C collinear; together they
+    are not (except where both are singular at once).
+    """
+    cands = [kin.fk(geom, q, 1.0), kin.fk(geom, q, -1.0)]
+    rho = np.sqrt(geom.l1 ** 2 + geom.l2 ** 2 - 2 * geom.l1 * geom.l2 * np.cos(phi))
+    try:
+        cands += [kin.fk_from_elbows(geom.bases[0], geom.bases[1], rho, s) for s in (1.0, -1.0)]
+    except kin.UnreachableError:
+        pass
+    best, best_cost = cands[0], np.inf
+    for c in cands:
+        res_main = kin.constraints(geom, q, c)
+        res_aux = rho ** 2 - np.sum((c - geom.bases) ** 2, -1)
+        cost = float(np.sum(res_main ** 2) + np.sum(res_aux ** 2)) + 1e-12 * float(
+            np.sum((c - previous) ** 2))
+        if cost < best_cost:
+            best, best_cost = c, cost
+    return best
+
+
+def estimate_velocity(maps: dyn.JointMaps, q_dot: Array, phi_dot: Array) -> Array:
+    """X_dot from both rate sets by least squares: [K_q; K_phi] X_dot = [q_dot; phi_dot]."""
+    kq, kp = maps.k_q, maps.k_phi
+    normal = kq.T @ kq + kp.T @ kp
+    return np.linalg.solve(normal, kq.T @ q_dot + kp.T @ phi_dot)
+
+
+class Controller:
+    """Computes all three torque requests from a reference and a measurement, once per step."""
+
+    def __init__(self, params: Mapping[str, Any]):
+        self.geom = Geometry.from_params(params)
+        self.inertia = dyn.Inertia.from_params(params)
+        self.mode = str(params["control.working_mode"])
+        self.gamma0, self.gamma1 = gains(params["control.zeta"], params["control.settling_time_s"])
+
+    def step(self, ref: Reference, meas: Measured) -> Requests:
+        g0, g1 = self.gamma0, self.gamma1
+        maps = dyn.joint_maps(self.geom, self.mode, meas.x, meas.x_dot)
+        with np.errstate(all="ignore"):
+            q_ddot = ct_acceleration(meas.q - ref.q, meas.q_dot - ref.q_dot, ref.q_ddot, g0, g1)
+            main = dyn.main_torque(self.geom, self.inertia, meas.q, meas.q_dot, q_ddot, meas.x)
+            phi_ddot = ct_acceleration(meas.phi - ref.phi, meas.phi_dot - ref.phi_dot,
+                                       ref.phi_ddot, g0, g1)
+            aux = dyn.aux_torque(self.inertia, maps, phi_ddot)
+            x_ddot = ct_acceleration(meas.x - ref.x, meas.x_dot - ref.x_dot, ref.x_ddot, g0, g1)
+            task = dyn.required_task_force(self.inertia, maps, x_ddot)
+        main_ok = bool(np.all(np.isfinite(main)))
+        aux_ok = bool(np.all(np.isfinite(aux)))
+        return Requests(ref.t, main if main_ok else np.zeros(2), aux if aux_ok else np.zeros(2),
+                        task, main_ok, aux_ok)
+
+
+def measured_from_joints(geom: Geometry, mode: str, t: float, q: Array, q_dot: Array,
+                         phi: Array, phi_dot: Array, previous_point: Array) -> Measured:
+    """The controller's view of the plant: joint encoders only, output point estimated."""
+    x = estimate_point(geom, q, phi, previous_point)
+    maps = dyn.joint_maps(geom, mode, x, np.zeros(2))
+    return Measured(t, q, q_dot, phi, phi_dot, x, estimate_velocity(maps, q_dot, phi_dot))

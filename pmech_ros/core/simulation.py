@@ -1,0 +1,147 @@
+"""The closed loop offline: trajectory -> controller -> supervisor -> plant, at a fixed rate.
+
+The ROS cell runs exactly these objects, one call per message; ``summarize`` is shared by
+``pmech simulate`` and ``pmech run`` (which feeds it from the recorded bag), so both print the
+same ``summary.json`` keys.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from . import kinematics as kin
+from . import trajectory as traj
+from .control import Controller, Reference, Requests, measured_from_joints
+from .control import gains
+from .kinematics import Array, Geometry
+from .plant import JointSample, Plant, initial_state
+from .supervisor import AUX, MAIN, REDUNDANT, Command, Supervisor
+
+AUTHORITY_CODE = {MAIN: 0, AUX: 1, REDUNDANT: 2}
+
+COLUMNS = ("t", "x_ref", "y_ref", "x", "y", "q1_ref", "q2_ref", "q1", "q2", "phi1_ref",
+           "phi2_ref", "phi1", "phi2", "m1_req", "m2_req", "m1_aux_req", "m2_aux_req", "m1",
+           "m2", "m1_aux", "m2_aux", "authority", "blend", "det_a", "det_a_aux",
+           "tracking_error")
+
+
+def steps_for(params: Mapping[str, Any], law: traj.Law) -> tuple[int, float]:
+    """Number of loop steps and dt: the configured duration (or the law's own, if shorter)."""
+    rate = float(params["simulation.rate_hz"])
+    duration = float(params["simulation.duration_s"])
+    if law.duration is not None and law.duration > 0:
+        duration = min(duration, law.duration) if params["trajectory.kind"] == "sine" \
+            else law.duration
+    return int(round(duration * rate)), 1.0 / rate
+
+
+class Loop:
+    """The four stages as step objects, wired like the ROS cell (used offline and in tests)."""
+
+    def __init__(self, params: Mapping[str, Any]):
+        self.params = params
+        self.geom = Geometry.from_params(params)
+        self.mode = str(params["control.working_mode"])
+        self.law = traj.from_params(params)
+        self.n_steps, self.dt = steps_for(params, self.law)
+        self.path_report = traj.check_path(self.geom, self.mode, self.law, self.n_steps * self.dt,
+                                           float(params["simulation.rate_hz"]))
+        self.controller = Controller(params)
+        self.supervisor = Supervisor(params)
+        ref0 = self.reference(0)
+        x0, v0 = initial_state(params, ref0.x, ref0.x_dot)
+        self.plant = Plant(params, x0, v0)
+        self.previous_x = x0.copy()
+
+    def reference(self, k: int) -> Reference:
+        return traj.reference(self.geom, self.mode, self.law, k * self.dt)
+
+    def control(self, ref: Reference, js: JointSample) -> tuple[Requests, Command]:
+        meas = measured_from_joints(self.geom, self.mode, js.t, js.q, js.q_dot, js.phi,
+                                    js.phi_dot, self.previous_x)
+        self.previous_x = meas.x
+        req = self.controller.step(ref, meas)
+        return req, self.supervisor.step(req, meas)
+
+
+def row(ref: Reference, js: JointSample, req: Requests, cmd: Command, geom: Geometry) -> list[float]:
+    return [js.t, *ref.x, *js.x, *ref.q, *js.q, *ref.phi, *js.phi, *req.main, *req.aux,
+            *cmd.main, *cmd.aux, AUTHORITY_CODE[cmd.authority], cmd.blend,
+            float(kin.det_a(geom, js.q, js.x)), float(kin.det_a_aux(geom, js.x)),
+            float(np.linalg.norm(js.x - ref.x))]
+
+
+def simulate(params: Mapping[str, Any], progress: Callable[[int, int], None] | None = None
+             ) -> tuple[dict[str, Any], Array]:
+    """Run the loop; return (summary, time series with ``COLUMNS``)."""
+    loop = Loop(params)
+    rows = []
+    for k in range(loop.n_steps + 1):
+        ref = loop.reference(k)
+        js = loop.plant.sample()
+        req, cmd = loop.control(ref, js)
+        rows.append(row(ref, js, req, cmd, loop.geom))
+        if k < loop.n_steps:
+            loop.plant.step(cmd.main, cmd.aux, loop.dt)
+        if progress is not None:
+            progress(k, loop.n_steps)
+    series = np.array(rows)
+    summary = summarize(params, series, loop.path_report["singular_crossings"])
+    summary["events"] = [e.as_dict() for e in loop.supervisor.events]
+    return summary, series
+
+
+def handover_intervals(t: Array, authority: Array) -> list[dict[str, float]]:
+    """Intervals in which the auxiliary drives held authority (from the authority column)."""
+    out = []
+    on = authority == AUTHORITY_CODE[AUX]
+    edges = np.flatnonzero(np.diff(on.astype(int)))
+    start = 0.0 if on.size and on[0] else None
+    for i in edges:
+        if on[i + 1]:
+            start = float(t[i + 1])
+        else:
+            out.append({"t_on": start, "t_off": float(t[i + 1])})
+            start = None
+    if start is not None:
+        out.append({"t_on": start, "t_off": float(t[-1])})
+    return out
+
+
+def summarize(params: Mapping[str, Any], series: Array, crossings: list[dict[str, Any]]
+              ) -> dict[str, Any]:
+    """The summary.json of a run (simulate or cell): the same keys, computed the same way."""
+    c = {name: series[:, i] for i, name in enumerate(COLUMNS)}
+    err = c["tracking_error"]
+    g0, g1 = gains(params["control.zeta"], params["control.settling_time_s"])
+    main = np.abs(np.stack([c["m1"], c["m2"]], -1))
+    aux = np.abs(np.stack([c["m1_aux"], c["m2_aux"]], -1))
+    req = np.abs(np.stack([c["m1_req"], c["m2_req"]], -1))
+    return {
+        "working_mode": params["control.working_mode"],
+        "strategy": params["supervisor.strategy"],
+        "rate_hz": float(params["simulation.rate_hz"]),
+        "duration_s": float(c["t"][-1]),
+        "steps": int(len(c["t"]) - 1),
+        "torque_limit_nm": float(params["supervisor.torque_limit_nm"]),
+        "aux_torque_limit_nm": float(params["supervisor.aux_torque_limit_nm"]),
+        "gamma0": g0,
+        "gamma1": g1,
+        "rotor_inertia_kgm2": list(params["dynamics.rotor_inertia"]),
+        "retimed": bool(params["trajectory.retime"]),
+        "max_tracking_error_m": float(np.max(err)),
+        "rms_tracking_error_m": float(math.sqrt(np.mean(err ** 2))),
+        "peak_main_torque_nm": main.max(0).tolist(),
+        "peak_aux_torque_nm": aux.max(0).tolist(),
+        "peak_requested_main_torque_nm": req.max(0).tolist(),
+        "handovers": handover_intervals(c["t"], c["authority"]),
+        "singular_crossings": crossings,
+    }
+
+
+def write_csv(path: str, series: Array) -> None:
+    np.savetxt(path, series, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.12g")

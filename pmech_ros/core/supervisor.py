@@ -1,0 +1,157 @@
+"""The drive supervisor: who drives the mechanism, main drives at D, C or auxiliary ones at B, E.
+
+Strategies:
+
+* ``handover`` (the paper §3): the main drives carry the load; when a requested |M| exceeds
+  ``handover_torque_nm`` (the dynamic criterion of proximity to a type-II singularity) and the
+  auxiliary drives are themselves well conditioned, authority passes to them and the main
+  drives go torque-free; it returns when the main request falls below ``return_torque_nm`` and
+  the main drives are well conditioned again. Hysteresis plus ``min_dwell_s`` so it never
+  chatters; a blend over ``ramp_s`` (and no faster than ``max_switch_step_nm`` per step) so a
+  switch makes no torque step (bumpless transfer). Aux near their own singularity (A, D, C
+  collinear): no handover, and an active handover is ended.
+* ``main_only``: baseline, saturating main drives only.
+* ``redundant``: all four drives share W by weighted minimum norm, no switching.
+
+The supervisor is a step object with explicit state, so a node can call it once per message.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import numpy as np
+
+from . import dynamics as dyn
+from . import kinematics as kin
+from .control import Measured, Requests
+from .kinematics import Array, Geometry
+
+MAIN, AUX, REDUNDANT = "main", "aux", "redundant"
+
+
+@dataclass(frozen=True)
+class Command:
+    """What the drives apply: torques (N m), clipped to their limits, and who has authority."""
+
+    t: float
+    main: Array
+    aux: Array
+    authority: str
+    blend: float  # 0: main drives, 1: auxiliary drives
+    main_sigma: float
+    aux_sigma: float
+
+
+@dataclass
+class Event:
+    t: float
+    source: str
+    target: str
+    reason: str
+    torque_before: list[float]
+    torque_after: list[float] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"t": self.t, "from": self.source, "to": self.target, "reason": self.reason,
+                "torque_before": self.torque_before, "torque_after": self.torque_after}
+
+
+def allocate(k_q: Array, k_phi: Array, task_force: Array, weights: Array) -> tuple[Array, Array]:
+    """Weighted minimum-norm (M, M*) with K_q^T M + K_phi^T M* = W.
+
+    u = H^-1 G^T (G H^-1 G^T)^-1 W, G = [K_q^T K_phi^T], H = diag(w_main, w_main, w_aux, w_aux).
+    """
+    g = np.hstack([k_q.T, k_phi.T])
+    h_inv = np.repeat(1.0 / np.asarray(weights, dtype=float), 2)
+    ghg = (g * h_inv) @ g.T
+    u = h_inv * (g.T @ np.linalg.solve(ghg, task_force))
+    return u[:2], u[2:]
+
+
+class Supervisor:
+    def __init__(self, params: Mapping[str, Any]):
+        self.geom = Geometry.from_params(params)
+        self.mode = str(params["control.working_mode"])
+        self.strategy = str(params["supervisor.strategy"])
+        self.limit = float(params["supervisor.torque_limit_nm"])
+        self.aux_limit = float(params["supervisor.aux_torque_limit_nm"])
+        self.on_torque = float(params["supervisor.handover_torque_nm"])
+        self.off_torque = float(params["supervisor.return_torque_nm"])
+        self.dwell = float(params["supervisor.min_dwell_s"])
+        self.ramp = float(params["supervisor.ramp_s"])
+        self.max_step = float(params["supervisor.max_switch_step_nm"])
+        self.aux_min_sigma = float(params["supervisor.aux_min_sigma"])
+        self.main_min_sigma = float(params["supervisor.main_min_sigma"])
+        self.weights = np.array(params["supervisor.redundant_weights"], dtype=float)
+        self.authority = REDUNDANT if self.strategy == "redundant" else MAIN
+        self.blend = 0.0
+        self.last_switch = -np.inf
+        self.last_t: float | None = None
+        self.events: list[Event] = []
+        self._pending: Event | None = None
+        self.last_applied = np.zeros(4)
+
+    def measures(self, meas: Measured) -> tuple[float, float]:
+        """sigma_min/sigma_max of the main (A) and auxiliary (A*) constraint Jacobians."""
+        a_mat, _ = kin.matrices(self.geom, meas.q, meas.x)
+        a_aux, _ = kin.aux_matrices(self.geom, meas.x)
+        return float(kin.sigma_ratio(a_mat)), float(kin.sigma_ratio(a_aux))
+
+    def _switch(self, t: float, target: str, reason: str) -> None:
+        ev = Event(t, self.authority, target, reason, self.last_applied.tolist())
+        self.events.append(ev)
+        self._pending = ev
+        self.authority = target
+        self.last_switch = t
+
+    def step(self, req: Requests, meas: Measured) -> Command:
+        t = req.t
+        dt = 0.0 if self.last_t is None else max(t - self.last_t, 0.0)
+        self.last_t = t
+        main_sigma, aux_sigma = self.measures(meas)
+        if self.strategy == "redundant":
+            maps = dyn.joint_maps(self.geom, self.mode, meas.x, meas.x_dot)
+            main, aux = allocate(maps.k_q, maps.k_phi, req.task_force, self.weights)
+        elif self.strategy == "main_only":
+            main, aux = req.main, np.zeros(2)
+        else:
+            main, aux = self._handover(t, dt, req, main_sigma, aux_sigma)
+        main = np.clip(np.nan_to_num(main), -self.limit, self.limit)
+        aux = np.clip(np.nan_to_num(aux), -self.aux_limit, self.aux_limit)
+        self.last_applied = np.concatenate([main, aux])
+        if self._pending is not None:
+            self._pending.torque_after = self.last_applied.tolist()
+            self._pending = None
+        return Command(t, main, aux, self.authority, self.blend, main_sigma, aux_sigma)
+
+    def _handover(self, t: float, dt: float, req: Requests, main_sigma: float,
+                  aux_sigma: float) -> tuple[Array, Array]:
+        peak = float(np.max(np.abs(req.main))) if req.main_valid else np.inf
+        aux_ok = req.aux_valid and aux_sigma >= self.aux_min_sigma
+        dwelt = t - self.last_switch >= self.dwell
+        if self.authority == MAIN:
+            if peak > self.on_torque and aux_ok and dwelt:
+                self._switch(t, AUX, f"|M| request {peak:.3g} N m > {self.on_torque:g} N m")
+        elif not aux_ok:
+            self._switch(t, MAIN, f"auxiliary drives near singular (sigma {aux_sigma:.3g})")
+        elif peak < self.off_torque and main_sigma >= self.main_min_sigma and dwelt:
+            self._switch(t, MAIN, f"|M| request {peak:.3g} N m < {self.off_torque:g} N m")
+        target = 1.0 if self.authority == AUX else 0.0
+        if self.blend != target:
+            # blend rate: the ramp time, and never more than max_step N m per step on any drive
+            size = max(float(np.max(np.abs(req.main))), float(np.max(np.abs(req.aux))), 1e-9)
+            ds = min(dt / self.ramp if self.ramp > 0 else 1.0, self.max_step / size)
+            self.blend = float(np.clip(self.blend + np.sign(target - self.blend) * ds, 0.0, 1.0))
+        return (1.0 - self.blend) * req.main, self.blend * req.aux
+
+    def handover_intervals(self, t_end: float) -> list[dict[str, float]]:
+        """Intervals when the auxiliary drives held authority."""
+        out: list[dict[str, float]] = []
+        for ev in self.events:
+            if ev.target == AUX:
+                out.append({"t_on": ev.t, "t_off": t_end})
+            elif ev.source == AUX and out:
+                out[-1]["t_off"] = ev.t
+        return out
