@@ -40,6 +40,8 @@ class Plant:
         self.limit = float(params["supervisor.torque_limit_nm"])
         self.aux_limit = float(params["supervisor.aux_torque_limit_nm"])
         self.substeps = int(params["simulation.substeps"])
+        self.t0 = t0
+        self.steps = 0  # time is t0 + steps * dt, exactly, so stamps never drift
         self.t = t0
         self.x = np.asarray(x0, dtype=float).copy()
         self.x_dot = np.asarray(x_dot0, dtype=float).copy()
@@ -73,7 +75,8 @@ class Plant:
             x = x + h / 6.0 * (v + 2 * v2 + 2 * v3 + v4)
             v = v + h / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4)
         self.x, self.x_dot = x, v
-        self.t += dt
+        self.steps += 1
+        self.t = self.t0 + self.steps * dt
 
     def sample(self) -> JointSample:
         m = dyn.joint_maps(self.geom, self.mode, self.x, self.x_dot)

@@ -1,0 +1,36 @@
+# One-command entry points. `make setup` builds .venv once and does nothing when up to date.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.setup-stamp
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+
+.PHONY: setup demo test lint bench sample-bag colcon-check clean
+
+setup: $(STAMP)
+
+$(STAMP): requirements.txt setup.py setup.cfg package.xml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -r requirements.txt
+	$(BIN)/python -m pip install -q --no-deps -e .
+	touch $(STAMP)
+
+demo: setup
+	$(BIN)/pmech run --config config/paper.yaml --out out/demo --force --plot
+
+test: setup
+	$(BIN)/python -m pytest -q tests
+
+lint: setup
+	$(BIN)/ruff check pmech_ros tests
+
+bench: setup
+	$(BIN)/pmech bench all --out BENCHMARKS.md
+
+sample-bag: setup
+	$(BIN)/pmech run --config config/paper.yaml --out out/sample --force --duration 1.0
+	rm -rf bags/paper_sample && cp -r out/sample/bag bags/paper_sample
+
+clean:
+	rm -rf out build install log

@@ -1,0 +1,126 @@
+"""Figures: the paper's Fig. 3 (main torques), Fig. 4 (auxiliary torques), tracking error,
+det A, with the authority bands shaded; and workspace maps. Headless (Agg)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ..core import accuracy as acc  # noqa: E402
+from ..core import kinematics as kin  # noqa: E402
+from ..core import trajectory as traj  # noqa: E402
+from ..core.simulation import COLUMNS, handover_intervals  # noqa: E402
+
+PANELS = ("main drive torque M (N m)", "auxiliary drive torque M* (N m)",
+          "tracking error |A - A_p| (m)", "det A (main), det A* (aux)")
+
+
+def _columns(series: np.ndarray) -> dict[str, np.ndarray]:
+    return {n: series[:, i] for i, n in enumerate(COLUMNS)}
+
+
+def _bands(ax: Any, c: Mapping[str, np.ndarray]) -> None:
+    for i, band in enumerate(handover_intervals(c["t"], c["authority"])):
+        ax.axvspan(band["t_on"], band["t_off"], color="orange", alpha=0.25,
+                   label="auxiliary drives hold authority" if i == 0 else None)
+
+
+def _panel(ax: Any, c: Mapping[str, np.ndarray], which: int, limit: float | None) -> None:
+    t = c["t"]
+    if which == 0:
+        ax.plot(t, c["m1"], label="M1 at D (applied)")
+        ax.plot(t, c["m2"], label="M2 at C (applied)", ls="--")
+        if limit:
+            ax.axhline(limit, color="r", lw=0.8, ls=":", label=f"limit +-{limit:g} N m")
+            ax.axhline(-limit, color="r", lw=0.8, ls=":")
+    elif which == 1:
+        ax.plot(t, c["m1_aux"], label="M1* at B")
+        ax.plot(t, c["m2_aux"], label="M2* at E", ls="--")
+    elif which == 2:
+        ax.semilogy(t, np.maximum(c["tracking_error"], 1e-12), label="|A - A_p|")
+    else:
+        ax.plot(t, c["det_a"], label="det A")
+        ax.plot(t, c["det_a_aux"], label="det A*")
+        ax.axhline(0.0, color="k", lw=0.5)
+    _bands(ax, c)
+    ax.set_ylabel(PANELS[which])
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+
+
+def run_figure(series: np.ndarray, path: Path, title: str = "", limit: float | None = None
+               ) -> Path:
+    """All four panels stacked on one time axis."""
+    c = _columns(series)
+    fig, axes = plt.subplots(4, 1, figsize=(10, 11), sharex=True)
+    for i, ax in enumerate(axes):
+        _panel(ax, c, i, limit)
+    axes[-1].set_xlabel("time t (s)")
+    fig.suptitle(title or "pmech run")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def run_figures(series: np.ndarray, summary: Mapping[str, Any], out: Path) -> list[Path]:
+    c = _columns(series)
+    title = f"{summary['working_mode']}, strategy {summary['strategy']}"
+    files = []
+    for which, name in ((0, "fig3_main_torques.png"), (1, "fig4_aux_torques.png"),
+                        (2, "tracking_error.png")):
+        fig, ax = plt.subplots(figsize=(9, 4))
+        _panel(ax, c, which, summary.get("torque_limit_nm") if which == 0 else None)
+        ax.set_xlabel("time t (s)")
+        ax.set_title(title)
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=90)
+        plt.close(fig)
+        files.append(out / name)
+    files.append(run_figure(series, out / "run.png", title, summary.get("torque_limit_nm")))
+    return files
+
+
+def workspace_maps(p: Mapping[str, Any], out: Path, grid: int = 300, tolerance: float = 1e-4
+                   ) -> list[Path]:
+    geom = kin.Geometry.from_params(p)
+    mode = p["control.working_mode"]
+    reach = float(max(geom.l1 + geom.l2))
+    lo = geom.bases.min(0) - reach
+    hi = geom.bases.max(0) + reach
+    xs, ys = np.linspace(lo[0], hi[0], grid), np.linspace(lo[1], hi[1], grid)
+    pts = np.stack(np.meshgrid(xs, ys), -1)
+    with np.errstate(all="ignore"):
+        q = kin.ik(geom, pts, mode, strict=False)
+        maps = {
+            "det A (main type II)": kin.type2_measure(geom, q, pts),
+            "det B (main type I), min over arms": np.min(np.abs(kin.type1_measure(geom, q, pts)), -1),
+            "det A* (aux type II)": kin.aux_type2_measure(geom, pts) * np.isfinite(q[..., 0]),
+            "sigma_min/sigma_max of dA/dq": kin.sigma_ratio(kin.jacobian(geom, q, pts)),
+            f"worst-case error (um), tol {tolerance:g}": np.log10(
+                acc.worst_case_map(geom, mode, pts, tolerance) * 1e6),
+        }
+    law = traj.from_params(p)
+    duration = law.duration or float(p["simulation.duration_s"])
+    path = law.sample(np.linspace(0.0, duration, 500))[0]
+    fig, axes = plt.subplots(2, 3, figsize=(15, 9))
+    for ax, (name, z) in zip(axes.ravel(), maps.items()):
+        z = np.where(np.isfinite(q[..., 0]), z, np.nan)
+        im = ax.pcolormesh(xs, ys, z, shading="auto",
+                           cmap="RdBu" if "det A" in name and "min" not in name else "viridis")
+        fig.colorbar(im, ax=ax, label="log10" if "worst" in name else None)
+        ax.plot(path[:, 0], path[:, 1], "k-", lw=1.5, label="configured path")
+        ax.plot(*geom.bases.T, "ks")
+        ax.set_title(name + f" [{mode}]", fontsize=9)
+        ax.set_aspect("equal")
+    axes.ravel()[-1].axis("off")
+    fig.tight_layout()
+    fig.savefig(out / "maps.png", dpi=80)
+    plt.close(fig)
+    return [out / "maps.png"]
