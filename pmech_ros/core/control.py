@@ -11,6 +11,7 @@ gamma0 = 1 / tau^2, gamma1 = 2 zeta / tau (zeta = sqrt(2)/2, 0.05 s -> 7200, 120
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -19,6 +20,7 @@ import numpy as np
 from . import dynamics as dyn
 from . import kinematics as kin
 from .kinematics import Array, Geometry
+from .scalar import Model
 
 
 def gains(zeta: float, settling_time_s: float) -> tuple[float, float]:
@@ -35,20 +37,23 @@ def ct_acceleration(err: Array, err_dot: Array, acc_ref: Array, gamma0: float,
     return acc_ref - gamma1 * err_dot - gamma0 * err
 
 
+Vec2 = tuple[float, float]
+
+
 @dataclass(frozen=True)
 class Reference:
     """One reference sample: task space and both joint sets, with rates and accelerations."""
 
     t: float
-    x: Array
-    x_dot: Array
-    x_ddot: Array
-    q: Array
-    q_dot: Array
-    q_ddot: Array
-    phi: Array
-    phi_dot: Array
-    phi_ddot: Array
+    x: Vec2
+    x_dot: Vec2
+    x_ddot: Vec2
+    q: Vec2
+    q_dot: Vec2
+    q_ddot: Vec2
+    phi: Vec2
+    phi_dot: Vec2
+    phi_ddot: Vec2
 
 
 @dataclass(frozen=True)
@@ -56,12 +61,12 @@ class Measured:
     """Measured joint state (what drives' encoders give) and the estimated output point."""
 
     t: float
-    q: Array
-    q_dot: Array
-    phi: Array
-    phi_dot: Array
-    x: Array
-    x_dot: Array
+    q: Vec2
+    q_dot: Vec2
+    phi: Vec2
+    phi_dot: Vec2
+    x: Vec2
+    x_dot: Vec2
 
 
 @dataclass(frozen=True)
@@ -75,9 +80,9 @@ class Requests:
     """
 
     t: float
-    main: Array
-    aux: Array
-    task_force: Array
+    main: Vec2
+    aux: Vec2
+    task_force: Vec2
     main_valid: bool
     aux_valid: bool
 
@@ -114,34 +119,50 @@ def estimate_velocity(maps: dyn.JointMaps, q_dot: Array, phi_dot: Array) -> Arra
 
 
 class Controller:
-    """Computes all three torque requests from a reference and a measurement, once per step."""
+    """Computes all three torque requests from a reference and a measurement, once per step.
+
+    Runs on the scalar kernels (``scalar.Model``), which tests check against
+    ``dynamics.main_torque`` / ``aux_torque`` / ``required_task_force``.
+    """
 
     def __init__(self, params: Mapping[str, Any]):
-        self.geom = Geometry.from_params(params)
-        self.inertia = dyn.Inertia.from_params(params)
-        self.mode = str(params["control.working_mode"])
+        self.model = Model(params)
         self.gamma0, self.gamma1 = gains(params["control.zeta"], params["control.settling_time_s"])
 
     def step(self, ref: Reference, meas: Measured) -> Requests:
         g0, g1 = self.gamma0, self.gamma1
-        maps = dyn.joint_maps(self.geom, self.mode, meas.x, meas.x_dot)
-        with np.errstate(all="ignore"):
-            q_ddot = ct_acceleration(meas.q - ref.q, meas.q_dot - ref.q_dot, ref.q_ddot, g0, g1)
-            main = dyn.main_torque(self.geom, self.inertia, meas.q, meas.q_dot, q_ddot, meas.x)
-            phi_ddot = ct_acceleration(meas.phi - ref.phi, meas.phi_dot - ref.phi_dot,
-                                       ref.phi_ddot, g0, g1)
-            aux = dyn.aux_torque(self.inertia, maps, phi_ddot)
-            x_ddot = ct_acceleration(meas.x - ref.x, meas.x_dot - ref.x_dot, ref.x_ddot, g0, g1)
-            task = dyn.required_task_force(self.inertia, maps, x_ddot)
-        main_ok = bool(np.all(np.isfinite(main)))
-        aux_ok = bool(np.all(np.isfinite(aux)))
-        return Requests(ref.t, main if main_ok else np.zeros(2), aux if aux_ok else np.zeros(2),
+        mdl = self.model
+
+        def law(i: int, pos: Any, vel: Any, rpos: Any, rvel: Any, racc: Any) -> float:
+            return racc[i] - g1 * (vel[i] - rvel[i]) - g0 * (pos[i] - rpos[i])
+
+        mp = mdl.maps(meas.x[0], meas.x[1], meas.x_dot[0], meas.x_dot[1])
+        main_ok = aux_ok = True
+        try:
+            main = mdl.main_torque(mp, law(0, meas.q, meas.q_dot, ref.q, ref.q_dot, ref.q_ddot),
+                                   law(1, meas.q, meas.q_dot, ref.q, ref.q_dot, ref.q_ddot))
+            main_ok = all(math.isfinite(v) for v in main)
+        except ZeroDivisionError:  # exactly at the main drives' type II
+            main_ok = False
+        try:
+            aux = mdl.aux_torque(mp, law(0, meas.phi, meas.phi_dot, ref.phi, ref.phi_dot,
+                                         ref.phi_ddot),
+                                 law(1, meas.phi, meas.phi_dot, ref.phi, ref.phi_dot,
+                                     ref.phi_ddot))
+            aux_ok = all(math.isfinite(v) for v in aux)
+        except ZeroDivisionError:  # exactly at the auxiliary drives' type II
+            aux_ok = False
+        task = mdl.task_force(mp, law(0, meas.x, meas.x_dot, ref.x, ref.x_dot, ref.x_ddot),
+                              law(1, meas.x, meas.x_dot, ref.x, ref.x_dot, ref.x_ddot))
+        return Requests(ref.t, main if main_ok else (0.0, 0.0), aux if aux_ok else (0.0, 0.0),
                         task, main_ok, aux_ok)
 
 
-def measured_from_joints(geom: Geometry, mode: str, t: float, q: Array, q_dot: Array,
-                         phi: Array, phi_dot: Array, previous_point: Array) -> Measured:
+def measured_from_joints(model: Model, t: float, q: Vec2, q_dot: Vec2, phi: Vec2,
+                         phi_dot: Vec2, previous_point: Vec2) -> Measured:
     """The controller's view of the plant: joint encoders only, output point estimated."""
-    x = estimate_point(geom, q, phi, previous_point)
-    maps = dyn.joint_maps(geom, mode, x, np.zeros(2))
-    return Measured(t, q, q_dot, phi, phi_dot, x, estimate_velocity(maps, q_dot, phi_dot))
+    x, y = model.estimate_point(q[0], q[1], phi[0], phi[1], previous_point[0],
+                                previous_point[1])
+    mp = model.maps(x, y, 0.0, 0.0)
+    v = model.estimate_velocity(mp, q_dot[0], q_dot[1], phi_dot[0], phi_dot[1])
+    return Measured(t, tuple(q), tuple(q_dot), tuple(phi), tuple(phi_dot), (x, y), v)

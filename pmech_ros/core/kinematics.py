@@ -285,9 +285,9 @@ def sigma_ratio(m: Array) -> Array:
     d = np.abs(det2(m))
     disc = np.sqrt(np.maximum(fro2 * fro2 - 4.0 * d * d, 0.0))
     s_max2 = 0.5 * (fro2 + disc)
-    s_min2 = np.maximum(0.5 * (fro2 - disc), 0.0)
+    # sigma_min sigma_max = |det|: no cancellation near a singularity
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(s_max2 > 0, np.sqrt(s_min2 / s_max2), 0.0)
+        return np.where(s_max2 > 0, d / s_max2, 0.0)
 
 
 def type2_measure(geom: Geometry, q: ArrayLike, point: ArrayLike) -> Array:

@@ -10,6 +10,7 @@ Nested YAML maps are flattened to dotted names (``geometry.l1_left``), which is 
 
 from __future__ import annotations
 
+import difflib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -192,7 +193,7 @@ def resolve(values: Mapping[str, Any]) -> dict[str, Any]:
     if unknown:
         hints = []
         for u in unknown:
-            close = [n for n in SPEC_BY_NAME if n.split(".")[-1] == u.split(".")[-1]]
+            close = difflib.get_close_matches(u, SPEC_BY_NAME, n=1, cutoff=0.8)
             hints.append(f"'{u}'" + (f" (did you mean '{close[0]}'?)" if close else ""))
         raise ConfigError(f"unknown config key {', '.join(hints)}")
     out = {s.name: s.default for s in SPECS}

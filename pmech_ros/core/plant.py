@@ -7,14 +7,16 @@ limit, as a drive amplifier would. Valid through type-II singularities of the ma
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
 
-from . import dynamics as dyn
 from . import kinematics as kin
+from .control import Vec2
 from .kinematics import Array, Geometry
+from .scalar import Model
 
 
 @dataclass(frozen=True)
@@ -22,66 +24,58 @@ class JointSample:
     """What the plant reports: the joints of both drive sets, the true output point, efforts."""
 
     t: float
-    q: Array
-    q_dot: Array
-    phi: Array
-    phi_dot: Array
-    x: Array
-    x_dot: Array
-    effort_main: Array
-    effort_aux: Array
+    q: Vec2
+    q_dot: Vec2
+    phi: Vec2
+    phi_dot: Vec2
+    x: Vec2
+    x_dot: Vec2
+    effort_main: Vec2
+    effort_aux: Vec2
+
+
+def saturate(values: Any, limit: float) -> Vec2:
+    """Clip to +-limit; a non-finite command becomes 0 (torque-free), never a held torque."""
+    out = []
+    for v in values:
+        v = float(v)
+        out.append(0.0 if not math.isfinite(v) else max(-limit, min(limit, v)))
+    return out[0], out[1]
 
 
 class Plant:
-    def __init__(self, params: Mapping[str, Any], x0: Array, x_dot0: Array, t0: float = 0.0):
-        self.geom = Geometry.from_params(params)
-        self.inertia = dyn.Inertia.from_params(params)
-        self.mode = str(params["control.working_mode"])
+    """RK4 on ``scalar.Model.forward`` (checked against ``dynamics.forward`` in tests)."""
+
+    def __init__(self, params: Mapping[str, Any], x0: Any, x_dot0: Any, t0: float = 0.0):
+        self.model = Model(params)
         self.limit = float(params["supervisor.torque_limit_nm"])
         self.aux_limit = float(params["supervisor.aux_torque_limit_nm"])
         self.substeps = int(params["simulation.substeps"])
         self.t0 = t0
         self.steps = 0  # time is t0 + steps * dt, exactly, so stamps never drift
         self.t = t0
-        self.x = np.asarray(x0, dtype=float).copy()
-        self.x_dot = np.asarray(x_dot0, dtype=float).copy()
-        self.effort_main = np.zeros(2)
-        self.effort_aux = np.zeros(2)
+        self.state = (float(x0[0]), float(x0[1]), float(x_dot0[0]), float(x_dot0[1]))
+        self.effort_main: Vec2 = (0.0, 0.0)
+        self.effort_aux: Vec2 = (0.0, 0.0)
 
-    def saturate(self, main: Array, aux: Array) -> tuple[Array, Array]:
-        """Clip to the drive limits; a non-finite command becomes 0 (torque-free)."""
-        main = np.clip(np.nan_to_num(np.asarray(main, float), nan=0.0), -self.limit, self.limit)
-        aux = np.clip(np.nan_to_num(np.asarray(aux, float), nan=0.0), -self.aux_limit,
-                      self.aux_limit)
-        return main, aux
-
-    def _acc(self, x: Array, v: Array) -> Array:
-        return dyn.forward(self.geom, self.inertia, self.mode, x, v, self.effort_main,
-                           self.effort_aux)
-
-    def step(self, main: Array, aux: Array, dt: float) -> None:
-        """Advance by dt with the torques held (RK4, ``substeps`` sub-steps)."""
-        self.effort_main, self.effort_aux = self.saturate(main, aux)
+    def step(self, main: Any, aux: Any, dt: float) -> None:
+        """Advance by dt with the torques held (zero-order hold), saturated at the limits."""
+        self.effort_main = saturate(main, self.limit)
+        self.effort_aux = saturate(aux, self.aux_limit)
+        torques = self.effort_main + self.effort_aux
         h = dt / self.substeps
-        x, v = self.x, self.x_dot
+        s = self.state
         for _ in range(self.substeps):
-            a1 = self._acc(x, v)
-            x2, v2 = x + 0.5 * h * v, v + 0.5 * h * a1
-            a2 = self._acc(x2, v2)
-            x3, v3 = x + 0.5 * h * v2, v + 0.5 * h * a2
-            a3 = self._acc(x3, v3)
-            x4, v4 = x + h * v3, v + h * a3
-            a4 = self._acc(x4, v4)
-            x = x + h / 6.0 * (v + 2 * v2 + 2 * v3 + v4)
-            v = v + h / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4)
-        self.x, self.x_dot = x, v
+            s = self.model.rk4(*s, torques, h)
+        self.state = s
         self.steps += 1
         self.t = self.t0 + self.steps * dt
 
     def sample(self) -> JointSample:
-        m = dyn.joint_maps(self.geom, self.mode, self.x, self.x_dot)
-        return JointSample(self.t, m.q, m.q_dot, m.phi, m.phi_dot, self.x.copy(),
-                           self.x_dot.copy(), self.effort_main.copy(), self.effort_aux.copy())
+        x, y, vx, vy = self.state
+        m = self.model.maps(x, y, vx, vy)
+        return JointSample(self.t, (m.q1, m.q2), (m.qd1, m.qd2), (m.phi1, m.phi2),
+                           (m.pd1, m.pd2), (x, y), (vx, vy), self.effort_main, self.effort_aux)
 
 
 def initial_state(params: Mapping[str, Any], x_ref: Array, x_dot_ref: Array) -> tuple[Array, Array]:

@@ -19,6 +19,7 @@ from .control import Controller, Reference, Requests, measured_from_joints
 from .control import gains
 from .kinematics import Array, Geometry
 from .plant import JointSample, Plant, initial_state
+from .scalar import Model
 from .supervisor import AUX, MAIN, REDUNDANT, Command, Supervisor
 
 AUTHORITY_CODE = {MAIN: 0, AUX: 1, REDUNDANT: 2}
@@ -50,6 +51,7 @@ class Loop:
         self.n_steps, self.dt = steps_for(params, self.law)
         self.path_report = traj.check_path(self.geom, self.mode, self.law, self.n_steps * self.dt,
                                            float(params["simulation.rate_hz"]))
+        self.model = Model(params)
         self.controller = Controller(params)
         self.supervisor = Supervisor(params)
         ref0 = self.reference(0)
@@ -58,11 +60,11 @@ class Loop:
         self.previous_x = x0.copy()
 
     def reference(self, k: int) -> Reference:
-        return traj.reference(self.geom, self.mode, self.law, k * self.dt)
+        return traj.reference(self.model, self.law, k * self.dt)
 
     def control(self, ref: Reference, js: JointSample) -> tuple[Requests, Command]:
-        meas = measured_from_joints(self.geom, self.mode, js.t, js.q, js.q_dot, js.phi,
-                                    js.phi_dot, self.previous_x)
+        meas = measured_from_joints(self.model, js.t, js.q, js.q_dot, js.phi, js.phi_dot,
+                                    self.previous_x)
         self.previous_x = meas.x
         req = self.controller.step(ref, meas)
         return req, self.supervisor.step(req, meas)
@@ -72,7 +74,7 @@ def row(ref: Reference, js: JointSample, req: Requests, cmd: Command, geom: Geom
     return [js.t, *ref.x, *js.x, *ref.q, *js.q, *ref.phi, *js.phi, *req.main, *req.aux,
             *cmd.main, *cmd.aux, AUTHORITY_CODE[cmd.authority], cmd.blend,
             float(kin.det_a(geom, js.q, js.x)), float(kin.det_a_aux(geom, js.x)),
-            float(np.linalg.norm(js.x - ref.x))]
+            math.hypot(js.x[0] - ref.x[0], js.x[1] - ref.x[1])]
 
 
 def simulate(params: Mapping[str, Any], progress: Callable[[int, int], None] | None = None

@@ -18,15 +18,16 @@ The supervisor is a step object with explicit state, so a node can call it once 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 import numpy as np
 
-from . import dynamics as dyn
-from . import kinematics as kin
-from .control import Measured, Requests
-from .kinematics import Array, Geometry
+from .control import Measured, Requests, Vec2
+from .kinematics import Array
+from .plant import saturate
+from .scalar import Model
 
 MAIN, AUX, REDUNDANT = "main", "aux", "redundant"
 
@@ -36,8 +37,8 @@ class Command:
     """What the drives apply: torques (N m), clipped to their limits, and who has authority."""
 
     t: float
-    main: Array
-    aux: Array
+    main: Vec2
+    aux: Vec2
     authority: str
     blend: float  # 0: main drives, 1: auxiliary drives
     main_sigma: float
@@ -72,8 +73,7 @@ def allocate(k_q: Array, k_phi: Array, task_force: Array, weights: Array) -> tup
 
 class Supervisor:
     def __init__(self, params: Mapping[str, Any]):
-        self.geom = Geometry.from_params(params)
-        self.mode = str(params["control.working_mode"])
+        self.model = Model(params)
         self.strategy = str(params["supervisor.strategy"])
         self.limit = float(params["supervisor.torque_limit_nm"])
         self.aux_limit = float(params["supervisor.aux_torque_limit_nm"])
@@ -91,16 +91,14 @@ class Supervisor:
         self.last_t: float | None = None
         self.events: list[Event] = []
         self._pending: Event | None = None
-        self.last_applied = np.zeros(4)
+        self.last_applied: tuple[float, ...] = (0.0,) * 4
 
     def measures(self, meas: Measured) -> tuple[float, float]:
         """sigma_min/sigma_max of the main (A) and auxiliary (A*) constraint Jacobians."""
-        a_mat, _ = kin.matrices(self.geom, meas.q, meas.x)
-        a_aux, _ = kin.aux_matrices(self.geom, meas.x)
-        return float(kin.sigma_ratio(a_mat)), float(kin.sigma_ratio(a_aux))
+        return self.model.sigmas(meas.x[0], meas.x[1], meas.q[0], meas.q[1])
 
     def _switch(self, t: float, target: str, reason: str) -> None:
-        ev = Event(t, self.authority, target, reason, self.last_applied.tolist())
+        ev = Event(t, self.authority, target, reason, list(self.last_applied))
         self.events.append(ev)
         self._pending = ev
         self.authority = target
@@ -112,23 +110,25 @@ class Supervisor:
         self.last_t = t
         main_sigma, aux_sigma = self.measures(meas)
         if self.strategy == "redundant":
-            maps = dyn.joint_maps(self.geom, self.mode, meas.x, meas.x_dot)
-            main, aux = allocate(maps.k_q, maps.k_phi, req.task_force, self.weights)
+            mp = self.model.maps(meas.x[0], meas.x[1], meas.x_dot[0], meas.x_dot[1])
+            k_q = np.array([[mp.kq11, mp.kq12], [mp.kq21, mp.kq22]])
+            k_phi = np.array([[mp.kp11, mp.kp12], [mp.kp21, mp.kp22]])
+            main, aux = allocate(k_q, k_phi, np.asarray(req.task_force), self.weights)
         elif self.strategy == "main_only":
-            main, aux = req.main, np.zeros(2)
+            main, aux = req.main, (0.0, 0.0)
         else:
             main, aux = self._handover(t, dt, req, main_sigma, aux_sigma)
-        main = np.clip(np.nan_to_num(main), -self.limit, self.limit)
-        aux = np.clip(np.nan_to_num(aux), -self.aux_limit, self.aux_limit)
-        self.last_applied = np.concatenate([main, aux])
+        main = saturate(main, self.limit)
+        aux = saturate(aux, self.aux_limit)
+        self.last_applied = main + aux
         if self._pending is not None:
-            self._pending.torque_after = self.last_applied.tolist()
+            self._pending.torque_after = list(self.last_applied)
             self._pending = None
         return Command(t, main, aux, self.authority, self.blend, main_sigma, aux_sigma)
 
     def _handover(self, t: float, dt: float, req: Requests, main_sigma: float,
-                  aux_sigma: float) -> tuple[Array, Array]:
-        peak = float(np.max(np.abs(req.main))) if req.main_valid else np.inf
+                  aux_sigma: float) -> tuple[Vec2, Vec2]:
+        peak = max(abs(req.main[0]), abs(req.main[1])) if req.main_valid else math.inf
         aux_ok = req.aux_valid and aux_sigma >= self.aux_min_sigma
         dwelt = t - self.last_switch >= self.dwell
         if self.authority == MAIN:
@@ -141,10 +141,14 @@ class Supervisor:
         target = 1.0 if self.authority == AUX else 0.0
         if self.blend != target:
             # blend rate: the ramp time, and never more than max_step N m per step on any drive
-            size = max(float(np.max(np.abs(req.main))), float(np.max(np.abs(req.aux))), 1e-9)
+            size = max(abs(req.main[0]), abs(req.main[1]), abs(req.aux[0]), abs(req.aux[1]),
+                       1e-9)
             ds = min(dt / self.ramp if self.ramp > 0 else 1.0, self.max_step / size)
-            self.blend = float(np.clip(self.blend + np.sign(target - self.blend) * ds, 0.0, 1.0))
-        return (1.0 - self.blend) * req.main, self.blend * req.aux
+            step = ds if target > self.blend else -ds
+            self.blend = min(1.0, max(0.0, self.blend + step))
+        b = self.blend
+        return ((1.0 - b) * req.main[0], (1.0 - b) * req.main[1]), (b * req.aux[0],
+                                                                     b * req.aux[1])
 
     def handover_intervals(self, t_end: float) -> list[dict[str, float]]:
         """Intervals when the auxiliary drives held authority."""

@@ -25,10 +25,10 @@ from typing import Any, Mapping, Protocol
 import numpy as np
 from numpy.typing import ArrayLike
 
-from . import dynamics as dyn
 from . import kinematics as kin
 from .control import Reference
 from .kinematics import Array, Geometry
+from .scalar import Model
 
 
 class PathError(ValueError):
@@ -232,12 +232,15 @@ def from_params(params: Mapping[str, Any], start: ArrayLike | None = None) -> La
     return SegmentPath.parse(params["trajectory.path"], start, params["trajectory.feed_rate"])
 
 
-def reference(geom: Geometry, mode: str, law: Law, t: float) -> Reference:
+def reference(model: Model, law: Law, t: float) -> Reference:
     """One reference sample: x_p and its images q_p, phi_p with rates and accelerations."""
-    x, v, a = (np.asarray(z, dtype=float).reshape(2) for z in law.sample(t))
-    m = dyn.joint_maps(geom, mode, x, v)
-    return Reference(t, x, v, a, m.q, m.q_dot, m.k_q @ a + m.c_q, m.phi, m.phi_dot,
-                     m.k_phi @ a + m.c_phi)
+    x, v, a = (np.asarray(z, dtype=float).reshape(2).tolist() for z in law.sample(t))
+    m = model.maps(x[0], x[1], v[0], v[1])
+    ax, ay = a
+    return Reference(t, (x[0], x[1]), (v[0], v[1]), (ax, ay), (m.q1, m.q2), (m.qd1, m.qd2),
+                     (m.kq11 * ax + m.kq12 * ay + m.cq1, m.kq21 * ax + m.kq22 * ay + m.cq2),
+                     (m.phi1, m.phi2), (m.pd1, m.pd2),
+                     (m.kp11 * ax + m.kp12 * ay + m.cp1, m.kp21 * ax + m.kp22 * ay + m.cp2))
 
 
 def check_path(geom: Geometry, mode: str, law: Law, t_end: float, rate_hz: float

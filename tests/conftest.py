@@ -1,0 +1,48 @@
+"""Shared fixtures. Every ROS process a test starts runs on loopback with its own domain."""
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pmech_ros.core import params as P
+from pmech_ros.core.kinematics import Geometry
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "config" / "paper.yaml"
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+@pytest.fixture
+def paper_params():
+    return P.load_file(PAPER)
+
+
+@pytest.fixture
+def geom(paper_params):
+    return Geometry.from_params(paper_params)
+
+
+@pytest.fixture
+def skewed_params():
+    """A deliberately asymmetric mechanism: every link and base different."""
+    return P.resolve({"geometry.base_left": [-0.37, 0.02], "geometry.base_right": [0.42, -0.03],
+                      "geometry.l1_left": 0.48, "geometry.l2_left": 0.53,
+                      "geometry.l1_right": 0.51, "geometry.l2_right": 0.47,
+                      "dynamics.rotor_inertia": [0.02, 0.013],
+                      "dynamics.gravity": [0.3, -9.81],
+                      "dynamics.viscous_friction": [0.05, 0.08]})
+
+
+def random_points(geom, mode, n, seed=0):
+    """Reachable, non-singular points of a working mode."""
+    from pmech_ros.core import kinematics as kin
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform([-0.6, -0.2], [0.6, 0.85], (20 * n, 2))
+    q = kin.ik(geom, pts, mode, strict=False)
+    ok = np.all(np.isfinite(q), -1)
+    ok &= np.abs(kin.type2_measure(geom, q, pts)) > 0.15
+    ok &= np.min(np.abs(kin.type1_measure(geom, q, pts)), -1) > 0.15
+    return pts[ok][:n]

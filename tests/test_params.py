@@ -1,0 +1,71 @@
+import math
+
+import pytest
+
+from pmech_ros.core import params as P
+from tests.conftest import PAPER
+
+
+def test_paper_config_loads_with_paper_values(paper_params):
+    p = paper_params
+    assert p["geometry.base_left"] == [-0.4, 0.0]
+    assert p["geometry.base_right"] == [0.4, 0.0]
+    assert p["geometry.l1_left"] == p["geometry.l2_right"] == 0.5
+    assert p["dynamics.mass"] == 7.0
+    assert math.isclose(p["control.zeta"], math.sqrt(2) / 2)
+    assert p["control.settling_time_s"] == 0.05
+
+
+def write(tmp_path, body):
+    f = tmp_path / "bad.yaml"
+    f.write_text("/**:\n  ros__parameters:\n" + body)
+    return f
+
+
+@pytest.mark.parametrize("body, words", [
+    ("    geometry:\n      l1_left: -0.5\n", ["geometry.l1_left", "-0.5", "> 0"]),
+    ("    geometry:\n      l2_right: 0.0\n", ["geometry.l2_right", "> 0"]),
+    ("    geometry:\n      base_left: [0.4, 0.0]\n", ["D == C"]),
+    ("    geometry:\n      l1_left: 0.1\n      l2_left: 0.1\n      l1_right: 0.1\n"
+     "      l2_right: 0.1\n", ["no workspace"]),
+    ("    dynamics:\n      mass: .nan\n", ["dynamics.mass", "finite"]),
+    ("    dynamics:\n      mas: 7.0\n", ["unknown", "dynamics.mas", "dynamics.mass"]),
+    ("    dynamics:\n      mass: heavy\n", ["dynamics.mass", "number"]),
+    ("    geometry:\n      base_left: [1.0]\n", ["geometry.base_left", "2 numbers"]),
+    ("    control:\n      working_mode: up-down\n", ["control.working_mode", "out-out"]),
+    ("    simulation:\n      substeps: 2.5\n", ["simulation.substeps", "integer"]),
+    ("    trajectory:\n      retime: 1\n", ["trajectory.retime", "true or false"]),
+    ("    supervisor:\n      return_torque_nm: 40.0\n", ["return_torque_nm", "hysteresis"]),
+])
+def test_bad_config_fails_with_key_value_and_reason(tmp_path, body, words):
+    f = write(tmp_path, body)
+    with pytest.raises(P.ConfigError) as e:
+        P.load_file(f)
+    for w in words:
+        assert w in str(e.value)
+    assert str(f) in str(e.value)
+
+
+def test_missing_file_and_bad_yaml(tmp_path):
+    with pytest.raises(P.ConfigError, match="nope.yaml"):
+        P.load_file(tmp_path / "nope.yaml")
+    f = tmp_path / "x.yaml"
+    f.write_text("a: [1, 2\n")
+    with pytest.raises(P.ConfigError, match="not valid YAML"):
+        P.load_file(f)
+    f.write_text("geometry:\n  l1_left: 0.5\n")
+    with pytest.raises(P.ConfigError, match="ros__parameters"):
+        P.load_file(f)
+
+
+def test_node_section_overlays_wildcard(tmp_path):
+    f = tmp_path / "n.yaml"
+    f.write_text("/**:\n  ros__parameters:\n    dynamics:\n      mass: 5.0\n"
+                 "plant_node:\n  ros__parameters:\n    dynamics:\n      mass: 6.0\n")
+    assert P.load_file(f)["dynamics.mass"] == 5.0
+    assert P.load_file(f, node="plant_node")["dynamics.mass"] == 6.0
+
+
+def test_every_spec_default_is_valid():
+    assert P.resolve({}) == {s.name: P.check_value(s, s.default) for s in P.SPECS}
+    assert PAPER.exists()
