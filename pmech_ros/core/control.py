@@ -127,6 +127,7 @@ class Controller:
 
     def __init__(self, params: Mapping[str, Any]):
         self.model = Model(params)
+        self.task_law = params["control.main_law"] == "task"
         self.gamma0, self.gamma1 = gains(params["control.zeta"], params["control.settling_time_s"])
 
     def step(self, ref: Reference, meas: Measured) -> Requests:
@@ -137,10 +138,19 @@ class Controller:
             return racc[i] - g1 * (vel[i] - rvel[i]) - g0 * (pos[i] - rpos[i])
 
         mp = mdl.maps(meas.x[0], meas.x[1], meas.x_dot[0], meas.x_dot[1])
+        task = mdl.task_force(mp, law(0, meas.x, meas.x_dot, ref.x, ref.x_dot, ref.x_ddot),
+                              law(1, meas.x, meas.x_dot, ref.x, ref.x_dot, ref.x_ddot))
         main_ok = aux_ok = True
         try:
-            main = mdl.main_torque(mp, law(0, meas.q, meas.q_dot, ref.q, ref.q_dot, ref.q_ddot),
-                                   law(1, meas.q, meas.q_dot, ref.q, ref.q_dot, ref.q_ddot))
+            if self.task_law:
+                # M = K_q^-T W: the error feedback is amplified by 1/sigma once near type II
+                main = mdl.torque_for(mp.kq11, mp.kq12, mp.kq21, mp.kq22, task)
+            else:
+                # paper eq. 5 in q: near type II the q feedback maps to X_ddot through
+                # K_q^-1 and back to M through K_q^-T, i.e. amplified by 1/sigma^2
+                main = mdl.main_torque(
+                    mp, law(0, meas.q, meas.q_dot, ref.q, ref.q_dot, ref.q_ddot),
+                    law(1, meas.q, meas.q_dot, ref.q, ref.q_dot, ref.q_ddot))
             main_ok = all(math.isfinite(v) for v in main)
         except ZeroDivisionError:  # exactly at the main drives' type II
             main_ok = False
@@ -152,8 +162,6 @@ class Controller:
             aux_ok = all(math.isfinite(v) for v in aux)
         except ZeroDivisionError:  # exactly at the auxiliary drives' type II
             aux_ok = False
-        task = mdl.task_force(mp, law(0, meas.x, meas.x_dot, ref.x, ref.x_dot, ref.x_ddot),
-                              law(1, meas.x, meas.x_dot, ref.x, ref.x_dot, ref.x_ddot))
         return Requests(ref.t, main if main_ok else (0.0, 0.0), aux if aux_ok else (0.0, 0.0),
                         task, main_ok, aux_ok)
 

@@ -66,6 +66,9 @@ SPECS: tuple[Spec, ...] = (
          "viscous friction at each main drive", size=2, low=0.0, high=1000.0),
     # control (paper eq. 1, 5)
     Spec("control.working_mode", "str", "out-out", "", "IK branch, left arm first", choices=MODES),
+    Spec("control.main_law", "str", "joint", "",
+         "main-drive CT: 'joint' (paper eq. 5, error in q) or 'task' (error in x, y, mapped "
+         "by K_q^-T; needed with singularity-consistent timing)", choices=("joint", "task")),
     Spec("control.zeta", "float", math.sqrt(2) / 2, "", "damping of the error dynamics",
          low=0.05, high=5.0),
     Spec("control.settling_time_s", "float", 0.05, "s", "transient time t = 3 tau / zeta",

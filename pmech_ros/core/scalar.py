@@ -144,6 +144,12 @@ class Model:
         return (mxx * ax + mxy * ay - self.m * self.gx + mp.kq11 * r1 + mp.kq21 * r2,
                 mxy * ax + myy * ay - self.m * self.gy + mp.kq12 * r1 + mp.kq22 * r2)
 
+    @staticmethod
+    def torque_for(k11: float, k12: float, k21: float, k22: float, w: tuple[float, float]
+                   ) -> tuple[float, float]:
+        """Drive torques u with K^T u = W, for a joint set alone (K = K_q or K_phi)."""
+        return _solve2_t(k11, k12, k21, k22, w[0], w[1])
+
     def main_torque(self, mp: Maps, qdd1: float, qdd2: float) -> tuple[float, float]:
         """M = K_q^-T W(X_ddot), X_ddot = K_q^-1 (q_ddot - c_q) (= dynamics.main_torque)."""
         ax, ay = _solve2(mp.kq11, mp.kq12, mp.kq21, mp.kq22, qdd1 - mp.cq1, qdd2 - mp.cq2)

@@ -135,6 +135,7 @@ def summarize(params: Mapping[str, Any], series: Array, crossings: list[dict[str
         "gamma1": g1,
         "rotor_inertia_kgm2": list(params["dynamics.rotor_inertia"]),
         "retimed": bool(params["trajectory.retime"]),
+        "main_law": params["control.main_law"],
         "max_tracking_error_m": float(np.max(err)),
         "rms_tracking_error_m": float(math.sqrt(np.mean(err ** 2))),
         "peak_main_torque_nm": main.max(0).tolist(),

@@ -1,0 +1,58 @@
+import numpy as np
+import pytest
+
+from pmech_ros.core import params as P
+from pmech_ros.core import trajectory as traj
+from pmech_ros.core.kinematics import Geometry
+
+
+def laws(paper_params):
+    geom = Geometry.from_params(paper_params)
+    sine = traj.SineLaw(np.array([0.0, 0.0]), np.array([0.0, 0.7]), 1.0)
+    return {
+        "sine": sine,
+        "retimed": traj.RetimedSine(geom, "out-out", sine, np.zeros(2), np.pi),
+        "path": traj.SegmentPath.parse("L 0.1 0.2; A 0.0 0.2 1.2; P 0.0 0.35 0.7; M 0 0.3",
+                                       [0.0, 0.2], 0.1),
+    }
+
+
+@pytest.mark.parametrize("name", ["sine", "retimed", "path"])
+def test_rates_are_derivatives_of_positions(paper_params, name):
+    law = laws(paper_params)[name]
+    t_end = law.duration or np.pi
+    t = np.linspace(0.01, t_end - 0.01, 400)
+    h = 1e-5
+    x, v, a = law.sample(t)
+    xp, vp, _ = law.sample(t + h)
+    xm, vm, _ = law.sample(t - h)
+    assert np.allclose(v, (xp - xm) / (2 * h), atol=1e-6)
+    assert np.allclose(a, (vp - vm) / (2 * h), atol=1e-4)
+
+
+def test_segments_join_and_stop_at_corners(paper_params):
+    law = laws(paper_params)["path"]
+    ends = [s.t0 + s.duration for s in law.segments]
+    for seg, t_end in zip(law.segments[:-1], ends[:-1]):
+        x, v, _ = law.sample([t_end - 1e-9, t_end + 1e-9])
+        assert np.allclose(x[0], x[1], atol=1e-8) and np.allclose(v, 0.0, atol=1e-6)
+    # a line at the feed rate peaks at it
+    seg = law.segments[0]
+    _, v, _ = law.sample(np.linspace(seg.t0, seg.t0 + seg.duration, 1001))
+    assert np.linalg.norm(v, axis=-1).max() == pytest.approx(0.1, rel=1e-4)
+    # the point-to-point segment takes its given time
+    assert law.segments[2].duration == pytest.approx(0.7)
+    x, v, a = law.sample([law.duration + 1.0])
+    assert np.allclose(x, [0.0, 0.3]) and not v.any() and not a.any()
+
+
+def test_path_check_reports_every_crossing_kind(paper_params):
+    geom = Geometry.from_params(paper_params)
+    law = traj.from_params(paper_params)
+    report = traj.check_path(geom, "out-out", law, np.pi, 1000.0)
+    kinds = [(round(c["t"], 3), c["kind"]) for c in report["singular_crossings"]]
+    assert kinds == [(0.0, "aux_type2"), (0.775, "main_type2"), (2.366, "main_type2"),
+                     (3.142, "aux_type2")]
+    p = P.override(paper_params, **{"trajectory.amplitude": [0.0, 0.91651508]})
+    with pytest.raises(traj.PathError, match="type-I singular"):
+        traj.check_path(geom, "out-out", traj.from_params(p), np.pi, 1000.0)
