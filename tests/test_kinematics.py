@@ -177,3 +177,10 @@ def test_symmetry_mirror_points_give_mirror_angles(geom):
     q = kin.ik(geom, p, "out-out")
     qm = kin.ik(geom, p * [-1, 1], "out-out")
     assert qm[0] == pytest.approx(math.pi - q[1]) and qm[1] == pytest.approx(math.pi - q[0])
+
+
+def test_ik_with_det_a_equals_ik_then_det_a(geom):
+    pts = random_points(geom, "in-out", 200)
+    q, d = kin.ik_with_det_a(geom, pts, "in-out")
+    assert np.allclose(q, kin.ik(geom, pts, "in-out"), atol=1e-14)
+    assert np.allclose(d, kin.det_a(geom, q, pts), atol=1e-12)

@@ -8,7 +8,7 @@ from pmech_ros.core.kinematics import Geometry
 
 def laws(paper_params):
     geom = Geometry.from_params(paper_params)
-    sine = traj.SineLaw(np.array([0.0, 0.0]), np.array([0.0, 0.7]), 1.0)
+    sine = traj.SineLaw((0.0, 0.0), (0.0, 0.7), 1.0)
     return {
         "sine": sine,
         "retimed": traj.RetimedSine(geom, "out-out", sine, np.zeros(2), np.pi),
@@ -56,3 +56,9 @@ def test_path_check_reports_every_crossing_kind(paper_params):
     p = P.override(paper_params, **{"trajectory.amplitude": [0.0, 0.91651508]})
     with pytest.raises(traj.PathError, match="type-I singular"):
         traj.check_path(geom, "out-out", traj.from_params(p), np.pi, 1000.0)
+
+
+def test_scalar_sine_sample_equals_vectorised():
+    law = traj.SineLaw((0.1, -0.05), (0.02, 0.7), 1.3)
+    for t in (0.0, 0.4, 2.9):
+        assert np.allclose(np.array(law.sample1(t)), np.array(law.sample(t)), atol=1e-15)

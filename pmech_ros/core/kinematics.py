@@ -136,6 +136,19 @@ def ik(geom: Geometry, point: ArrayLike, mode: str, strict: bool = True) -> Arra
     return np.stack([q1, q2], -1)
 
 
+def ik_with_det_a(geom: Geometry, point: ArrayLike, mode: str, strict: bool = True
+                  ) -> tuple[Array, Array]:
+    """IK and det A in one pass: det A from the IK's elbows, with no extra trigonometry
+    (what workspace maps need; 2x faster than ``ik`` then ``det_a``)."""
+    p = np.asarray(point, dtype=float)
+    b, e = elbows_from_point(geom, p, mode, strict)
+    q1 = np.arctan2(b[..., 1] - geom.bases[0, 1], b[..., 0] - geom.bases[0, 0])
+    q2 = np.arctan2(e[..., 1] - geom.bases[1, 1], e[..., 0] - geom.bases[1, 0])
+    det = 4.0 * _cross(p[..., 0] - b[..., 0], p[..., 1] - b[..., 1], p[..., 0] - e[..., 0],
+                       p[..., 1] - e[..., 1])
+    return np.stack([q1, q2], -1), det
+
+
 def elbows(geom: Geometry, q: ArrayLike) -> tuple[Array, Array]:
     """Elbows B, E from drive angles q."""
     q = np.asarray(q, dtype=float)
@@ -144,8 +157,11 @@ def elbows(geom: Geometry, q: ArrayLike) -> tuple[Array, Array]:
     return b, e
 
 
-def fk_from_elbows(b: Array, e: Array, l2: Array, assembly: ArrayLike = 1.0) -> Array:
-    """Output point from the elbows: circle intersection on the side ``assembly`` of BE."""
+def fk_from_elbows(b: Array, e: Array, l2: Array, assembly: ArrayLike = 1.0,
+                   strict: bool = True) -> Array:
+    """Output point from the elbows: circle intersection on the side ``assembly`` of BE.
+
+    ``strict=False`` returns NaN where no assembly exists (for maps) instead of raising."""
     wx, wy = e[..., 0] - b[..., 0], e[..., 1] - b[..., 1]
     d2 = wx * wx + wy * wy
     l2l, l2r = l2[..., 0], l2[..., 1]
@@ -153,7 +169,7 @@ def fk_from_elbows(b: Array, e: Array, l2: Array, assembly: ArrayLike = 1.0) -> 
         k = (l2l * l2l - l2r * l2r + d2) / (2.0 * d2)
         h2 = l2l * l2l / d2 - k * k
     bad = ~(h2 >= -1e-12)
-    if np.any(bad):
+    if strict and np.any(bad):
         i = int(np.flatnonzero(np.ravel(bad))[0])
         d = float(np.sqrt(np.ravel(d2 * np.ones_like(h2))[i]))
         lsum = np.ravel(l2l + l2r + 0 * d2)[i]
@@ -162,7 +178,7 @@ def fk_from_elbows(b: Array, e: Array, l2: Array, assembly: ArrayLike = 1.0) -> 
                f"{d - lsum:.6g} m)" if d > lsum else
                f"elbow distance |BE| = {d:.6g} m < {ldiff:g} m")
         raise UnreachableError(f"no assembly for these drive angles: {why}")
-    h = np.sqrt(np.maximum(h2, 0.0))
+    h = np.where(bad, np.nan, np.sqrt(np.maximum(h2, 0.0)))
     s = np.asarray(assembly, dtype=float)
     # (A - B) x (A - E) has the sign of (E - B) x (A - B) = +h d^2 for A = B + k w + h w_perp
     ax = b[..., 0] + k * wx - s * h * wy
@@ -170,10 +186,10 @@ def fk_from_elbows(b: Array, e: Array, l2: Array, assembly: ArrayLike = 1.0) -> 
     return np.stack([ax, ay], -1)
 
 
-def fk(geom: Geometry, q: ArrayLike, assembly: ArrayLike = 1.0) -> Array:
+def fk(geom: Geometry, q: ArrayLike, assembly: ArrayLike = 1.0, strict: bool = True) -> Array:
     """Forward position problem: output point A for drive angles q in an assembly mode."""
     b, e = elbows(geom, q)
-    return fk_from_elbows(b, e, geom.l2, assembly)
+    return fk_from_elbows(b, e, geom.l2, assembly, strict)
 
 
 def fk_track(geom: Geometry, q: ArrayLike, previous_point: ArrayLike) -> Array:

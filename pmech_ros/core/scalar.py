@@ -65,6 +65,8 @@ class Model:
         self.j1, self.j2 = (float(v) for v in params["dynamics.rotor_inertia"])
         self.gx, self.gy = (float(v) for v in params["dynamics.gravity"])
         self.b1, self.b2 = (float(v) for v in params["dynamics.viscous_friction"])
+        self._memo_key: tuple[float, float] | None = None
+        self._memo: tuple[float, ...] = ()
 
     # -- kinematics ------------------------------------------------------------------------
     def elbow(self, px: float, py: float, x: float, y: float, l1: float, l2: float,
@@ -81,7 +83,11 @@ class Model:
         h = math.sqrt(h2) if h2 > 0.0 else 0.0
         return px + k * wx - sigma * h * wy, py + k * wy + sigma * h * wx
 
-    def maps(self, x: float, y: float, vx: float, vy: float) -> Maps:
+    def _geometry(self, x: float, y: float) -> tuple[float, ...]:
+        """The velocity-free part of ``maps`` (memoised: the measurement, the controller and
+        the supervisor of one step all ask for the same point)."""
+        if (x, y) == self._memo_key:
+            return self._memo
         dx, dy, cx, cy = self.dx, self.dy, self.cx, self.cy
         bx, by = self.elbow(dx, dy, x, y, self.l1l, self.l2l, self.sl)
         ex, ey = self.elbow(cx, cy, x, y, self.l1r, self.l2r, self.sr)
@@ -91,16 +97,6 @@ class Model:
         rx2, ry2 = x - ex, y - ey
         rt1 = -rx1 * ny1 + ry1 * nx1
         rt2 = -rx2 * ny2 + ry2 * nx2
-        k11, k12 = rx1 / rt1, ry1 / rt1
-        k21, k22 = rx2 / rt2, ry2 / rt2
-        qd1 = k11 * vx + k12 * vy
-        qd2 = k21 * vx + k22 * vy
-        ux1, uy1 = vx + ny1 * qd1, vy - nx1 * qd1  # r_dot = v - t q_dot
-        ux2, uy2 = vx + ny2 * qd2, vy - nx2 * qd2
-        cq1 = ((rx1 * nx1 + ry1 * ny1) * qd1 * qd1 + ux1 * ux1 + uy1 * uy1) / rt1
-        cq2 = ((rx2 * nx2 + ry2 * ny2) * qd2 * qd2 + ux2 * ux2 + uy2 * uy2) / rt2
-        # elbow angles
-        v2 = vx * vx + vy * vy
         hx1, hy1 = x - dx, y - dy
         hx2, hy2 = x - cx, y - cy
         ll1, ll2 = self.l1l * self.l2l, self.l1r * self.l2r
@@ -110,13 +106,39 @@ class Model:
         c2 = 1.0 if c2 > 1.0 else (-1.0 if c2 < -1.0 else c2)
         phi1, phi2 = math.acos(c1), math.acos(c2)
         s1, s2 = ll1 * math.sin(phi1), ll2 * math.sin(phi2)
-        p11, p12, p21, p22 = hx1 / s1, hy1 / s1, hx2 / s2, hy2 / s2
+        geo = (nx1, ny1, nx2, ny2, rx1, ry1, rx2, ry2, rt1, rt2, hx1 / s1, hy1 / s1, hx2 / s2,
+               hy2 / s2, ll1 * c1 / s1, ll2 * c2 / s2, 1.0 / s1, 1.0 / s2,
+               math.atan2(ny1, nx1), math.atan2(ny2, nx2), phi1, phi2)
+        self._memo_key, self._memo = (x, y), geo
+        return geo
+
+    def maps(self, x: float, y: float, vx: float, vy: float) -> Maps:
+        (nx1, ny1, nx2, ny2, rx1, ry1, rx2, ry2, rt1, rt2, p11, p12, p21, p22, cot1, cot2,
+         inv1, inv2, q1, q2, phi1, phi2) = self._geometry(x, y)
+        k11, k12 = rx1 / rt1, ry1 / rt1
+        k21, k22 = rx2 / rt2, ry2 / rt2
+        qd1 = k11 * vx + k12 * vy
+        qd2 = k21 * vx + k22 * vy
+        ux1, uy1 = vx + ny1 * qd1, vy - nx1 * qd1  # r_dot = v - t q_dot
+        ux2, uy2 = vx + ny2 * qd2, vy - nx2 * qd2
+        cq1 = ((rx1 * nx1 + ry1 * ny1) * qd1 * qd1 + ux1 * ux1 + uy1 * uy1) / rt1
+        cq2 = ((rx2 * nx2 + ry2 * ny2) * qd2 * qd2 + ux2 * ux2 + uy2 * uy2) / rt2
+        v2 = vx * vx + vy * vy
         pd1 = p11 * vx + p12 * vy
         pd2 = p21 * vx + p22 * vy
-        cp1 = (v2 - ll1 * c1 * pd1 * pd1) / s1
-        cp2 = (v2 - ll2 * c2 * pd2 * pd2) / s2
-        return Maps(math.atan2(ny1, nx1), math.atan2(ny2, nx2), qd1, qd2, k11, k12, k21, k22,
-                    cq1, cq2, phi1, phi2, pd1, pd2, p11, p12, p21, p22, cp1, cp2)
+        cp1 = v2 * inv1 - cot1 * pd1 * pd1
+        cp2 = v2 * inv2 - cot2 * pd2 * pd2
+        return Maps(q1, q2, qd1, qd2, k11, k12, k21, k22, cq1, cq2, phi1, phi2, pd1, pd2,
+                    p11, p12, p21, p22, cp1, cp2)
+
+    def det_a(self, x: float, y: float) -> float:
+        """det A = 4 (A - B) x (A - E) (kinematics.det_a), at a point of the working mode."""
+        g = self._geometry(x, y)
+        return 4.0 * (g[4] * g[7] - g[5] * g[6])
+
+    def det_a_aux(self, x: float, y: float) -> float:
+        """det A* = 4 (A - D) x (A - C)."""
+        return 4.0 * ((x - self.dx) * (y - self.cy) - (y - self.dy) * (x - self.cx))
 
     # -- dynamics --------------------------------------------------------------------------
     def task_mass(self, mp: Maps) -> tuple[float, float, float]:
@@ -127,14 +149,40 @@ class Model:
 
     def forward(self, x: float, y: float, vx: float, vy: float, m1: float, m2: float,
                 a1: float, a2: float) -> tuple[float, float]:
-        """X_ddot for main torques (m1, m2) and auxiliary torques (a1, a2)."""
-        mp = self.maps(x, y, vx, vy)
-        r1 = m1 - self.b1 * mp.qd1 - self.j1 * mp.cq1
-        r2 = m2 - self.b2 * mp.qd2 - self.j2 * mp.cq2
-        fx = self.m * self.gx + mp.kq11 * r1 + mp.kq21 * r2 + mp.kp11 * a1 + mp.kp21 * a2
-        fy = self.m * self.gy + mp.kq12 * r1 + mp.kq22 * r2 + mp.kp12 * a1 + mp.kp22 * a2
-        mxx, mxy, myy = self.task_mass(mp)
-        return _solve2(mxx, mxy, mxy, myy, fx, fy)
+        """X_ddot for main torques (m1, m2) and auxiliary torques (a1, a2).
+
+        The lean form of ``task_mass`` / ``task_force`` over ``maps``: no angles (atan2, acos)
+        are needed, only the maps, and sin(acos c) = sqrt(1 - c^2); 4 calls per RK4 step."""
+        dx, dy, cx, cy = self.dx, self.dy, self.cx, self.cy
+        bx, by = self.elbow(dx, dy, x, y, self.l1l, self.l2l, self.sl)
+        ex, ey = self.elbow(cx, cy, x, y, self.l1r, self.l2r, self.sr)
+        nx1, ny1, nx2, ny2 = bx - dx, by - dy, ex - cx, ey - cy
+        rx1, ry1, rx2, ry2 = x - bx, y - by, x - ex, y - ey
+        rt1 = -rx1 * ny1 + ry1 * nx1
+        rt2 = -rx2 * ny2 + ry2 * nx2
+        k11, k12, k21, k22 = rx1 / rt1, ry1 / rt1, rx2 / rt2, ry2 / rt2
+        qd1 = k11 * vx + k12 * vy
+        qd2 = k21 * vx + k22 * vy
+        ux1, uy1 = vx + ny1 * qd1, vy - nx1 * qd1
+        ux2, uy2 = vx + ny2 * qd2, vy - nx2 * qd2
+        cq1 = ((rx1 * nx1 + ry1 * ny1) * qd1 * qd1 + ux1 * ux1 + uy1 * uy1) / rt1
+        cq2 = ((rx2 * nx2 + ry2 * ny2) * qd2 * qd2 + ux2 * ux2 + uy2 * uy2) / rt2
+        hx1, hy1, hx2, hy2 = x - dx, y - dy, x - cx, y - cy
+        ll1, ll2 = self.l1l * self.l2l, self.l1r * self.l2r
+        c1 = (self.l1l ** 2 + self.l2l ** 2 - hx1 * hx1 - hy1 * hy1) / (2.0 * ll1)
+        c2 = (self.l1r ** 2 + self.l2r ** 2 - hx2 * hx2 - hy2 * hy2) / (2.0 * ll2)
+        s1 = ll1 * math.sqrt(max(1.0 - c1 * c1, 0.0))
+        s2 = ll2 * math.sqrt(max(1.0 - c2 * c2, 0.0))
+        j1, j2 = self.j1, self.j2
+        r1 = m1 - self.b1 * qd1 - j1 * cq1
+        r2 = m2 - self.b2 * qd2 - j2 * cq2
+        fx = self.m * self.gx + k11 * r1 + k21 * r2 + hx1 / s1 * a1 + hx2 / s2 * a2
+        fy = self.m * self.gy + k12 * r1 + k22 * r2 + hy1 / s1 * a1 + hy2 / s2 * a2
+        mxx = self.m + j1 * k11 * k11 + j2 * k21 * k21
+        mxy = j1 * k11 * k12 + j2 * k21 * k22
+        myy = self.m + j1 * k12 * k12 + j2 * k22 * k22
+        det = mxx * myy - mxy * mxy
+        return (myy * fx - mxy * fy) / det, (mxx * fy - mxy * fx) / det
 
     def task_force(self, mp: Maps, ax: float, ay: float) -> tuple[float, float]:
         """W = M_X X_ddot - m g + K_q^T (b q_dot + J c_q)."""
@@ -184,6 +232,28 @@ class Model:
         ex, ey = self.cx + self.l1r * math.cos(q2), self.cy + self.l1r * math.sin(q2)
         rho1_2 = self.l1l ** 2 + self.l2l ** 2 - 2 * self.l1l * self.l2l * math.cos(phi1)
         rho2_2 = self.l1r ** 2 + self.l2r ** 2 - 2 * self.l1r * self.l2r * math.cos(phi2)
+        dx, dy, cx, cy = self.dx, self.dy, self.cx, self.cy
+        # fast path: the main FK assembly nearest the previous point, if the elbow readings
+        # agree with it (they do except within ~1e-7 m of the main type II)
+        wx, wy = ex - bx, ey - by
+        d2 = wx * wx + wy * wy
+        k = (self.l2l ** 2 - self.l2r ** 2 + d2) / (2.0 * d2) if d2 > 0 else 0.0
+        h2 = self.l2l ** 2 / d2 - k * k if d2 > 0 else -1.0
+        if h2 > 0.0:
+            h = math.sqrt(h2)
+            up = (bx + k * wx - h * wy, by + k * wy + h * wx)
+            down = (bx + k * wx + h * wy, by + k * wy - h * wx)
+            if ((up[0] - prev_x) ** 2 + (up[1] - prev_y) ** 2
+                    > (down[0] - prev_x) ** 2 + (down[1] - prev_y) ** 2):
+                up, down = down, up
+            x, y = up
+            g1 = rho1_2 - (x - dx) ** 2 - (y - dy) ** 2
+            g2 = rho2_2 - (x - cx) ** 2 - (y - cy) ** 2
+            x2, y2 = down
+            f1 = rho1_2 - (x2 - dx) ** 2 - (y2 - dy) ** 2
+            f2 = rho2_2 - (x2 - cx) ** 2 - (y2 - cy) ** 2
+            if g1 * g1 + g2 * g2 < 1e-20 < f1 * f1 + f2 * f2:
+                return up
         cands = []
         for s in (1.0, -1.0):
             for (ax_, ay_, l_a, bx_, by_, l_b) in (

@@ -70,11 +70,12 @@ class Loop:
         return req, self.supervisor.step(req, meas)
 
 
-def row(ref: Reference, js: JointSample, req: Requests, cmd: Command, geom: Geometry) -> list[float]:
-    return [js.t, *ref.x, *js.x, *ref.q, *js.q, *ref.phi, *js.phi, *req.main, *req.aux,
-            *cmd.main, *cmd.aux, AUTHORITY_CODE[cmd.authority], cmd.blend,
-            float(kin.det_a(geom, js.q, js.x)), float(kin.det_a_aux(geom, js.x)),
-            math.hypot(js.x[0] - ref.x[0], js.x[1] - ref.x[1])]
+def row(ref: Reference, js: JointSample, req: Requests, cmd: Command, model: Model
+        ) -> list[float]:
+    x, y = js.x
+    return [js.t, *ref.x, x, y, *ref.q, *js.q, *ref.phi, *js.phi, *req.main, *req.aux,
+            *cmd.main, *cmd.aux, AUTHORITY_CODE[cmd.authority], cmd.blend, model.det_a(x, y),
+            model.det_a_aux(x, y), math.hypot(x - ref.x[0], y - ref.x[1])]
 
 
 def simulate(params: Mapping[str, Any], progress: Callable[[int, int], None] | None = None
@@ -86,7 +87,7 @@ def simulate(params: Mapping[str, Any], progress: Callable[[int, int], None] | N
         ref = loop.reference(k)
         js = loop.plant.sample()
         req, cmd = loop.control(ref, js)
-        rows.append(row(ref, js, req, cmd, loop.geom))
+        rows.append(row(ref, js, req, cmd, loop.model))
         if k < loop.n_steps:
             loop.plant.step(cmd.main, cmd.aux, loop.dt)
         if progress is not None:

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from . import kinematics as kin
-from .control import Reference
+from .control import Reference, Vec2
 from .kinematics import Array, Geometry
 from .scalar import Model
 
@@ -43,16 +43,24 @@ class Law(Protocol):
 
 @dataclass(frozen=True)
 class SineLaw:
-    center: Array
-    amplitude: Array
+    center: tuple[float, float]
+    amplitude: tuple[float, float]
     omega: float
     duration: float | None = None
+
+    def sample1(self, t: float) -> tuple[Vec2, Vec2, Vec2]:
+        """One sample in plain floats (the loop's hot path)."""
+        w = self.omega
+        s, c = math.sin(w * t), math.cos(w * t)
+        (cx, cy), (ax, ay) = self.center, self.amplitude
+        return ((cx + ax * s, cy + ay * s), (ax * w * c, ay * w * c),
+                (-ax * w * w * s, -ay * w * w * s))
 
     def sample(self, t: ArrayLike) -> tuple[Array, Array, Array]:
         t = np.asarray(t, dtype=float)[..., None]
         s, c = np.sin(self.omega * t), np.cos(self.omega * t)
-        return (self.center + self.amplitude * s, self.amplitude * self.omega * c,
-                -self.amplitude * self.omega ** 2 * s)
+        center, amp = np.asarray(self.center), np.asarray(self.amplitude)
+        return center + amp * s, amp * self.omega * c, -amp * self.omega ** 2 * s
 
 
 def _quintic(tau: Array) -> tuple[Array, Array, Array]:
@@ -173,20 +181,21 @@ class RetimedSine:
     def __init__(self, geom: Geometry, mode: str, law: SineLaw, gravity: Array, s_end: float,
                  width: float = 0.3):
         self.law = law
+        self.center, self.amplitude = np.asarray(law.center), np.asarray(law.amplitude)
         s = np.linspace(0.0, s_end, 200001)
-        x = law.center + law.amplitude * np.sin(s)[:, None]
+        x = self.center + self.amplitude * np.sin(s)[:, None]
         q = kin.ik(geom, x, mode)
         self.crossings = kin.crossings(s, kin.det_a(geom, q, x))
         self.kappa: list[float] = []
         w0 = law.omega
         for sc in self.crossings:
-            xc = law.center + law.amplitude * math.sin(sc)
+            xc = self.center + self.amplitude * math.sin(sc)
             qc = kin.ik(geom, xc, mode)
             b, _ = kin.elbows(geom, qc)
             r = xc - b
             n = np.array([-r[1], r[0]]) / np.linalg.norm(r)
-            d1 = law.amplitude * math.cos(sc)
-            d2 = -law.amplitude * math.sin(sc)
+            d1 = self.amplitude * math.cos(sc)
+            d2 = -self.amplitude * math.sin(sc)
             self.kappa.append(float((n @ gravity / w0 ** 2 - n @ d2) / (n @ d1)))
         self.width = width
         v = self.speed(s)[0]
@@ -211,15 +220,15 @@ class RetimedSine:
         t = np.asarray(t, dtype=float)
         s = np.interp(t, self._t, self._s)[..., None]
         v, vd = self.speed(s)
-        a = self.law.amplitude
+        a = self.amplitude
         d1, d2 = a * np.cos(s), -a * np.sin(s)
-        return self.law.center + a * np.sin(s), d1 * v, d1 * v * vd + d2 * v * v
+        return self.center + a * np.sin(s), d1 * v, d1 * v * vd + d2 * v * v
 
 
 def from_params(params: Mapping[str, Any], start: ArrayLike | None = None) -> Law:
     """The configured reference law."""
     if params["trajectory.kind"] == "sine":
-        law = SineLaw(np.array(params["trajectory.center"]), np.array(params["trajectory.amplitude"]),
+        law = SineLaw(tuple(params["trajectory.center"]), tuple(params["trajectory.amplitude"]),
                       float(params["trajectory.omega"]))
         if params["trajectory.retime"]:
             geom = Geometry.from_params(params)
@@ -234,7 +243,10 @@ def from_params(params: Mapping[str, Any], start: ArrayLike | None = None) -> La
 
 def reference(model: Model, law: Law, t: float) -> Reference:
     """One reference sample: x_p and its images q_p, phi_p with rates and accelerations."""
-    x, v, a = (np.asarray(z, dtype=float).reshape(2).tolist() for z in law.sample(t))
+    if hasattr(law, "sample1"):
+        x, v, a = law.sample1(t)
+    else:
+        x, v, a = (np.asarray(z, dtype=float).reshape(2).tolist() for z in law.sample(t))
     m = model.maps(x[0], x[1], v[0], v[1])
     ax, ay = a
     return Reference(t, (x[0], x[1]), (v[0], v[1]), (ax, ay), (m.q1, m.q2), (m.qd1, m.qd2),
