@@ -8,24 +8,8 @@ import json
 import sys
 from typing import Any, Callable
 
-import yaml
-
 from ..core import params as P
-
-
-class UsageError(Exception):
-    """A bad argument or file: printed as one line, exit code 2."""
-
-
-def load_config(path: str, sets: list[str] | None = None) -> dict[str, Any]:
-    p = P.load_file(path)
-    changes = {}
-    for item in sets or []:
-        key, sep, raw = item.partition("=")
-        if not sep:
-            raise UsageError(f"--set {item!r}: expected KEY=VALUE")
-        changes[key.strip()] = yaml.safe_load(raw)
-    return P.override(p, **changes) if changes else p
+from .common import UsageError, load_config
 
 
 def _common_config(sp: argparse.ArgumentParser) -> None:

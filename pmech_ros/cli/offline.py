@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from ..core import simulation as sim
-from .main import UsageError, load_config
+from .common import UsageError, load_config
 
 
 def prepare_out(path: str, force: bool, names: tuple[str, ...]) -> Path:

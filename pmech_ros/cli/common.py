@@ -1,0 +1,25 @@
+"""What every pmech subcommand shares: the user-error type and config loading with --set."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import yaml
+
+from ..core import params as P
+
+
+class UsageError(Exception):
+    """A bad argument or file: printed as one line, exit code 2."""
+
+
+def load_config(path: str, sets: list[str] | None = None) -> dict[str, Any]:
+    """The config file, with ``--set KEY=VALUE`` overrides (values parsed as YAML)."""
+    p = P.load_file(path)
+    changes = {}
+    for item in sets or []:
+        key, sep, raw = item.partition("=")
+        if not sep:
+            raise UsageError(f"--set {item!r}: expected KEY=VALUE")
+        changes[key.strip()] = yaml.safe_load(raw)
+    return P.override(p, **changes) if changes else p
