@@ -37,7 +37,8 @@ class Spec:
     size: int | None = None
     choices: tuple[str, ...] | None = None
     positive: bool = False  # strictly > 0 (for lengths, masses, rates)
-    read_only: bool = False  # safety-critical: cannot be changed while a node runs
+    runtime: bool = False  # may change while a node runs; all others (geometry, limits,
+    # watchdogs, timing) are read-only once a node has started
 
 
 MODES = ("out-out", "in-in", "out-in", "in-out")
@@ -70,37 +71,37 @@ SPECS: tuple[Spec, ...] = (
          "main-drive CT: 'joint' (paper eq. 5, error in q) or 'task' (error in x, y, mapped "
          "by K_q^-T; needed with singularity-consistent timing)", choices=("joint", "task")),
     Spec("control.zeta", "float", math.sqrt(2) / 2, "", "damping of the error dynamics",
-         low=0.05, high=5.0),
+         low=0.05, high=5.0, runtime=True),
     Spec("control.settling_time_s", "float", 0.05, "s", "transient time t = 3 tau / zeta",
-         low=1e-3, high=10.0),
+         low=1e-3, high=10.0, runtime=True),
     # drive supervisor (paper §3, handover to the elbow drives B, E)
     Spec("supervisor.strategy", "str", "handover", "", "drive allocation strategy",
          choices=STRATEGIES),
     Spec("supervisor.torque_limit_nm", "float", 60.0, "N m",
-         "main drive torque limit (saturation)", positive=True, high=1e4, read_only=True),
+         "main drive torque limit (saturation)", positive=True, high=1e4),
     Spec("supervisor.aux_torque_limit_nm", "float", 20.0, "N m",
-         "auxiliary drive torque limit (saturation)", positive=True, high=1e4, read_only=True),
+         "auxiliary drive torque limit (saturation)", positive=True, high=1e4),
     Spec("supervisor.handover_torque_nm", "float", 30.0, "N m",
-         "requested |M| above which authority passes to the auxiliary drives", positive=True),
+         "requested |M| above which authority passes to the auxiliary drives", positive=True, runtime=True),
     Spec("supervisor.return_torque_nm", "float", 15.0, "N m",
-         "requested |M| below which authority returns to the main drives", positive=True),
+         "requested |M| below which authority returns to the main drives", positive=True, runtime=True),
     Spec("supervisor.min_dwell_s", "float", 0.02, "s", "minimum time between authority changes",
-         low=0.0, high=10.0),
+         low=0.0, high=10.0, runtime=True),
     Spec("supervisor.ramp_s", "float", 0.005, "s", "bumpless transfer blend time",
-         low=0.0, high=1.0),
+         low=0.0, high=1.0, runtime=True),
     Spec("supervisor.max_switch_step_nm", "float", 10.0, "N m",
-         "largest torque change per step caused by a switch", positive=True),
+         "largest torque change per step caused by a switch", positive=True, runtime=True),
     Spec("supervisor.aux_min_sigma", "float", 0.05, "",
          "no handover when the auxiliary Jacobian's sigma_min/sigma_max is below this",
-         low=0.0, high=1.0),
+         low=0.0, high=1.0, runtime=True),
     Spec("supervisor.main_min_sigma", "float", 0.2, "",
          "no return to the main drives while their sigma_min/sigma_max is below this",
-         low=0.0, high=1.0),
+         low=0.0, high=1.0, runtime=True),
     Spec("supervisor.redundant_weights", "float_array", [1.0, 1.0], "",
          "weights of main and auxiliary torques in the redundant allocation", size=2,
-         low=1e-6, high=1e6),
+         low=1e-6, high=1e6, runtime=True),
     Spec("supervisor.watchdog_s", "float", 0.01, "s",
-         "torque request older than this: safe state", positive=True, high=10.0, read_only=True),
+         "torque request older than this: safe state", positive=True, high=10.0),
     # trajectory (paper: x = 0, y = 0.7 sin t)
     Spec("trajectory.kind", "str", "sine", "", "reference law", choices=("sine", "path")),
     Spec("trajectory.center", "float_array", [0.0, 0.0], "m", "sine: centre (x, y)", size=2),

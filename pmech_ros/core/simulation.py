@@ -57,7 +57,7 @@ class Loop:
         ref0 = self.reference(0)
         x0, v0 = initial_state(params, ref0.x, ref0.x_dot)
         self.plant = Plant(params, x0, v0)
-        self.previous_x = x0.copy()
+        self.previous_x = ref0.x  # as the controller node starts: from the first reference
 
     def reference(self, k: int) -> Reference:
         return traj.reference(self.model, self.law, k * self.dt)

@@ -77,6 +77,17 @@ class Supervisor:
         self.strategy = str(params["supervisor.strategy"])
         self.limit = float(params["supervisor.torque_limit_nm"])
         self.aux_limit = float(params["supervisor.aux_torque_limit_nm"])
+        self.configure(params)
+        self.authority = REDUNDANT if self.strategy == "redundant" else MAIN
+        self.blend = 0.0
+        self.last_switch = -np.inf
+        self.last_t: float | None = None
+        self.events: list[Event] = []
+        self._pending: Event | None = None
+        self.last_applied: tuple[float, ...] = (0.0,) * 4
+
+    def configure(self, params: Mapping[str, Any]) -> None:
+        """(Re)load the thresholds that may change while running; state is kept."""
         self.on_torque = float(params["supervisor.handover_torque_nm"])
         self.off_torque = float(params["supervisor.return_torque_nm"])
         self.dwell = float(params["supervisor.min_dwell_s"])
@@ -85,13 +96,6 @@ class Supervisor:
         self.aux_min_sigma = float(params["supervisor.aux_min_sigma"])
         self.main_min_sigma = float(params["supervisor.main_min_sigma"])
         self.weights = np.array(params["supervisor.redundant_weights"], dtype=float)
-        self.authority = REDUNDANT if self.strategy == "redundant" else MAIN
-        self.blend = 0.0
-        self.last_switch = -np.inf
-        self.last_t: float | None = None
-        self.events: list[Event] = []
-        self._pending: Event | None = None
-        self.last_applied: tuple[float, ...] = (0.0,) * 4
 
     def measures(self, meas: Measured) -> tuple[float, float]:
         """sigma_min/sigma_max of the main (A) and auxiliary (A*) constraint Jacobians."""

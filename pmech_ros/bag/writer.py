@@ -1,0 +1,213 @@
+"""A rosbag2-compatible bag directory: one MCAP file (profile ``ros2``) plus ``metadata.yaml``.
+
+Written the way rosbag2's MCAP storage writes it, delegating the container format to the
+``mcap`` library: ``ros2msg`` schemas (the root definition, then each dependency after a line
+of 80 '=' and ``MSG: pkg/Type``), ``cdr`` messages exactly as received (never re-serialised),
+channel metadata ``offered_qos_profiles`` and ``topic_type_hash``, a ``rosbag2`` metadata
+record, and ``metadata.yaml`` version 9. ``flush()`` ends the open chunk: called every 0.1 s,
+a SIGKILL loses at most that much.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+from mcap.writer import CompressionType, Writer
+
+from .. import __version__
+
+BUILTIN = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
+           "int32", "uint32", "int64", "uint64", "string", "wstring"}
+SEPARATOR = "=" * 80
+INFINITE = {"sec": 9223372036, "nsec": 854775807}
+
+
+class DefinitionNotFound(LookupError):
+    pass
+
+
+def _share_dirs() -> list[Path]:
+    dirs = [Path(p) / "share" for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)
+            if p]
+    return dirs + [Path(sys.prefix) / "share"]
+
+
+def msg_text(pkg: str, name: str) -> str:
+    """The .msg file of pkg/msg/name, from the ament index or this environment's share/."""
+    for d in _share_dirs():
+        f = d / pkg / "msg" / f"{name}.msg"
+        if f.exists():
+            return f.read_text()
+    raise DefinitionNotFound(f"no message definition for {pkg}/msg/{name}")
+
+
+def _dependencies(pkg: str, text: str) -> list[tuple[str, str]]:
+    """(package, type) of every non-builtin field type of a .msg text."""
+    deps = []
+    for line in text.splitlines():
+        line = line.split("#", 1)[0].strip()
+        parts = line.split()
+        if len(parts) < 2 or "=" in line:  # blank, comment or constant
+            continue
+        base = re.sub(r"\[.*\]$", "", parts[0]).split("<=")[0]
+        if base in BUILTIN:
+            continue
+        if base == "Header":
+            deps.append(("std_msgs", "Header"))
+        elif "/" in base:
+            deps.append((base.split("/")[0], base.split("/")[-1]))
+        else:
+            deps.append((pkg, base))
+    return deps
+
+
+def ros2msg_definition(msgtype: str) -> str:
+    """Full ros2msg schema text for ``pkg/msg/Type``, dependencies depth-first, once each."""
+    pkg, _, name = msgtype.split("/")
+    root = msg_text(pkg, name)
+    seen: list[tuple[str, str]] = []
+
+    def visit(p: str, n: str, text: str) -> None:
+        for dp, dn in _dependencies(p, text):
+            if (dp, dn) not in seen:
+                seen.append((dp, dn))
+                visit(dp, dn, msg_text(dp, dn))
+
+    visit(pkg, name, root)
+    parts = [root.rstrip("\n")]
+    for p, n in seen:
+        parts.append(f"{SEPARATOR}\nMSG: {p}/{n}\n{msg_text(p, n).rstrip(chr(10))}")
+    return "\n".join(parts) + "\n"
+
+
+def qos_dicts(profiles: list[Any]) -> list[dict[str, Any]]:
+    """rclpy QoSProfiles as rosbag2 v9 dictionaries."""
+    out = []
+    for q in profiles:
+        out.append({
+            "history": q.history.name.lower(),
+            "depth": int(q.depth),
+            "reliability": q.reliability.name.lower(),
+            "durability": q.durability.name.lower(),
+            "deadline": INFINITE, "lifespan": INFINITE,
+            "liveliness": q.liveliness.name.lower(),
+            "liveliness_lease_duration": INFINITE,
+            "avoid_ros_namespace_conventions": False,
+        })
+    return out
+
+
+@dataclass
+class Topic:
+    name: str
+    msgtype: str
+    qos: list[dict[str, Any]]
+    type_hash: str
+    channel: int
+    count: int = 0
+
+
+@dataclass
+class BagWriter:
+    """Open a new bag directory for writing; ``close()`` finalises it."""
+
+    directory: Path
+    chunk_size: int = 256 * 1024
+    topics: dict[str, Topic] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.directory = Path(self.directory)
+        if self.directory.exists() and any(self.directory.iterdir()):
+            raise FileExistsError(f"{self.directory} exists and is not empty")
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.file = self.directory / f"{self.directory.name}_0.mcap"
+        self._fh = open(self.file, "wb")
+        self._writer = Writer(self._fh, chunk_size=self.chunk_size,
+                              compression=CompressionType.ZSTD)
+        self._writer.start(profile="ros2", library=f"pmech_ros {__version__}")
+        self._schemas: dict[str, int] = {}
+        self.start_ns: int | None = None
+        self.end_ns = 0
+        self.closed = False
+
+    def add_topic(self, name: str, msgtype: str, qos: list[dict[str, Any]] | None = None,
+                  type_hash: str = "") -> Topic:
+        if name in self.topics:
+            return self.topics[name]
+        if msgtype not in self._schemas:
+            self._schemas[msgtype] = self._writer.register_schema(
+                name=msgtype, encoding="ros2msg", data=ros2msg_definition(msgtype).encode())
+        qos = qos or []
+        meta = {"offered_qos_profiles": yaml.safe_dump(qos, sort_keys=False) if qos else "",
+                "topic_type_hash": type_hash}
+        channel = self._writer.register_channel(topic=name, message_encoding="cdr",
+                                                schema_id=self._schemas[msgtype], metadata=meta)
+        self.topics[name] = Topic(name, msgtype, qos, type_hash, channel)
+        return self.topics[name]
+
+    def write(self, topic: str, data: bytes, log_time_ns: int,
+              publish_time_ns: int | None = None) -> None:
+        t = self.topics[topic]
+        self._writer.add_message(channel_id=t.channel, log_time=log_time_ns, data=data,
+                                 publish_time=publish_time_ns if publish_time_ns is not None
+                                 else log_time_ns, sequence=t.count)
+        t.count += 1
+        self.start_ns = log_time_ns if self.start_ns is None else min(self.start_ns, log_time_ns)
+        self.end_ns = max(self.end_ns, log_time_ns)
+
+    def flush(self) -> None:
+        """End the open chunk and push it to the file (bounds what a crash can lose)."""
+        self._writer.flush()
+        self._fh.flush()
+
+    def metadata(self) -> dict[str, Any]:
+        return metadata_dict(self.file.name, self.start_ns or 0,
+                             max(0, self.end_ns - (self.start_ns or 0)),
+                             list(self.topics.values()))
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        meta = self.metadata()
+        self._writer.add_metadata("rosbag2", {
+            "serialized_metadata": yaml.safe_dump(meta, sort_keys=False),
+            "ros_distro": "jazzy"})
+        self._writer.finish()
+        self._fh.close()
+        write_metadata_yaml(self.directory, meta)
+
+
+def metadata_dict(file_name: str, start_ns: int, duration_ns: int, topics: list[Any]
+                  ) -> dict[str, Any]:
+    total = sum(t.count for t in topics)
+    return {"rosbag2_bagfile_information": {
+        "version": 9,
+        "storage_identifier": "mcap",
+        "relative_file_paths": [file_name],
+        "duration": {"nanoseconds": duration_ns},
+        "starting_time": {"nanoseconds_since_epoch": start_ns},
+        "message_count": total,
+        "topics_with_message_count": [
+            {"topic_metadata": {"name": t.name, "type": t.msgtype, "serialization_format": "cdr",
+                                "offered_qos_profiles": t.qos,
+                                "type_description_hash": t.type_hash},
+             "message_count": t.count} for t in topics],
+        "compression_format": "",
+        "compression_mode": "",
+        "files": [{"path": file_name, "starting_time": {"nanoseconds_since_epoch": start_ns},
+                   "duration": {"nanoseconds": duration_ns}, "message_count": total}],
+        "custom_data": None,
+        "ros_distro": "jazzy",
+    }}
+
+
+def write_metadata_yaml(directory: Path, meta: dict[str, Any]) -> None:
+    with open(Path(directory) / "metadata.yaml", "w") as f:
+        yaml.safe_dump(meta, f, sort_keys=False)

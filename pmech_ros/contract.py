@@ -1,0 +1,51 @@
+"""The topic contract of the cell: names (relative to the cell's namespace), types, QoS, who
+publishes and who subscribes. ``msg_docs/topics.yaml`` is this table; a test checks both the
+file and the running nodes' real publishers and subscriptions against it."""
+
+from __future__ import annotations
+
+from typing import Any
+
+# qos: "loop" = reliable, keep last 100, volatile; "view" = reliable, keep last 10, volatile;
+# "job" = reliable, keep last 5, transient local (see nodes/common.py)
+TOPICS: dict[str, dict[str, Any]] = {
+    "joint_states": {"type": "sensor_msgs/msg/JointState", "qos": "loop",
+                     "publishers": ["plant_node"],
+                     "subscribers": ["trajectory_node", "controller_node", "supervisor_node"]},
+    "reference": {"type": "sensor_msgs/msg/JointState", "qos": "loop",
+                  "publishers": ["trajectory_node"], "subscribers": ["controller_node"]},
+    "torque_request": {"type": "sensor_msgs/msg/JointState", "qos": "loop",
+                       "publishers": ["controller_node"], "subscribers": ["supervisor_node"]},
+    "drive_command": {"type": "sensor_msgs/msg/JointState", "qos": "loop",
+                      "publishers": ["supervisor_node"], "subscribers": ["plant_node"]},
+    "supervisor/state": {"type": "diagnostic_msgs/msg/DiagnosticArray", "qos": "loop",
+                         "publishers": ["supervisor_node"], "subscribers": []},
+    "output_point": {"type": "geometry_msgs/msg/PointStamped", "qos": "loop",
+                     "publishers": ["plant_node"], "subscribers": []},
+    "markers": {"type": "visualization_msgs/msg/MarkerArray", "qos": "view",
+                "publishers": ["plant_node"], "subscribers": []},
+    "clock": {"type": "rosgraph_msgs/msg/Clock", "qos": "loop", "publishers": ["plant_node"],
+              "subscribers": [], "root_name": "/clock"},
+    "path": {"type": "std_msgs/msg/String", "qos": "job", "publishers": [],
+             "subscribers": ["trajectory_node"]},
+    "path_status": {"type": "std_msgs/msg/String", "qos": "job",
+                    "publishers": ["trajectory_node"], "subscribers": []},
+    "/diagnostics": {"type": "diagnostic_msgs/msg/DiagnosticArray", "qos": "view",
+                     "publishers": ["trajectory_node", "controller_node", "supervisor_node",
+                                    "plant_node"], "subscribers": []},
+}
+
+
+def resolved(namespace: str) -> dict[str, dict[str, Any]]:
+    """Absolute topic names of a cell in ``namespace`` ('' or '/': the root)."""
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    out = {}
+    for name, info in TOPICS.items():
+        if name.startswith("/"):
+            full = name
+        elif not ns and "root_name" in info:
+            full = info["root_name"]
+        else:
+            full = f"{ns}/{name}"
+        out[full] = info
+    return out

@@ -1,0 +1,219 @@
+"""`pmech run`: the ROS 2 cell. Four nodes and the recorder as separate OS processes (or one
+process with one executor, ``--single-process``, the way ROS 2 composes nodes).
+
+Every child runs with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless the environment chose
+otherwise. Children are started as ``python -m pmech_ros.nodes.<node> --ros-args ...``, the
+same entry points ``ros2 run pmech_ros <node>`` uses, and ended by PID only. A node that dies
+is named and makes the run fail. At the end the bag is turned into ``summary.json`` with the
+same keys as ``pmech simulate``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from .cli.common import UsageError
+from .cli.offline import Progress, prepare_out, print_summary, sim_params
+from .core import simulation as sim
+from .core import trajectory as traj
+from .core.kinematics import Geometry
+
+NODES = ("controller_node", "supervisor_node", "trajectory_node", "plant_node")
+
+
+def ros_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return env
+
+
+def ros_args(args: argparse.Namespace, params: dict[str, Any]) -> list[str]:
+    """--ros-args for every node: the params file, then the command line's overrides."""
+    out = ["--ros-args", "--params-file", str(Path(args.config).resolve())]
+    overrides = [f"simulation.duration_s:={params['simulation.duration_s']!r}",
+                 f"simulation.timing:={params['simulation.timing']}",
+                 f"supervisor.strategy:={params['supervisor.strategy']}"]
+    for item in getattr(args, "set", []) or []:
+        key, _, value = item.partition("=")
+        overrides.append(f"{key.strip()}:={value}")
+    for o in overrides:
+        out += ["-p", o]
+    if args.namespace:
+        out += ["-r", f"__ns:=/{args.namespace.strip('/')}"]
+    return out
+
+
+def node_specific(name: str, out: Path) -> list[str]:
+    if name == "plant_node":
+        # wait for: trajectory, controller, supervisor and the recorder
+        return ["-p", "start_subscribers:=4", "-p", f"stats_file:={out / 'plant_stats.json'}"]
+    if name == "recorder_node":
+        return ["-p", f"output:={out / 'bag'}"]
+    return []
+
+
+def run_params(args: argparse.Namespace) -> dict[str, Any]:
+    p = sim_params(args)
+    if args.mode:
+        from .core import params as P
+        p = P.override(p, **{"simulation.timing": args.mode})
+    return p
+
+
+class Cell:
+    """The child processes of one run, started and ended by PID."""
+
+    def __init__(self, args: argparse.Namespace, params: dict[str, Any], out: Path):
+        self.out = out
+        self.logs = out / "logs"
+        self.logs.mkdir(exist_ok=True)
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        common = ros_args(args, params)
+        env = ros_env()
+        for name in ("recorder_node", *NODES):  # recorder first: it must miss nothing
+            log = open(self.logs / f"{name}.log", "wb")
+            self.procs[name] = subprocess.Popen(
+                [sys.executable, "-m", f"pmech_ros.nodes.{name}", *common,
+                 *node_specific(name, out)], stdout=log, stderr=subprocess.STDOUT, env=env,
+                stdin=subprocess.DEVNULL, start_new_session=True)
+
+    def dead(self) -> list[tuple[str, int]]:
+        return [(n, p.returncode) for n, p in self.procs.items()
+                if p.poll() is not None and n != "plant_node"]
+
+    def stop(self, names: list[str], timeout: float = 10.0) -> None:
+        for n in names:
+            p = self.procs[n]
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for n in names:
+            p = self.procs[n]
+            try:
+                p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+    def tail(self, name: str, lines: int = 8) -> str:
+        text = (self.logs / f"{name}.log").read_text(errors="replace").splitlines()
+        return "\n".join(text[-lines:])
+
+
+def progress_of(log: Path) -> int:
+    try:
+        text = log.read_text(errors="replace")
+    except OSError:
+        return 0
+    i = text.rfind("progress ")
+    if i < 0:
+        return 0
+    try:
+        return int(text[i + 9:].split("/")[0])
+    except ValueError:
+        return 0
+
+
+def run_multi(args: argparse.Namespace, params: dict[str, Any], out: Path, n_steps: int) -> None:
+    cell = Cell(args, params, out)
+    bar = Progress("run", args.quiet)
+    plant = cell.procs["plant_node"]
+    try:
+        while plant.poll() is None:
+            dead = cell.dead()
+            if dead:
+                name, code = dead[0]
+                cell.stop(list(cell.procs))
+                raise RuntimeError(f"{name} died (exit code {code}):\n{cell.tail(name)}")
+            bar(progress_of(cell.logs / "plant_node.log"), n_steps)
+            time.sleep(0.1)
+    except KeyboardInterrupt:
+        cell.stop([n for n in cell.procs if n != "recorder_node"])
+        cell.stop(["recorder_node"])
+        raise
+    bar(n_steps, n_steps)
+    code = plant.returncode
+    cell.stop(["controller_node", "supervisor_node", "trajectory_node"])
+    cell.stop(["recorder_node"])
+    if code != 0:
+        raise RuntimeError(f"plant_node failed (exit code {code}):\n{cell.tail('plant_node')}")
+    failed = [(n, p.returncode) for n, p in cell.procs.items() if p.returncode not in (0, -2)]
+    if failed:
+        raise RuntimeError(f"{failed[0][0]} exited with {failed[0][1]}:\n{cell.tail(failed[0][0])}")
+
+
+def run_single(args: argparse.Namespace, params: dict[str, Any], out: Path) -> None:
+    """All nodes in this process on one executor."""
+    for k, v in ros_env().items():
+        os.environ.setdefault(k, v)
+    import rclpy
+
+    from .nodes.common import spin
+    from .nodes.controller_node import ControllerNode
+    from .nodes.plant_node import PlantNode
+    from .nodes.recorder_node import RecorderNode
+    from .nodes.supervisor_node import SupervisorNode
+    from .nodes.trajectory_node import TrajectoryNode
+    common = ros_args(args, params)
+    rclpy.init(args=[])
+    nodes: list[Any] = []
+    try:
+        for cls, name in ((RecorderNode, "recorder_node"), (ControllerNode, "controller_node"),
+                          (SupervisorNode, "supervisor_node"),
+                          (TrajectoryNode, "trajectory_node"), (PlantNode, "plant_node")):
+            nodes.append(cls(cli_args=common + node_specific(name, out),
+                             use_global_arguments=False))
+        plant, recorder = nodes[-1], nodes[0]
+        spin(nodes, plant.done, drain_s=0.3)
+        recorder.finish()
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        rclpy.shutdown()
+
+
+def cmd_run(args: argparse.Namespace) -> None:
+    params = run_params(args)
+    out = prepare_out(args.out, args.force, ("summary.json", "bag"))
+    if (out / "bag").exists():
+        shutil.rmtree(out / "bag")  # --force was given
+    loop_law = traj.from_params(params)
+    n_steps, dt = sim.steps_for(params, loop_law)
+    geom = Geometry.from_params(params)
+    report = traj.check_path(geom, params["control.working_mode"], loop_law, n_steps * dt,
+                             float(params["simulation.rate_hz"]))
+    t0 = time.monotonic()
+    try:
+        if args.single_process:
+            run_single(args, params, out)
+        else:
+            run_multi(args, params, out, n_steps)
+    except RuntimeError as e:
+        raise UsageError(f"the cell failed: {e}") from None
+    wall = time.monotonic() - t0
+    from .bag.reader import series_from_bag
+    series, counts = series_from_bag(out / "bag", params, args.namespace)
+    if len(series) == 0:
+        raise UsageError(f"the bag {out / 'bag'} holds no complete step ({counts})")
+    summary = sim.summarize(params, series, report["singular_crossings"])
+    summary["cell"] = {"processes": 1 if args.single_process else 5, "wall_s": wall,
+                       "steps_recorded": len(series), "steps_expected": n_steps + 1,
+                       "namespace": args.namespace or "/", "timing": params["simulation.timing"]}
+    stats = out / "plant_stats.json"
+    if stats.exists():
+        summary["cell"]["plant"] = json.loads(stats.read_text())
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    sim.write_csv(str(out / "timeseries.csv"), series)
+    if args.plot:
+        from .cli import plots
+        plots.run_figures(series, summary, out)
+    print_summary(summary)
+    print(json.dumps(summary["cell"], indent=2))

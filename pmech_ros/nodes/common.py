@@ -1,0 +1,267 @@
+"""What every pmech node shares: parameters from the one schema, QoS, message packing and
+checking, rejection counters, and the spin loop (executor choice, GC, signals).
+
+Nodes only translate messages and parameters; all computation is in ``pmech_ros.core``.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import signal
+import sys
+import time
+from typing import Any, Callable, Iterable, Sequence
+
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from ..core import params as P
+
+# Control-loop topics: reliable (lockstep must lose nothing), keep last 100 (a burst of the
+# loop while a subscriber is busy), volatile (a late joiner wants the present, not history).
+LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+# Visualisation and diagnostics: a slow viewer must not slow the loop.
+VIEW_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+# Job-level topics (paths): transient local so a sequencer that starts first is not lost.
+JOB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+JOINTS = ("q1", "q2", "phi1", "phi2")
+REFERENCE_NAMES = ("q1", "q2", "phi1", "phi2", "x", "y")
+REQUEST_NAMES = ("q1", "q2", "phi1", "phi2", "task_x", "task_y")
+
+class BadMessage(ValueError):
+    """A message that is rejected (the reason is counted and logged, throttled)."""
+
+
+def message_class(msgtype: str) -> Any:
+    """The Python class of ``pkg/msg/Type`` (None if that package is not installed)."""
+    import importlib
+    pkg, _, name = msgtype.split("/")
+    try:
+        return getattr(importlib.import_module(f"{pkg}.msg"), name)
+    except (ImportError, AttributeError):
+        return None
+
+
+def stamp_of(ns: int) -> Time:
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def ns_of(stamp: Time) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def step_of(stamp: Time, rate_hz: float) -> int:
+    """Loop step index of a stamp (stamps are k / rate, rounded to ns)."""
+    return int(round(ns_of(stamp) * rate_hz / 1e9))
+
+
+def stamp_for_step(k: int, rate_hz: float) -> Time:
+    return stamp_of(int(round(k * 1e9 / rate_hz)))
+
+
+def joint_state(names: Sequence[str], stamp: Time, position: Iterable[float] = (),
+                velocity: Iterable[float] = (), effort: Iterable[float] = ()) -> JointState:
+    msg = JointState()
+    msg.header.stamp = stamp
+    msg.name = list(names)
+    msg.position = [float(v) for v in position]
+    msg.velocity = [float(v) for v in velocity]
+    msg.effort = [float(v) for v in effort]
+    return msg
+
+
+def read_joints(msg: JointState, names: Sequence[str], fields: Sequence[str]
+                ) -> dict[str, list[float]]:
+    """Fields of a JointState mapped by joint name (reordering is fine); raise BadMessage on
+    missing or unknown names, wrong array lengths, or non-finite values."""
+    got = list(msg.name)
+    if not got:
+        raise BadMessage("empty message (no joint names)")
+    if len(set(got)) != len(got):
+        raise BadMessage(f"duplicate joint names {got}")
+    unknown = [n for n in got if n not in names]
+    if unknown:
+        raise BadMessage(f"unknown joint names {unknown}")
+    missing = [n for n in names if n not in got]
+    if missing:
+        raise BadMessage(f"missing joint names {missing}")
+    index = [got.index(n) for n in names]
+    out: dict[str, list[float]] = {}
+    for field in fields:
+        values = getattr(msg, field)
+        if len(values) != len(got):
+            raise BadMessage(f"{field} has {len(values)} values for {len(got)} names")
+        picked = [float(values[i]) for i in index]
+        if not all(math.isfinite(v) for v in picked):
+            raise BadMessage(f"non-finite {field} {picked}")
+        out[field] = picked
+    return out
+
+
+def descriptor(spec: P.Spec) -> ParameterDescriptor:
+    unit = f" [{spec.unit}]" if spec.unit else ""
+    extra = f" one of {', '.join(spec.choices)}" if spec.choices else ""
+    # dynamic typing: a YAML "7" for a float must reach our checker (which accepts it), not
+    # be refused by rcl; the type is enforced by P.check_value with the key in the message
+    d = ParameterDescriptor(name=spec.name, dynamic_typing=True,
+                            description=f"({spec.kind}) {spec.description}{unit}{extra}",
+                            read_only=not spec.runtime)
+    return d
+
+
+class PmechNode(Node):
+    """A node with every pmech parameter declared from the schema, checked at start.
+
+    A bad value raises ``P.ConfigError`` naming the parameter, so the node stops at start.
+    Read-only parameters (geometry, limits, watchdogs, ...) cannot change while it runs;
+    ``runtime`` ones may, and are re-validated first (then ``on_params`` applies them).
+    """
+
+    def __init__(self, name: str, extra: Sequence[tuple[str, Any, str]] = (), **kw: Any):
+        super().__init__(name, **kw)
+        for spec in P.SPECS:
+            self.declare_parameter(spec.name, spec.default, descriptor(spec))
+        for pname, default, text in extra:
+            self.declare_parameter(pname, default, ParameterDescriptor(description=text))
+        values = {s.name: self._value(s.name) for s in P.SPECS}
+        self.params = P.resolve(values)
+        self.rate_hz = float(self.params["simulation.rate_hz"])
+        self.dt = 1.0 / self.rate_hz
+        self.rejected: dict[str, int] = {}
+        self._last_log: dict[str, float] = {}
+        self.add_on_set_parameters_callback(self._on_set)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", VIEW_QOS)
+
+    def _value(self, name: str) -> Any:
+        v = self.get_parameter(name).value
+        return list(v) if isinstance(v, (list, tuple)) or hasattr(v, "tolist") else v
+
+    def _on_set(self, changes: list[Any]) -> SetParametersResult:
+        merged = dict(self.params)
+        for p in changes:
+            if p.name not in P.SPEC_BY_NAME:
+                continue
+            spec = P.SPEC_BY_NAME[p.name]
+            if not spec.runtime:
+                return SetParametersResult(successful=False,
+                                           reason=f"{p.name} is read-only while running")
+            value = p.value.tolist() if hasattr(p.value, "tolist") else p.value
+            merged[p.name] = list(value) if isinstance(value, (list, tuple)) else value
+        try:
+            resolved = P.resolve(merged)
+        except P.ConfigError as e:
+            return SetParametersResult(successful=False, reason=str(e))
+        self.params = resolved
+        self.on_params(resolved)
+        return SetParametersResult(successful=True)
+
+    def on_params(self, params: dict[str, Any]) -> None:
+        """Apply validated run-time parameter changes (nodes override)."""
+
+    def reject(self, topic: str, reason: str) -> None:
+        """Count a rejected message and log it, at most once a second per topic."""
+        self.rejected[topic] = self.rejected.get(topic, 0) + 1
+        now = time.monotonic()
+        if now - self._last_log.get(topic, -math.inf) > 1.0:
+            self._last_log[topic] = now
+            self.get_logger().warn(f"rejected message on '{topic}' "
+                                   f"({self.rejected[topic]} so far): {reason}")
+
+    def publish_diagnostics(self, level: int, message: str, values: dict[str, Any]) -> None:
+        st = DiagnosticStatus(level=bytes([level]), name=f"pmech: {self.get_fully_qualified_name()}",
+                              message=message, hardware_id="pmech_ros")
+        kv = dict(values)
+        kv.update({f"rejected {k}": v for k, v in self.rejected.items()})
+        st.values = [KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v))
+                     for k, v in kv.items()]
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [st]
+        self.diag_pub.publish(msg)
+
+
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+
+
+def make_executor() -> Any:
+    """EventsExecutor where rclpy has it (about half the latency and CPU here), else the
+    SingleThreadedExecutor."""
+    try:
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    except Exception:  # older rclpy: no experimental executor
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
+
+
+def tame_gc() -> None:
+    """Python's full collections stall for 10-25 ms; after start-up nothing long-lived is
+    created per step, so freeze what exists and keep only the cheap young generation."""
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(50_000, 1_000_000, 1_000_000)
+
+
+def spin(nodes: Sequence[Node], done: Callable[[], bool] | None = None,
+         drain_s: float = 0.0) -> None:
+    """Spin until SIGINT/SIGTERM or ``done()``; then keep spinning ``drain_s`` so messages in
+    flight are still taken (the recorder wants them), and return."""
+    executor = make_executor()
+    for n in nodes:
+        executor.add_node(n)
+    stop = {"at": None}
+
+    def on_signal(signum: int, frame: Any) -> None:
+        if stop["at"] is None:
+            stop["at"] = time.monotonic()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    tame_gc()
+    try:
+        while rclpy.ok():
+            if stop["at"] is None and done is not None and done():
+                stop["at"] = time.monotonic()
+            if stop["at"] is not None and time.monotonic() - stop["at"] >= drain_s:
+                break
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        executor.shutdown()
+
+
+def run_node(factory: Callable[[], Node], drain_s: float = 0.0) -> int:
+    """Console-script main: start one node, spin it, report a bad config as exit code 2."""
+    rclpy.init(args=sys.argv)
+    node = None
+    try:
+        try:
+            node = factory()
+        except P.ConfigError as e:
+            print(f"{factory.__name__}: bad parameter: {e}", file=sys.stderr)
+            return 2
+        done = getattr(node, "done", None)
+        spin([node], done, drain_s)
+        code = getattr(node, "exit_code", 0)
+        finish = getattr(node, "finish", None)
+        if finish is not None:
+            finish()
+        return code
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()

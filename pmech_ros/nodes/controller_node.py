@@ -1,0 +1,114 @@
+"""controller_node: the computed-torque law; reference + joint states in, torque requests out.
+
+Lockstep: the request of step k is computed when the reference and the joint state stamped
+with step k have both arrived (keyed on header.stamp, never on the node clock). Realtime:
+on each joint state, with the newest reference at or before it (a missing one is counted).
+A duplicate state (the plant's start-up heartbeat) gets the same request again.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from sensor_msgs.msg import JointState
+
+from ..core.control import Controller, Reference, measured_from_joints
+from .common import (JOINTS, LOOP_QOS, REFERENCE_NAMES, REQUEST_NAMES, BadMessage, PmechNode,
+                     joint_state, read_joints, run_node, stamp_for_step, step_of)
+
+MAX_PENDING = 200  # bounded buffers: a flood or a stuck peer cannot grow memory
+
+
+class ControllerNode(PmechNode):
+    def __init__(self, **kw: Any):
+        super().__init__("controller_node", **kw)
+        self.core = Controller(self.params)
+        self.realtime = self.params["simulation.timing"] == "realtime"
+        self.refs: dict[int, Reference] = {}
+        self.states: dict[int, Any] = {}
+        self.previous_x: tuple[float, float] | None = None
+        self.last_k = -1
+        self.last_msg: JointState | None = None
+        self.missing_reference = 0
+        self.pub = self.create_publisher(JointState, "torque_request", LOOP_QOS)
+        self.create_subscription(JointState, "reference", self.on_reference, LOOP_QOS)
+        self.create_subscription(JointState, "joint_states", self.on_state, LOOP_QOS)
+        self.create_timer(0.5, self.diagnose)
+
+    def on_params(self, params: dict[str, Any]) -> None:
+        self.core = type(self.core)(params)  # new gains; the controller holds no other state
+
+    def on_reference(self, msg: JointState) -> None:
+        try:
+            f = read_joints(msg, REFERENCE_NAMES, ("position", "velocity", "effort"))
+        except BadMessage as e:
+            self.reject("reference", str(e))
+            return
+        k = step_of(msg.header.stamp, self.rate_hz)
+        if k <= self.last_k and not self.realtime:
+            return  # an old or repeated reference: that step is done
+        p, v, a = f["position"], f["velocity"], f["effort"]
+        self.refs[k] = Reference(k * self.dt, (p[4], p[5]), (v[4], v[5]), (a[4], a[5]),
+                                 (p[0], p[1]), (v[0], v[1]), (a[0], a[1]), (p[2], p[3]),
+                                 (v[2], v[3]), (a[2], a[3]))
+        if self.previous_x is None:
+            self.previous_x = (p[4], p[5])
+        self._trim(self.refs)
+        self.try_step(k)
+
+    def on_state(self, msg: JointState) -> None:
+        try:
+            f = read_joints(msg, JOINTS, ("position", "velocity"))
+        except BadMessage as e:
+            self.reject("joint_states", str(e))
+            return
+        k = step_of(msg.header.stamp, self.rate_hz)
+        if k == self.last_k and self.last_msg is not None:
+            self.pub.publish(self.last_msg)  # start-up heartbeat: same step, same answer
+            return
+        if k < self.last_k:
+            self.reject("joint_states", f"stamp of step {k} is older than step {self.last_k}")
+            return
+        self.states[k] = f
+        self._trim(self.states)
+        if self.realtime and k not in self.refs and self.refs:
+            self.missing_reference += 1
+            newest = max(r for r in self.refs if r <= k) if min(self.refs) <= k else None
+            if newest is not None:
+                self.refs[k] = self.refs[newest]
+        self.try_step(k)
+
+    def _trim(self, buf: dict[int, Any]) -> None:
+        while len(buf) > MAX_PENDING:
+            del buf[min(buf)]
+
+    def try_step(self, k: int) -> None:
+        if k not in self.refs or k not in self.states or self.previous_x is None:
+            return
+        ref, f = self.refs[k], self.states.pop(k)
+        p, v = f["position"], f["velocity"]
+        meas = measured_from_joints(self.core.model, k * self.dt, (p[0], p[1]), (v[0], v[1]),
+                                    (p[2], p[3]), (v[2], v[3]), self.previous_x)
+        self.previous_x = meas.x
+        req = self.core.step(ref, meas)
+        valid = [float(req.main_valid)] * 2 + [float(req.aux_valid)] * 2 + [1.0, 1.0]
+        # position carries validity flags (1 valid, 0: that drive set is exactly singular)
+        self.last_msg = joint_state(REQUEST_NAMES, stamp_for_step(k, self.rate_hz), valid, (),
+                                    (*req.main, *req.aux, *req.task_force))
+        self.pub.publish(self.last_msg)
+        self.last_k = k
+        for old in [r for r in self.refs if r < k]:
+            del self.refs[old]
+
+    def diagnose(self) -> None:
+        self.publish_diagnostics(0, "computed torque", {
+            "step": self.last_k, "gamma0": self.core.gamma0, "gamma1": self.core.gamma1,
+            "missing reference": self.missing_reference})
+
+
+def main() -> int:
+    return run_node(ControllerNode)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,220 @@
+"""plant_node: the simulated mechanism (the stand-in for the real drives and encoders).
+
+Lockstep: publishes the state of step k, waits for the ``drive_command`` stamped k, integrates
+one step and publishes step k + 1 (and ``clock``); simulated time advances only then. Until
+the loop has started it re-sends the current state every 0.2 s (a heartbeat), so nobody
+waits on a message lost before discovery finished. Realtime: steps on a wall timer at the loop
+rate and holds the last command (zero-order hold); late and missed commands are counted and
+the state-to-command latency is measured. Either way a command older than
+``supervisor.watchdog_s`` is dropped: the drives go torque-free, never hold an old torque.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import Any
+
+from geometry_msgs.msg import Point, PointStamped
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker, MarkerArray
+
+from ..core import kinematics as kin
+from ..core import simulation as sim
+from ..core import trajectory as traj
+from ..core.plant import Plant, initial_state
+from ..core.scalar import Model
+from .common import (ERROR, JOINTS, LOOP_QOS, OK, VIEW_QOS, BadMessage, PmechNode,
+                     joint_state, read_joints, run_node, stamp_for_step, step_of)
+
+FRAME = "pmech_base"
+
+
+class PlantNode(PmechNode):
+    def __init__(self, **kw: Any):
+        super().__init__("plant_node", extra=(
+            ("start_subscribers", 0, "joint_states subscribers to wait for before step 0"),
+            ("exit_when_done", True, "exit after simulation.duration_s"),
+            ("stats_file", "", "write timing statistics (JSON) here at the end")), **kw)
+        p = self.params
+        law = traj.from_params(p)
+        self.n_steps, _ = sim.steps_for(p, law)
+        ref0 = traj.reference(Model(p), law, 0.0)
+        x0, v0 = initial_state(p, ref0.x, ref0.x_dot)
+        self.core = Plant(p, x0, v0)
+        self.geom = kin.Geometry.from_params(p)
+        self.realtime = p["simulation.timing"] == "realtime"
+        self.watchdog_steps = max(1, int(round(p["supervisor.watchdog_s"] * self.rate_hz)))
+        self.k = 0
+        self.started = False
+        self.finished = False
+        self.exit_code = 0
+        self.command: tuple[int, tuple[float, ...]] | None = None  # (step, efforts)
+        self.sent_at = 0.0
+        self.latencies: list[float] = []
+        self.late = self.missed = self.heartbeats = 0
+        self.marker_every = max(1, int(self.rate_hz // 30))
+        self.pub = self.create_publisher(JointState, "joint_states", LOOP_QOS)
+        clock_topic = "/clock" if self.get_namespace() == "/" else "clock"
+        self.clock_pub = self.create_publisher(Clock, clock_topic, LOOP_QOS)
+        self.point_pub = self.create_publisher(PointStamped, "output_point", LOOP_QOS)
+        self.marker_pub = self.create_publisher(MarkerArray, "markers", VIEW_QOS)
+        self.create_subscription(JointState, "drive_command", self.on_command, LOOP_QOS)
+        self.create_timer(0.2, self.heartbeat)
+        self.create_timer(0.5, self.diagnose)
+        if self.realtime:
+            self.create_timer(self.dt, self.tick)
+        self.get_logger().info(f"{self.n_steps} steps at {self.rate_hz:g} Hz, "
+                               f"{'realtime' if self.realtime else 'lockstep'}")
+
+    # -- publishing ------------------------------------------------------------------------
+    def publish_state(self) -> None:
+        js = self.core.sample()
+        stamp = stamp_for_step(self.k, self.rate_hz)
+        self.pub.publish(joint_state(JOINTS, stamp, (*js.q, *js.phi), (*js.q_dot, *js.phi_dot),
+                                     (*js.effort_main, *js.effort_aux)))
+        self.point_pub.publish(PointStamped(header=self.pub_header(stamp),
+                                            point=Point(x=js.x[0], y=js.x[1], z=0.0)))
+        self.clock_pub.publish(Clock(clock=stamp))
+        if self.k % self.marker_every == 0:
+            self.marker_pub.publish(self.markers(js, stamp))
+        self.sent_at = time.monotonic()
+
+    def pub_header(self, stamp: Any) -> Any:
+        from std_msgs.msg import Header
+        return Header(stamp=stamp, frame_id=FRAME)
+
+    def markers(self, js: Any, stamp: Any) -> MarkerArray:
+        b, e = kin.elbows(self.geom, js.q)
+        d, c = self.geom.bases
+        f = self.geom.laser_mirror
+        pts = [d, b, js.x, e, c]
+        links = Marker(header=self.pub_header(stamp), ns="pmech", id=0, type=Marker.LINE_STRIP,
+                       action=Marker.ADD, points=[Point(x=float(p[0]), y=float(p[1])) for p in pts],
+                       color=ColorRGBA(r=0.2, g=0.4, b=0.9, a=1.0))
+        links.scale.x = 0.02
+        links.pose.orientation.w = 1.0
+        joints = Marker(header=self.pub_header(stamp), ns="pmech", id=1, type=Marker.SPHERE_LIST,
+                        action=Marker.ADD, points=links.points,
+                        color=ColorRGBA(r=0.9, g=0.5, b=0.1, a=1.0))
+        joints.scale.x = joints.scale.y = joints.scale.z = 0.04
+        joints.pose.orientation.w = 1.0
+        beam = Marker(header=self.pub_header(stamp), ns="pmech", id=2, type=Marker.LINE_LIST,
+                      action=Marker.ADD, points=[Point(x=float(f[0]), y=float(f[1])),
+                                                 Point(x=float(js.x[0]), y=float(js.x[1]))],
+                      color=ColorRGBA(r=1.0, g=0.0, b=0.0, a=0.8))
+        beam.scale.x = 0.005
+        beam.pose.orientation.w = 1.0
+        return MarkerArray(markers=[links, joints, beam])
+
+    # -- stepping --------------------------------------------------------------------------
+    def ready(self) -> bool:
+        want = int(self.get_parameter("start_subscribers").value)
+        return self.pub.get_subscription_count() >= want
+
+    def heartbeat(self) -> None:
+        if self.finished or self.realtime:
+            return
+        if not self.started:
+            if not self.ready():
+                return
+            self.started = True
+            self.publish_state()
+        elif time.monotonic() - self.sent_at > 0.2:
+            self.heartbeats += 1
+            self.publish_state()  # a lost message or a peer not up yet: say it again
+
+    def on_command(self, msg: JointState) -> None:
+        try:
+            f = read_joints(msg, JOINTS, ("effort",))
+        except BadMessage as e:
+            self.reject("drive_command", str(e))
+            return
+        k = step_of(msg.header.stamp, self.rate_hz)
+        if self.realtime:
+            if k == self.k:
+                self.latencies.append(time.monotonic() - self.sent_at)
+                self.command = (k, tuple(f["effort"]))
+            else:
+                self.late += 1
+                if k < self.k and (self.command is None or k > self.command[0]):
+                    self.command = (k, tuple(f["effort"]))
+            return
+        if k != self.k or self.finished or not self.started:
+            return  # a repeat of a step already taken
+        self.latencies.append(time.monotonic() - self.sent_at)
+        self.advance(tuple(f["effort"]))
+
+    def tick(self) -> None:
+        """Realtime: one step per timer period, with whatever command is current."""
+        if self.finished:
+            return
+        if not self.started:
+            if not self.ready():
+                return
+            self.started = True
+            self.publish_state()
+            return
+        if self.command is None or self.command[0] != self.k:
+            self.missed += 1
+        self.advance(self.current_command())
+
+    def current_command(self) -> tuple[float, ...]:
+        if self.command is None or self.k - self.command[0] > self.watchdog_steps:
+            return (0.0, 0.0, 0.0, 0.0)  # watchdog: torque-free
+        return self.command[1]
+
+    def advance(self, efforts: tuple[float, ...]) -> None:
+        if self.k >= self.n_steps:
+            self.finish_run()
+            return
+        self.core.step(efforts[:2], efforts[2:], self.dt)
+        self.k += 1
+        self.publish_state()
+        if self.k % max(1, self.n_steps // 10) == 0:
+            self.get_logger().info(f"progress {self.k}/{self.n_steps}")
+
+    def finish_run(self) -> None:
+        if not self.finished:
+            self.finished = True
+            self.get_logger().info(f"done: {self.k} steps")
+            self.write_stats()
+
+    def stats(self) -> dict[str, Any]:
+        lat = sorted(self.latencies)
+
+        def q(f: float) -> float:
+            return lat[int(f * (len(lat) - 1))] * 1e3 if lat else float("nan")
+
+        n = max(self.k, 1)
+        return {"steps": self.k, "latency_ms": {"p50": q(0.5), "p99": q(0.99),
+                                                "max": lat[-1] * 1e3 if lat else float("nan")},
+                "late_fraction": self.late / n, "missed_fraction": self.missed / n,
+                "heartbeats": self.heartbeats, "rejected": dict(self.rejected)}
+
+    def write_stats(self) -> None:
+        path = str(self.get_parameter("stats_file").value)
+        if path:
+            with open(path, "w") as fh:
+                json.dump(self.stats(), fh, indent=2)
+
+    def done(self) -> bool:
+        return self.finished and bool(self.get_parameter("exit_when_done").value)
+
+    def diagnose(self) -> None:
+        s = self.stats()
+        self.publish_diagnostics(ERROR if self.rejected.get("drive_command") else OK,
+                                 "running" if not self.finished else "done",
+                                 {"step": self.k, "latency p99 ms": s["latency_ms"]["p99"],
+                                  "late fraction": s["late_fraction"],
+                                  "missed fraction": s["missed_fraction"]})
+
+
+def main() -> int:
+    return run_node(PlantNode, drain_s=0.2)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

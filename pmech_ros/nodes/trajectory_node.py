@@ -1,0 +1,114 @@
+"""trajectory_node: publishes the reference (q_p, q_dot_p, q_ddot_p, phi_p, ..., x_p) per step.
+
+Driven by the plant's ``joint_states``: on the state of step k it publishes the reference of
+step k (if not yet sent) and of step k + 1, so the controller normally has the reference
+before the state arrives. A job sequencer sends a new cutting contour on ``path``
+(std_msgs/String, the path syntax of ``core.trajectory``); it is checked against the
+workspace and either queued behind the current motion or rejected with the reason on
+``path_status`` (JSON), keeping the current motion.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from ..core import trajectory as traj
+from ..core.kinematics import Geometry
+from ..core.scalar import Model
+from .common import (JOB_QOS, LOOP_QOS, REFERENCE_NAMES, BadMessage, PmechNode, joint_state,
+                     ns_of, run_node, stamp_for_step, step_of)
+
+
+class Shifted:
+    """A law started at ``t0``: before it, the previous law; after, the new one."""
+
+    def __init__(self, before: Any, after: Any, t0: float):
+        self.before, self.after, self.t0 = before, after, t0
+        self.duration = t0 + (after.duration or 0.0)
+
+    def sample(self, t: Any) -> Any:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        a = self.before.sample(np.minimum(t, self.t0))
+        b = self.after.sample(np.maximum(t - self.t0, 0.0))
+        late = (t >= self.t0)[:, None]
+        return tuple(np.where(late, y, x) for x, y in zip(a, b))
+
+
+class TrajectoryNode(PmechNode):
+    def __init__(self, **kw: Any):
+        super().__init__("trajectory_node", **kw)
+        self.model = Model(self.params)
+        self.geom = Geometry.from_params(self.params)
+        self.mode = self.params["control.working_mode"]
+        self.law: Any = traj.from_params(self.params)
+        self.report = traj.check_path(self.geom, self.mode, self.law, self._end(self.law),
+                                      self.rate_hz)
+        self.sent = -1
+        self.pub = self.create_publisher(JointState, "reference", LOOP_QOS)
+        self.status = self.create_publisher(String, "path_status", JOB_QOS)
+        self.create_subscription(JointState, "joint_states", self.on_state, LOOP_QOS)
+        self.create_subscription(String, "path", self.on_path, JOB_QOS)
+        self.create_timer(0.5, self.diagnose)
+        self.get_logger().info(
+            f"{self.params['trajectory.kind']} law, mode {self.mode}, crossings "
+            f"{[(round(c['t'], 4), c['kind']) for c in self.report['singular_crossings']]}")
+
+    def _end(self, law: Any) -> float:
+        return law.duration if law.duration else float(self.params["simulation.duration_s"])
+
+    def publish_step(self, k: int) -> None:
+        ref = traj.reference(self.model, self.law, k * self.dt)
+        self.pub.publish(joint_state(
+            REFERENCE_NAMES, stamp_for_step(k, self.rate_hz),
+            (*ref.q, *ref.phi, *ref.x), (*ref.q_dot, *ref.phi_dot, *ref.x_dot),
+            (*ref.q_ddot, *ref.phi_ddot, *ref.x_ddot)))  # effort carries the acceleration
+        self.sent = max(self.sent, k)
+
+    def on_state(self, msg: JointState) -> None:
+        if not msg.name or ns_of(msg.header.stamp) < 0:
+            self.reject("joint_states", "empty message")
+            return
+        k = step_of(msg.header.stamp, self.rate_hz)
+        if k < 0 or k > self.sent + 1_000_000:
+            self.reject("joint_states", f"stamp of step {k} is not plausible")
+            return
+        if k > self.sent:
+            self.publish_step(k)
+        if k + 1 > self.sent:
+            self.publish_step(k + 1)
+
+    def on_path(self, msg: String) -> None:
+        """A new contour: starts where and when the current motion ends."""
+        t_now = max(self.sent, 0) * self.dt
+        t0 = max(t_now, self._end(self.law))
+        start = np.asarray(self.law.sample(t0)[0], dtype=float).reshape(2)
+        try:
+            new = traj.SegmentPath.parse(msg.data, start, float(self.params["trajectory.feed_rate"]))
+            if not new.segments:
+                raise traj.PathError("path has no motion")
+            report = traj.check_path(self.geom, self.mode, new, float(new.duration), self.rate_hz)
+        except (traj.PathError, ValueError) as e:
+            self.reject("path", str(e))
+            self.status.publish(String(data=json.dumps({"accepted": False, "reason": str(e)})))
+            return
+        self.law = Shifted(self.law, new, t0)
+        self.status.publish(String(data=json.dumps({
+            "accepted": True, "starts_at_s": t0, "duration_s": new.duration,
+            "singular_crossings": report["singular_crossings"]})))
+        self.get_logger().info(f"path accepted: starts at t = {t0:.3f} s, {new.duration:.3f} s")
+
+    def diagnose(self) -> None:
+        self.publish_diagnostics(0, "reference", {"step": self.sent})
+
+
+def main() -> int:
+    return run_node(TrajectoryNode)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
