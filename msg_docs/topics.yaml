@@ -1,0 +1,96 @@
+# Machine-readable topic contract of the pmech cell (names relative to the cell's
+# namespace). Generated from pmech_ros/contract.py; tests/test_cell.py checks this file
+# and the running nodes' real publishers and subscriptions against it.
+qos_profiles:
+  loop:
+    reliability: reliable
+    history: keep_last
+    depth: 100
+    durability: volatile
+  view:
+    reliability: reliable
+    history: keep_last
+    depth: 10
+    durability: volatile
+  job:
+    reliability: reliable
+    history: keep_last
+    depth: 5
+    durability: transient_local
+topics:
+  joint_states:
+    type: sensor_msgs/msg/JointState
+    qos: loop
+    publishers:
+    - plant_node
+    subscribers:
+    - trajectory_node
+    - controller_node
+    - supervisor_node
+  reference:
+    type: sensor_msgs/msg/JointState
+    qos: loop
+    publishers:
+    - trajectory_node
+    subscribers:
+    - controller_node
+  torque_request:
+    type: sensor_msgs/msg/JointState
+    qos: loop
+    publishers:
+    - controller_node
+    subscribers:
+    - supervisor_node
+  drive_command:
+    type: sensor_msgs/msg/JointState
+    qos: loop
+    publishers:
+    - supervisor_node
+    subscribers:
+    - plant_node
+  supervisor/state:
+    type: diagnostic_msgs/msg/DiagnosticArray
+    qos: loop
+    publishers:
+    - supervisor_node
+    subscribers: []
+  output_point:
+    type: geometry_msgs/msg/PointStamped
+    qos: loop
+    publishers:
+    - plant_node
+    subscribers: []
+  markers:
+    type: visualization_msgs/msg/MarkerArray
+    qos: view
+    publishers:
+    - plant_node
+    subscribers: []
+  clock:
+    type: rosgraph_msgs/msg/Clock
+    qos: loop
+    publishers:
+    - plant_node
+    subscribers: []
+    root_name: /clock
+  path:
+    type: std_msgs/msg/String
+    qos: job
+    publishers: []
+    subscribers:
+    - trajectory_node
+  path_status:
+    type: std_msgs/msg/String
+    qos: job
+    publishers:
+    - trajectory_node
+    subscribers: []
+  /diagnostics:
+    type: diagnostic_msgs/msg/DiagnosticArray
+    qos: view
+    publishers:
+    - trajectory_node
+    - controller_node
+    - supervisor_node
+    - plant_node
+    subscribers: []

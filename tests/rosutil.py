@@ -1,0 +1,57 @@
+"""Helpers for tests that start real ROS processes: their own domain, loopback only, ended
+by PID."""
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from tests.conftest import ROOT
+
+_counter = itertools.count()
+
+
+def new_domain() -> int:
+    """A ROS_DOMAIN_ID of this test's own (0..101 are valid with the default port map)."""
+    return 10 + (os.getpid() * 7 + next(_counter)) % 90
+
+
+def ros_env(domain: int) -> dict:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def pmech(domain: int, *args: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", *args], cwd=ROOT,
+                          env=ros_env(domain), capture_output=True, text=True, timeout=timeout)
+
+
+def start_node(domain: int, name: str, *ros_args: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", f"pmech_ros.nodes.{name}", "--ros-args",
+                             *ros_args], cwd=ROOT, env=ros_env(domain), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+
+def stop(proc: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 10) -> str:
+    if proc.poll() is None:
+        proc.send_signal(sig)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+    return out or ""
+
+
+def wait_for(cond, timeout: float = 20.0, period: float = 0.05) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(period)
+    return False

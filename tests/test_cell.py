@@ -1,0 +1,248 @@
+"""The ROS 2 cell with real processes and real DDS on loopback (each test its own domain)."""
+
+import json
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from rclpy.node import Node
+
+from pmech_ros.contract import TOPICS, resolved
+from pmech_ros.core import params as P
+from pmech_ros.core import simulation as sim
+from tests.conftest import PAPER, ROOT
+from tests.rosutil import new_domain, pmech, start_node, stop, wait_for
+
+DURATION = "1.2"  # covers the first type-II crossing (0.775 s) and the handover back
+
+
+@pytest.fixture(scope="module")
+def offline():
+    p = P.override(P.load_file(PAPER), **{"simulation.duration_s": float(DURATION)})
+    return sim.simulate(p)
+
+
+def assert_same_run(summary, reference):
+    for key in ("max_tracking_error_m", "rms_tracking_error_m"):
+        assert summary[key] == pytest.approx(reference[key], abs=1e-9, rel=0)
+    for key in ("peak_main_torque_nm", "peak_aux_torque_nm", "peak_requested_main_torque_nm"):
+        assert np.allclose(summary[key], reference[key], atol=1e-9, rtol=0)
+    assert summary["handovers"] == reference["handovers"]
+    assert summary["singular_crossings"] == reference["singular_crossings"]
+    assert summary["cell"]["steps_recorded"] == summary["cell"]["steps_expected"]
+
+
+@pytest.fixture(scope="module")
+def lockstep_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cell")
+    r = pmech(new_domain(), "run", "--config", str(PAPER), "--out", str(out), "--duration",
+              DURATION, "--quiet")
+    assert r.returncode == 0, r.stderr + r.stdout
+    return out
+
+
+def test_lockstep_run_equals_offline_simulation(lockstep_run, offline):
+    summary = json.loads((lockstep_run / "summary.json").read_text())
+    assert_same_run(summary, offline[0])
+    rows = np.loadtxt(lockstep_run / "timeseries.csv", delimiter=",", skiprows=1)
+    assert rows.shape == offline[1].shape
+    assert np.max(np.abs(rows - offline[1])) <= 1e-9
+    assert len(summary["handovers"]) == 1
+
+
+def test_bag_is_readable_by_rosbags_anyreader(lockstep_run):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    steps = int(float(DURATION) * 1000) + 1
+    with AnyReader([lockstep_run / "bag"], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
+        counts = {c.topic: c.msgcount for c in r.connections}
+        assert counts["/joint_states"] >= steps and counts["/drive_command"] >= steps
+        assert counts["/reference"] >= steps and counts["/supervisor/state"] >= steps
+        assert "/clock" in counts and "/diagnostics" in counts and "/markers" in counts
+        conn = [c for c in r.connections if c.topic == "/joint_states"]
+        first = next(r.messages(connections=conn))
+        msg = r.deserialize(first[2], conn[0].msgtype)
+        assert list(msg.name) == ["q1", "q2", "phi1", "phi2"]
+        assert msg.header.stamp.sec == 0 and msg.header.stamp.nanosec == 0
+        qos = conn[0].ext.offered_qos_profiles
+        # as rosbag2 records it: what the graph tells (DDS does not carry history/depth)
+        assert qos and qos[0].reliability.name == "RELIABLE"
+        assert qos[0].durability.name == "VOLATILE"
+        assert conn[0].digest.startswith("RIHS01_")
+
+
+def test_bag_is_readable_by_the_mcap_reader_with_its_own_decoder(lockstep_run):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    meta = yaml.safe_load((lockstep_run / "bag" / "metadata.yaml").read_text())
+    info = meta["rosbag2_bagfile_information"]
+    assert info["version"] == 9 and info["storage_identifier"] == "mcap"
+    path = lockstep_run / "bag" / info["relative_file_paths"][0]
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        header = reader.get_header()
+        assert header.profile == "ros2"
+        summary = reader.get_summary()
+        by_topic = {c.topic: c for c in summary.channels.values()}
+        ch = by_topic["/drive_command"]
+        assert ch.message_encoding == "cdr" and "offered_qos_profiles" in ch.metadata
+        assert ch.metadata["topic_type_hash"].startswith("RIHS01_")
+        schema = summary.schemas[ch.schema_id]
+        assert schema.encoding == "ros2msg" and "=" * 80 + "\nMSG: std_msgs/Header" in \
+            schema.data.decode()
+        counted = {}
+        for _, channel, _, decoded in reader.iter_decoded_messages(topics=["/drive_command"]):
+            counted[channel.topic] = counted.get(channel.topic, 0) + 1
+            assert len(decoded.effort) == 4 and all(abs(e) <= 60.0 for e in decoded.effort)
+        stats = summary.statistics.channel_message_counts
+        assert counted["/drive_command"] == stats[ch.id]
+        assert "rosbag2" in [m.name for m in reader.iter_metadata()]
+    per_topic = {t["topic_metadata"]["name"]: t["message_count"]
+                 for t in info["topics_with_message_count"]}
+    assert per_topic["/drive_command"] == counted["/drive_command"]
+
+
+def test_single_process_gives_the_same_run(tmp_path, offline):
+    r = pmech(new_domain(), "run", "--config", str(PAPER), "--out", str(tmp_path),
+              "--duration", DURATION, "--single-process", "--quiet")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["cell"]["processes"] == 1
+    assert_same_run(summary, offline[0])
+
+
+def test_two_cells_in_one_domain_under_two_namespaces(tmp_path, offline):
+    import subprocess
+    import sys
+
+    from tests.rosutil import ros_env
+    domain = new_domain()
+    procs = [subprocess.Popen([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
+                               str(PAPER), "--out", str(tmp_path / ns), "--duration", DURATION,
+                               "--namespace", ns, "--quiet"], cwd=ROOT, env=ros_env(domain),
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for ns in ("cell_a", "cell_b")]
+    for p in procs:
+        _, err = p.communicate(timeout=240)
+        assert p.returncode == 0, err
+    for ns in ("cell_a", "cell_b"):
+        summary = json.loads((tmp_path / ns / "summary.json").read_text())
+        assert summary["cell"]["namespace"] == ns
+        assert_same_run(summary, offline[0])
+        topics = yaml.safe_load((tmp_path / ns / "bag" / "metadata.yaml").read_text())
+        names = [t["topic_metadata"]["name"]
+                 for t in topics["rosbag2_bagfile_information"]["topics_with_message_count"]]
+        assert f"/{ns}/joint_states" in names
+        other = "cell_b" if ns == "cell_a" else "cell_a"
+        assert not any(n.startswith(f"/{other}/") for n in names)
+
+
+@pytest.fixture
+def graph_node():
+    domain = new_domain()
+    rclpy.init(domain_id=domain)
+    node = Node("pmech_test_probe")
+    yield domain, node
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+def spin_until(node, cond, timeout=20.0):
+    from rclpy.executors import SingleThreadedExecutor
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    ok = wait_for(lambda: (ex.spin_once(timeout_sec=0.05), cond())[1], timeout)
+    ex.remove_node(node)
+    return ok
+
+
+def test_params_file_and_overrides_reach_the_node(graph_node):
+    domain, node = graph_node
+    from rcl_interfaces.srv import GetParameters
+    proc = start_node(domain, "supervisor_node", "--params-file", str(PAPER), "-p",
+                      "supervisor.handover_torque_nm:=25.0", "-p", "dynamics.mass:=5")
+    try:
+        cli = node.create_client(GetParameters, "/supervisor_node/get_parameters")
+        assert spin_until(node, lambda: cli.service_is_ready()), "no parameter service"
+        fut = cli.call_async(GetParameters.Request(names=[
+            "supervisor.handover_torque_nm", "dynamics.mass", "supervisor.torque_limit_nm",
+            "control.working_mode"]))
+        assert spin_until(node, fut.done)
+        v = fut.result().values
+        assert v[0].double_value == 25.0  # -p override
+        assert v[1].integer_value == 5  # -p override, a YAML integer accepted for a float
+        assert v[2].double_value == 60.0  # from the params file
+        assert v[3].string_value == "out-out"
+    finally:
+        stop(proc)
+
+
+@pytest.mark.parametrize("override, words, with_file", [
+    ("dynamics.mass:=-1.0", ["dynamics.mass", "> 0"], True),
+    ("control.working_mode:=sideways", ["control.working_mode", "out-out"], True),
+    # (rcl itself drops a -p value whose type differs from the params file's, so no file here)
+    ("supervisor.torque_limit_nm:=fast", ["supervisor.torque_limit_nm", "number"], False),
+])
+def test_bad_parameter_stops_the_node_at_start_naming_it(override, words, with_file):
+    files = ["--params-file", str(PAPER)] if with_file else []
+    proc = start_node(new_domain(), "controller_node", *files, "-p", override)
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 2
+    for w in words:
+        assert w in out
+
+
+def test_running_nodes_match_the_topic_contract(graph_node):
+    domain, node = graph_node
+    procs = [start_node(domain, n, "--params-file", str(PAPER),
+                        *(["-p", "start_subscribers:=99"] if n == "plant_node" else []),
+                        *(["-p", f"output:={ROOT / 'out' / f'contract_{domain}'}"]
+                          if n == "recorder_node" else []))
+             for n in ("trajectory_node", "controller_node", "supervisor_node", "plant_node")]
+    try:
+        want = resolved("")
+
+        def graph():
+            out = {}
+            for name in ("trajectory_node", "controller_node", "supervisor_node", "plant_node"):
+                try:
+                    pubs = node.get_publisher_names_and_types_by_node(name, "/")
+                    subs = node.get_subscriber_names_and_types_by_node(name, "/")
+                except Exception:
+                    return None
+                out[name] = ({t: ty for t, ty in pubs}, {t: ty for t, ty in subs})
+            return out
+
+        def complete():
+            g = graph()
+            return g is not None and all(
+                topic in g[p][0] for topic, info in want.items() for p in info["publishers"])
+
+        assert spin_until(node, complete, 30), graph()
+        g = graph()
+        for topic, info in want.items():
+            for p in info["publishers"]:
+                assert g[p][0][topic] == [info["type"]], (topic, p)
+            for s in info["subscribers"]:
+                assert g[s][1][topic] == [info["type"]], (topic, s)
+        # and nothing undocumented on the pmech topics
+        for name, (pubs, subs) in g.items():
+            for topic in list(pubs) + list(subs):
+                if topic.startswith("/rosout") or topic.startswith("/parameter_events"):
+                    continue
+                assert topic in want, (name, topic)
+                role = "publishers" if topic in pubs else "subscribers"
+                assert name in want[topic][role] or name in want[topic]["publishers"] + \
+                    want[topic]["subscribers"], (name, topic)
+    finally:
+        for p in procs:
+            stop(p)
+
+
+def test_msg_docs_yaml_is_the_contract():
+    doc = yaml.safe_load((ROOT / "msg_docs" / "topics.yaml").read_text())
+    assert doc["topics"] == TOPICS
+    text = (ROOT / "msg_docs" / "README.md").read_text()
+    for topic in TOPICS:
+        assert f"`{topic}`" in text
