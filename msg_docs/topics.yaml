@@ -6,7 +6,7 @@ qos_profiles:
     reliability: reliable
     history: keep_last
     depth: 100
-    durability: volatile
+    durability: transient_local (publishers); volatile (loop subscribers)
   view:
     reliability: reliable
     history: keep_last
@@ -85,6 +85,13 @@ topics:
     publishers:
     - trajectory_node
     subscribers: []
+  recorder/ready:
+    type: std_msgs/msg/Bool
+    qos: job
+    publishers:
+    - recorder_node
+    subscribers:
+    - plant_node
   /diagnostics:
     type: diagnostic_msgs/msg/DiagnosticArray
     qos: view

@@ -30,6 +30,8 @@ TOPICS: dict[str, dict[str, Any]] = {
              "subscribers": ["trajectory_node"]},
     "path_status": {"type": "std_msgs/msg/String", "qos": "job",
                     "publishers": ["trajectory_node"], "subscribers": []},
+    "recorder/ready": {"type": "std_msgs/msg/Bool", "qos": "job", "publishers": ["recorder_node"],
+                       "subscribers": ["plant_node"]},
     "/diagnostics": {"type": "diagnostic_msgs/msg/DiagnosticArray", "qos": "view",
                      "publishers": ["trajectory_node", "controller_node", "supervisor_node",
                                     "plant_node"], "subscribers": []},

@@ -55,7 +55,8 @@ def ros_args(args: argparse.Namespace, params: dict[str, Any]) -> list[str]:
 def node_specific(name: str, out: Path) -> list[str]:
     if name == "plant_node":
         # wait for: trajectory, controller, supervisor and the recorder
-        return ["-p", "start_subscribers:=4", "-p", f"stats_file:={out / 'plant_stats.json'}"]
+        return ["-p", "start_subscribers:=4", "-p", "wait_for_recorder:=true", "-p",
+                f"stats_file:={out / 'plant_stats.json'}"]
     if name == "recorder_node":
         return ["-p", f"output:={out / 'bag'}"]
     return []
@@ -77,6 +78,7 @@ class Cell:
         self.logs = out / "logs"
         self.logs.mkdir(exist_ok=True)
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.cpu: dict[str, float] = {}
         common = ros_args(args, params)
         env = ros_env()
         for name in ("recorder_node", *NODES):  # recorder first: it must miss nothing
@@ -85,6 +87,16 @@ class Cell:
                 [sys.executable, "-m", f"pmech_ros.nodes.{name}", *common,
                  *node_specific(name, out)], stdout=log, stderr=subprocess.STDOUT, env=env,
                 stdin=subprocess.DEVNULL, start_new_session=True)
+
+    def sample_cpu(self) -> None:
+        """CPU seconds (user + system) of each child, read from /proc while it runs."""
+        tick = os.sysconf("SC_CLK_TCK")
+        for n, p in self.procs.items():
+            try:
+                fields = Path(f"/proc/{p.pid}/stat").read_text().rsplit(")", 1)[1].split()
+                self.cpu[n] = (int(fields[11]) + int(fields[12])) / tick
+            except (OSError, IndexError, ValueError):
+                pass
 
     def dead(self) -> list[tuple[str, int]]:
         return [(n, p.returncode) for n, p in self.procs.items()
@@ -122,7 +134,8 @@ def progress_of(log: Path) -> int:
         return 0
 
 
-def run_multi(args: argparse.Namespace, params: dict[str, Any], out: Path, n_steps: int) -> None:
+def run_multi(args: argparse.Namespace, params: dict[str, Any], out: Path, n_steps: int
+              ) -> dict[str, float]:
     cell = Cell(args, params, out)
     bar = Progress("run", args.quiet)
     plant = cell.procs["plant_node"]
@@ -134,6 +147,7 @@ def run_multi(args: argparse.Namespace, params: dict[str, Any], out: Path, n_ste
                 cell.stop(list(cell.procs))
                 raise RuntimeError(f"{name} died (exit code {code}):\n{cell.tail(name)}")
             bar(progress_of(cell.logs / "plant_node.log"), n_steps)
+            cell.sample_cpu()
             time.sleep(0.1)
     except KeyboardInterrupt:
         cell.stop([n for n in cell.procs if n != "recorder_node"])
@@ -148,6 +162,7 @@ def run_multi(args: argparse.Namespace, params: dict[str, Any], out: Path, n_ste
     failed = [(n, p.returncode) for n, p in cell.procs.items() if p.returncode not in (0, -2)]
     if failed:
         raise RuntimeError(f"{failed[0][0]} exited with {failed[0][1]}:\n{cell.tail(failed[0][0])}")
+    return cell.cpu
 
 
 def run_single(args: argparse.Namespace, params: dict[str, Any], out: Path) -> None:
@@ -193,9 +208,11 @@ def cmd_run(args: argparse.Namespace) -> None:
     t0 = time.monotonic()
     try:
         if args.single_process:
+            t_cpu = time.process_time()
             run_single(args, params, out)
+            cpu = {"all nodes": time.process_time() - t_cpu}
         else:
-            run_multi(args, params, out, n_steps)
+            cpu = run_multi(args, params, out, n_steps)
     except RuntimeError as e:
         raise UsageError(f"the cell failed: {e}") from None
     wall = time.monotonic() - t0
@@ -206,7 +223,8 @@ def cmd_run(args: argparse.Namespace) -> None:
     summary = sim.summarize(params, series, report["singular_crossings"])
     summary["cell"] = {"processes": 1 if args.single_process else 5, "wall_s": wall,
                        "steps_recorded": len(series), "steps_expected": n_steps + 1,
-                       "namespace": args.namespace or "/", "timing": params["simulation.timing"]}
+                       "namespace": args.namespace or "/", "timing": params["simulation.timing"],
+                       "cpu_s": cpu}
     stats = out / "plant_stats.json"
     if stats.exists():
         summary["cell"]["plant"] = json.loads(stats.read_text())

@@ -58,7 +58,8 @@ def test_bag_is_readable_by_rosbags_anyreader(lockstep_run):
     with AnyReader([lockstep_run / "bag"], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
         counts = {c.topic: c.msgcount for c in r.connections}
         assert counts["/joint_states"] >= steps and counts["/drive_command"] >= steps
-        assert counts["/reference"] >= steps and counts["/supervisor/state"] >= steps
+        assert counts["/reference"] >= steps and 4 <= counts["/supervisor/state"] < 100
+        assert counts["/clock"] == pytest.approx(steps / 10, abs=2)  # 100 Hz of sim time
         assert "/clock" in counts and "/diagnostics" in counts and "/markers" in counts
         conn = [c for c in r.connections if c.topic == "/joint_states"]
         first = next(r.messages(connections=conn))
@@ -68,7 +69,7 @@ def test_bag_is_readable_by_rosbags_anyreader(lockstep_run):
         qos = conn[0].ext.offered_qos_profiles
         # as rosbag2 records it: what the graph tells (DDS does not carry history/depth)
         assert qos and qos[0].reliability.name == "RELIABLE"
-        assert qos[0].durability.name == "VOLATILE"
+        assert qos[0].durability.name == "TRANSIENT_LOCAL"
         assert conn[0].digest.startswith("RIHS01_")
 
 
@@ -199,13 +200,15 @@ def test_running_nodes_match_the_topic_contract(graph_node):
                         *(["-p", "start_subscribers:=99"] if n == "plant_node" else []),
                         *(["-p", f"output:={ROOT / 'out' / f'contract_{domain}'}"]
                           if n == "recorder_node" else []))
-             for n in ("trajectory_node", "controller_node", "supervisor_node", "plant_node")]
+             for n in ("trajectory_node", "controller_node", "supervisor_node", "plant_node",
+                       "recorder_node")]
     try:
         want = resolved("")
 
         def graph():
             out = {}
-            for name in ("trajectory_node", "controller_node", "supervisor_node", "plant_node"):
+            for name in ("trajectory_node", "controller_node", "supervisor_node", "plant_node",
+                         "recorder_node"):
                 try:
                     pubs = node.get_publisher_names_and_types_by_node(name, "/")
                     subs = node.get_subscriber_names_and_types_by_node(name, "/")
@@ -226,8 +229,11 @@ def test_running_nodes_match_the_topic_contract(graph_node):
                 assert g[p][0][topic] == [info["type"]], (topic, p)
             for s in info["subscribers"]:
                 assert g[s][1][topic] == [info["type"]], (topic, s)
-        # and nothing undocumented on the pmech topics
+        # and nothing undocumented on the pmech topics (the recorder listens to all of them)
         for name, (pubs, subs) in g.items():
+            if name == "recorder_node":
+                assert set(subs) >= set(want) - {"/recorder/ready"}
+                continue
             for topic in list(pubs) + list(subs):
                 if topic.startswith("/rosout") or topic.startswith("/parameter_events"):
                     continue

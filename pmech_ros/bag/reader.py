@@ -7,6 +7,7 @@ summary.json.
 
 from __future__ import annotations
 
+import bisect
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
@@ -96,13 +97,19 @@ def series_from_bag(bag: str | Path, params: Mapping[str, Any], namespace: str =
         key = want[topic]
         k = _k(msg.header.stamp, rate)
         per[key].setdefault(k, msg)  # the first of any repeats (start-up heartbeat)
+    states = per.pop("supervisor/state")  # published on change only
     steps = sorted(set.intersection(*(set(v) for v in per.values()))) if all(per.values()) \
-        else []
+        and states else []
+    state_steps = sorted(states)
     model = Model(params)
     rows = []
     for k in steps:
         ref, js, pt = per["reference"][k], per["joint_states"][k], per["output_point"][k]
-        req, cmd, st = per["torque_request"][k], per["drive_command"][k], per["supervisor/state"][k]
+        req, cmd = per["torque_request"][k], per["drive_command"][k]
+        i = bisect.bisect_right(state_steps, k) - 1
+        if i < 0:
+            continue  # no authority known yet for this step
+        st = states[state_steps[i]]
         x, y = pt.point.x, pt.point.y
         status = st.status[0]
         blend = float(next(v.value for v in status.values if v.key == "blend"))
@@ -112,4 +119,5 @@ def series_from_bag(bag: str | Path, params: Mapping[str, Any], namespace: str =
                      AUTHORITY_CODE[status.message], blend, model.det_a(x, y),
                      model.det_a_aux(x, y), float(np.hypot(x - r[4], y - r[5]))])
     counts = {t: len(v) for t, v in per.items()}
+    counts["supervisor/state"] = len(states)
     return np.array(rows), counts

@@ -9,6 +9,7 @@ from __future__ import annotations
 import gc
 import math
 import signal
+import struct
 import sys
 import time
 from typing import Any, Callable, Iterable, Sequence
@@ -24,10 +25,15 @@ from sensor_msgs.msg import JointState
 from ..core import params as P
 
 # Control-loop topics: reliable (lockstep must lose nothing), keep last 100 (a burst of the
-# loop while a subscriber is busy), volatile (a late joiner wants the present, not history).
+# loop while a subscriber is busy). Publishers offer transient-local history so the recorder,
+# which asks for it, also gets what was sent before discovery between the two had finished;
+# loop subscribers ask for volatile (a late joiner of the loop wants the present).
 LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                       reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LOOP_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
 # Visualisation and diagnostics: a slow viewer must not slow the loop.
 VIEW_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                       reliability=ReliabilityPolicy.RELIABLE,
@@ -61,6 +67,18 @@ def stamp_of(ns: int) -> Time:
 
 def ns_of(stamp: Time) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def stamp_from_cdr(data: bytes) -> int | None:
+    """header.stamp (ns) of a serialized stamped message: CDR encapsulation (4 bytes), then
+    int32 sec, uint32 nanosec (little or big endian per the encapsulation id)."""
+    if len(data) < 12 or data[0] != 0:
+        return None
+    order = "<" if data[1] & 1 else ">"
+    sec, nanosec = struct.unpack_from(order + "iI", data, 4)
+    if nanosec >= 1_000_000_000:
+        return None
+    return sec * 1_000_000_000 + nanosec
 
 
 def step_of(stamp: Time, rate_hz: float) -> int:

@@ -13,7 +13,7 @@ from typing import Any
 from sensor_msgs.msg import JointState
 
 from ..core.control import Controller, Reference, measured_from_joints
-from .common import (JOINTS, LOOP_QOS, REFERENCE_NAMES, REQUEST_NAMES, BadMessage, PmechNode,
+from .common import (LOOP_SUB_QOS, JOINTS, LOOP_QOS, REFERENCE_NAMES, REQUEST_NAMES, BadMessage, PmechNode,
                      joint_state, read_joints, run_node, stamp_for_step, step_of)
 
 MAX_PENDING = 200  # bounded buffers: a flood or a stuck peer cannot grow memory
@@ -31,8 +31,8 @@ class ControllerNode(PmechNode):
         self.last_msg: JointState | None = None
         self.missing_reference = 0
         self.pub = self.create_publisher(JointState, "torque_request", LOOP_QOS)
-        self.create_subscription(JointState, "reference", self.on_reference, LOOP_QOS)
-        self.create_subscription(JointState, "joint_states", self.on_state, LOOP_QOS)
+        self.create_subscription(JointState, "reference", self.on_reference, LOOP_SUB_QOS)
+        self.create_subscription(JointState, "joint_states", self.on_state, LOOP_SUB_QOS)
         self.create_timer(0.5, self.diagnose)
 
     def on_params(self, params: dict[str, Any]) -> None:

@@ -18,7 +18,7 @@ from typing import Any
 from geometry_msgs.msg import Point, PointStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import ColorRGBA
+from std_msgs.msg import Bool, ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core import kinematics as kin
@@ -26,7 +26,7 @@ from ..core import simulation as sim
 from ..core import trajectory as traj
 from ..core.plant import Plant, initial_state
 from ..core.scalar import Model
-from .common import (ERROR, JOINTS, LOOP_QOS, OK, VIEW_QOS, BadMessage, PmechNode,
+from .common import (JOB_QOS, LOOP_SUB_QOS, ERROR, JOINTS, LOOP_QOS, OK, VIEW_QOS, BadMessage, PmechNode,
                      joint_state, read_joints, run_node, stamp_for_step, step_of)
 
 FRAME = "pmech_base"
@@ -37,7 +37,10 @@ class PlantNode(PmechNode):
         super().__init__("plant_node", extra=(
             ("start_subscribers", 0, "joint_states subscribers to wait for before step 0"),
             ("exit_when_done", True, "exit after simulation.duration_s"),
-            ("stats_file", "", "write timing statistics (JSON) here at the end")), **kw)
+            ("stats_file", "", "write timing statistics (JSON) here at the end"),
+            ("wait_for_recorder", False, "start only after recorder/ready"),
+            ("clock_rate_hz", 100.0, "clock publication rate in simulated time (0: every step)")),
+            **kw)
         p = self.params
         law = traj.from_params(p)
         self.n_steps, _ = sim.steps_for(p, law)
@@ -49,19 +52,27 @@ class PlantNode(PmechNode):
         self.watchdog_steps = max(1, int(round(p["supervisor.watchdog_s"] * self.rate_hz)))
         self.k = 0
         self.started = False
+        self.started_at = self.loop_wall_s = 0.0
         self.finished = False
         self.exit_code = 0
         self.command: tuple[int, tuple[float, ...]] | None = None  # (step, efforts)
         self.sent_at = 0.0
         self.latencies: list[float] = []
-        self.late = self.missed = self.heartbeats = 0
+        self.late = self.heartbeats = self.received = 0
+        self.sent_times: dict[int, float] = {}  # realtime: when each step's state went out
         self.marker_every = max(1, int(self.rate_hz // 30))
+        clock_hz = float(self.get_parameter("clock_rate_hz").value)
+        # /clock is for sim-time tools; the loop keys on header stamps, so 100 Hz is plenty and
+        # saves a DDS publish per step (what `ros2 bag play --clock` does by default, too)
+        self.clock_every = max(1, int(round(self.rate_hz / clock_hz))) if clock_hz > 0 else 1
         self.pub = self.create_publisher(JointState, "joint_states", LOOP_QOS)
         clock_topic = "/clock" if self.get_namespace() == "/" else "clock"
         self.clock_pub = self.create_publisher(Clock, clock_topic, LOOP_QOS)
         self.point_pub = self.create_publisher(PointStamped, "output_point", LOOP_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, "markers", VIEW_QOS)
-        self.create_subscription(JointState, "drive_command", self.on_command, LOOP_QOS)
+        self.create_subscription(JointState, "drive_command", self.on_command, LOOP_SUB_QOS)
+        self.recorder_ready = not bool(self.get_parameter("wait_for_recorder").value)
+        self.create_subscription(Bool, "recorder/ready", self.on_recorder_ready, JOB_QOS)
         self.create_timer(0.2, self.heartbeat)
         self.create_timer(0.5, self.diagnose)
         if self.realtime:
@@ -77,10 +88,14 @@ class PlantNode(PmechNode):
                                      (*js.effort_main, *js.effort_aux)))
         self.point_pub.publish(PointStamped(header=self.pub_header(stamp),
                                             point=Point(x=js.x[0], y=js.x[1], z=0.0)))
-        self.clock_pub.publish(Clock(clock=stamp))
+        if self.k % self.clock_every == 0:
+            self.clock_pub.publish(Clock(clock=stamp))
         if self.k % self.marker_every == 0:
             self.marker_pub.publish(self.markers(js, stamp))
         self.sent_at = time.monotonic()
+        if self.realtime:
+            self.sent_times[self.k] = self.sent_at
+            self.sent_times.pop(self.k - 1000, None)
 
     def pub_header(self, stamp: Any) -> Any:
         from std_msgs.msg import Header
@@ -110,9 +125,12 @@ class PlantNode(PmechNode):
         return MarkerArray(markers=[links, joints, beam])
 
     # -- stepping --------------------------------------------------------------------------
+    def on_recorder_ready(self, msg: Bool) -> None:
+        self.recorder_ready = self.recorder_ready or msg.data
+
     def ready(self) -> bool:
         want = int(self.get_parameter("start_subscribers").value)
-        return self.pub.get_subscription_count() >= want
+        return self.recorder_ready and self.pub.get_subscription_count() >= want
 
     def heartbeat(self) -> None:
         if self.finished or self.realtime:
@@ -121,6 +139,7 @@ class PlantNode(PmechNode):
             if not self.ready():
                 return
             self.started = True
+            self.started_at = time.monotonic()
             self.publish_state()
         elif time.monotonic() - self.sent_at > 0.2:
             self.heartbeats += 1
@@ -134,13 +153,15 @@ class PlantNode(PmechNode):
             return
         k = step_of(msg.header.stamp, self.rate_hz)
         if self.realtime:
-            if k == self.k:
-                self.latencies.append(time.monotonic() - self.sent_at)
+            sent = self.sent_times.pop(k, None)
+            if sent is None:
+                return  # a repeat, or a step long gone
+            self.latencies.append(time.monotonic() - sent)
+            self.received += 1
+            if k != self.k:
+                self.late += 1  # the next tick came first: held one period (zero-order hold)
+            if self.command is None or k > self.command[0]:
                 self.command = (k, tuple(f["effort"]))
-            else:
-                self.late += 1
-                if k < self.k and (self.command is None or k > self.command[0]):
-                    self.command = (k, tuple(f["effort"]))
             return
         if k != self.k or self.finished or not self.started:
             return  # a repeat of a step already taken
@@ -155,10 +176,9 @@ class PlantNode(PmechNode):
             if not self.ready():
                 return
             self.started = True
+            self.started_at = time.monotonic()
             self.publish_state()
             return
-        if self.command is None or self.command[0] != self.k:
-            self.missed += 1
         self.advance(self.current_command())
 
     def current_command(self) -> tuple[float, ...]:
@@ -179,7 +199,8 @@ class PlantNode(PmechNode):
     def finish_run(self) -> None:
         if not self.finished:
             self.finished = True
-            self.get_logger().info(f"done: {self.k} steps")
+            self.loop_wall_s = time.monotonic() - self.started_at
+            self.get_logger().info(f"done: {self.k} steps in {self.loop_wall_s:.3f} s")
             self.write_stats()
 
     def stats(self) -> dict[str, Any]:
@@ -189,9 +210,14 @@ class PlantNode(PmechNode):
             return lat[int(f * (len(lat) - 1))] * 1e3 if lat else float("nan")
 
         n = max(self.k, 1)
-        return {"steps": self.k, "latency_ms": {"p50": q(0.5), "p99": q(0.99),
+        # lockstep waits for every command; realtime: late = applied a period (or more) late,
+        # missed = never arrived
+        missed = max(0, self.k - self.received) if self.realtime else 0
+        return {"steps": self.k, "loop_wall_s": self.loop_wall_s,
+                "steps_per_s": self.k / self.loop_wall_s if self.loop_wall_s else 0.0,
+                "latency_ms": {"p50": q(0.5), "p99": q(0.99),
                                                 "max": lat[-1] * 1e3 if lat else float("nan")},
-                "late_fraction": self.late / n, "missed_fraction": self.missed / n,
+                "late_fraction": self.late / n, "missed_fraction": missed / n,
                 "heartbeats": self.heartbeats, "rejected": dict(self.rejected)}
 
     def write_stats(self) -> None:

@@ -11,10 +11,13 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from std_msgs.msg import Bool
+
 from ..bag.writer import BagWriter, qos_dicts
 from ..contract import resolved
 from .common import JOB_QOS, LOOP_QOS, VIEW_QOS, PmechNode, message_class, run_node
 
+# the recorder asks loop publishers for their transient-local history
 QOS = {"loop": LOOP_QOS, "view": VIEW_QOS, "job": JOB_QOS}
 
 
@@ -31,7 +34,18 @@ class RecorderNode(PmechNode):
             self.create_subscription(msgtype, name, self._callback(name, info["type"]),
                                      QOS[info["qos"]], raw=True)
         self.create_timer(float(self.get_parameter("flush_period_s").value), self.bag.flush)
+        # tell the plant when every loop topic has a publisher in the graph (with the
+        # publishers' transient-local history, nothing of step 0 on is then missed)
+        self.loop_topics = [n for n, i in self.topics.items()
+                            if i["qos"] == "loop" and i["publishers"]]
+        self.ready_pub = self.create_publisher(Bool, "recorder/ready", JOB_QOS)
+        self.ready_timer = self.create_timer(0.02, self.check_ready)
         self.get_logger().info(f"recording {len(self.topics)} topics to {self.bag.directory}")
+
+    def check_ready(self) -> None:
+        if all(self.count_publishers(t) >= 1 for t in self.loop_topics):
+            self.ready_pub.publish(Bool(data=True))
+            self.ready_timer.cancel()
 
     def _callback(self, name: str, msgtype: str) -> Any:
         def on_message(data: bytes) -> None:

@@ -16,7 +16,7 @@ from sensor_msgs.msg import JointState
 
 from ..core.control import Requests, measured_from_joints
 from ..core.supervisor import AUX, Supervisor
-from .common import (JOINTS, LOOP_QOS, REQUEST_NAMES, WARN, BadMessage, PmechNode, OK,
+from .common import (LOOP_SUB_QOS, JOINTS, LOOP_QOS, REQUEST_NAMES, WARN, BadMessage, PmechNode, OK,
                      joint_state, read_joints, run_node, stamp_for_step, step_of)
 
 MAX_PENDING = 200
@@ -32,13 +32,14 @@ class SupervisorNode(PmechNode):
         self.previous_x = tuple(0.5 * (a + b) for a, b in zip(self.params["geometry.base_left"],
                                                                 self.params["geometry.base_right"]))
         self.last_k = -1
-        self.last_msgs: tuple[JointState, DiagnosticArray] | None = None
+        self.last_msgs: tuple[JointState, DiagnosticArray | None] | None = None
+        self.last_state_key: tuple[str, float] | None = None
         self.last_cmd: Any = None
         self.step_times: list[float] = []
         self.pub = self.create_publisher(JointState, "drive_command", LOOP_QOS)
         self.state_pub = self.create_publisher(DiagnosticArray, "supervisor/state", LOOP_QOS)
-        self.create_subscription(JointState, "torque_request", self.on_request, LOOP_QOS)
-        self.create_subscription(JointState, "joint_states", self.on_state, LOOP_QOS)
+        self.create_subscription(JointState, "torque_request", self.on_request, LOOP_SUB_QOS)
+        self.create_subscription(JointState, "joint_states", self.on_state, LOOP_SUB_QOS)
         self.create_timer(0.5, self.diagnose)
         self.get_logger().info(f"strategy {self.core.strategy}, main limit {self.core.limit} N m")
 
@@ -53,8 +54,10 @@ class SupervisorNode(PmechNode):
             return
         k = step_of(msg.header.stamp, self.rate_hz)
         if k == self.last_k and self.last_msgs is not None:
-            for m in self.last_msgs:
-                (self.pub if isinstance(m, JointState) else self.state_pub).publish(m)
+            out, state = self.last_msgs
+            self.pub.publish(out)
+            if state is not None:
+                self.state_pub.publish(state)
             return
         if k < self.last_k:
             self.reject("torque_request", f"stamp of step {k} is older than step {self.last_k}")
@@ -95,16 +98,15 @@ class SupervisorNode(PmechNode):
         cmd = self.core.step(req, meas)
         stamp = stamp_for_step(k, self.rate_hz)
         out = joint_state(JOINTS, stamp, (), (), (*cmd.main, *cmd.aux))
-        state = DiagnosticArray()
-        state.header.stamp = stamp
-        state.status = [DiagnosticStatus(
-            level=bytes([WARN if cmd.authority == AUX else OK]), name="authority",
-            message=cmd.authority, hardware_id="pmech_ros",
-            values=[KeyValue(key="blend", value=repr(cmd.blend)),
-                    KeyValue(key="main_sigma", value=repr(cmd.main_sigma)),
-                    KeyValue(key="aux_sigma", value=repr(cmd.aux_sigma))])]
         self.pub.publish(out)
-        self.state_pub.publish(state)
+        state = None
+        key = (cmd.authority, cmd.blend)
+        if key != self.last_state_key:
+            # on change only (a publish per step costs as much as the loop itself): the
+            # authority of step k is that of the newest state stamped <= k
+            state = self.state_msg(stamp, cmd)
+            self.state_pub.publish(state)
+            self.last_state_key = key
         self.last_msgs = (out, state)
         self.last_k, self.last_cmd = k, cmd
         for ev in self.core.events[n_events:]:
@@ -114,6 +116,18 @@ class SupervisorNode(PmechNode):
         self.step_times.append(time.perf_counter() - t0)
         for old in [r for r in self.requests if r < k]:
             del self.requests[old]
+
+    @staticmethod
+    def state_msg(stamp: Any, cmd: Any) -> DiagnosticArray:
+        state = DiagnosticArray()
+        state.header.stamp = stamp
+        state.status = [DiagnosticStatus(
+            level=bytes([WARN if cmd.authority == AUX else OK]), name="authority",
+            message=cmd.authority, hardware_id="pmech_ros",
+            values=[KeyValue(key="blend", value=repr(cmd.blend)),
+                    KeyValue(key="main_sigma", value=repr(cmd.main_sigma)),
+                    KeyValue(key="aux_sigma", value=repr(cmd.aux_sigma))])]
+        return state
 
     def diagnose(self) -> None:
         cmd = self.last_cmd

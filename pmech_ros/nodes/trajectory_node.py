@@ -20,8 +20,8 @@ from std_msgs.msg import String
 from ..core import trajectory as traj
 from ..core.kinematics import Geometry
 from ..core.scalar import Model
-from .common import (JOB_QOS, LOOP_QOS, REFERENCE_NAMES, BadMessage, PmechNode, joint_state,
-                     ns_of, run_node, stamp_for_step, step_of)
+from .common import (LOOP_SUB_QOS, JOB_QOS, LOOP_QOS, REFERENCE_NAMES, PmechNode, joint_state, run_node,
+                     stamp_for_step, stamp_from_cdr)
 
 
 class Shifted:
@@ -49,9 +49,11 @@ class TrajectoryNode(PmechNode):
         self.report = traj.check_path(self.geom, self.mode, self.law, self._end(self.law),
                                       self.rate_hz)
         self.sent = -1
+        self.last_state = -1
         self.pub = self.create_publisher(JointState, "reference", LOOP_QOS)
         self.status = self.create_publisher(String, "path_status", JOB_QOS)
-        self.create_subscription(JointState, "joint_states", self.on_state, LOOP_QOS)
+        # raw: only the stamp is needed, read from the CDR bytes (no deserialisation)
+        self.create_subscription(JointState, "joint_states", self.on_state, LOOP_SUB_QOS, raw=True)
         self.create_subscription(String, "path", self.on_path, JOB_QOS)
         self.create_timer(0.5, self.diagnose)
         self.get_logger().info(
@@ -69,18 +71,24 @@ class TrajectoryNode(PmechNode):
             (*ref.q_ddot, *ref.phi_ddot, *ref.x_ddot)))  # effort carries the acceleration
         self.sent = max(self.sent, k)
 
-    def on_state(self, msg: JointState) -> None:
-        if not msg.name or ns_of(msg.header.stamp) < 0:
-            self.reject("joint_states", "empty message")
+    def on_state(self, data: bytes) -> None:
+        stamp = stamp_from_cdr(data)
+        if stamp is None:
+            self.reject("joint_states", f"message of {len(data)} bytes has no header")
             return
-        k = step_of(msg.header.stamp, self.rate_hz)
+        k = int(round(stamp * self.rate_hz / 1e9))
         if k < 0 or k > self.sent + 1_000_000:
             self.reject("joint_states", f"stamp of step {k} is not plausible")
             return
-        if k > self.sent:
+        if k == self.last_state:  # the plant's heartbeat: something was lost, say it again
             self.publish_step(k)
-        if k + 1 > self.sent:
             self.publish_step(k + 1)
+        else:
+            if k > self.sent:
+                self.publish_step(k)
+            if k + 1 > self.sent:
+                self.publish_step(k + 1)
+        self.last_state = k
 
     def on_path(self, msg: String) -> None:
         """A new contour: starts where and when the current motion ends."""
