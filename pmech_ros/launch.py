@@ -30,6 +30,15 @@ from .core.kinematics import Geometry
 NODES = ("controller_node", "supervisor_node", "trajectory_node", "plant_node")
 
 
+def _die_with_parent() -> None:
+    """Child side of Popen: get SIGTERM if the launcher dies, even by SIGKILL (Linux)."""
+    try:
+        import ctypes
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def ros_env() -> dict[str, str]:
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -54,8 +63,8 @@ def ros_args(args: argparse.Namespace, params: dict[str, Any]) -> list[str]:
 
 def node_specific(name: str, out: Path) -> list[str]:
     if name == "plant_node":
-        # wait for: trajectory, controller, supervisor and the recorder
-        return ["-p", "start_subscribers:=4", "-p", "wait_for_recorder:=true", "-p",
+        # wait for the joint_states subscribers: trajectory, controller and the recorder
+        return ["-p", "start_subscribers:=3", "-p", "wait_for_recorder:=true", "-p",
                 f"stats_file:={out / 'plant_stats.json'}"]
     if name == "recorder_node":
         return ["-p", f"output:={out / 'bag'}"]
@@ -86,7 +95,7 @@ class Cell:
             self.procs[name] = subprocess.Popen(
                 [sys.executable, "-m", f"pmech_ros.nodes.{name}", *common,
                  *node_specific(name, out)], stdout=log, stderr=subprocess.STDOUT, env=env,
-                stdin=subprocess.DEVNULL, start_new_session=True)
+                stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
 
     def sample_cpu(self) -> None:
         """CPU seconds (user + system) of each child, read from /proc while it runs."""
@@ -195,7 +204,12 @@ def run_single(args: argparse.Namespace, params: dict[str, Any], out: Path) -> N
         rclpy.shutdown()
 
 
+def _sigterm(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt  # stop the cell cleanly, as on Ctrl-C
+
+
 def cmd_run(args: argparse.Namespace) -> None:
+    signal.signal(signal.SIGTERM, _sigterm)
     params = run_params(args)
     out = prepare_out(args.out, args.force, ("summary.json", "bag"))
     if (out / "bag").exists():

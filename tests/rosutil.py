@@ -27,14 +27,33 @@ def ros_env(domain: int) -> dict:
 
 
 def pmech(domain: int, *args: str, timeout: float = 240) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", *args], cwd=ROOT,
-                          env=ros_env(domain), capture_output=True, text=True, timeout=timeout)
+    """Run the pmech command; on a time-out stop it with SIGINT (it then ends its nodes)."""
+    proc = subprocess.Popen([sys.executable, "-m", "pmech_ros.cli.main", *args], cwd=ROOT,
+                            env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+        raise AssertionError(f"pmech {' '.join(args)} timed out:\n{err}") from None
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
 
 
 def start_node(domain: int, name: str, *ros_args: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", f"pmech_ros.nodes.{name}", "--ros-args",
                              *ros_args], cwd=ROOT, env=ros_env(domain), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+
+def finish(proc: subprocess.Popen, timeout: float) -> tuple[int, str]:
+    """Wait for a process to end by itself; if it does not, end it (by PID) and say so."""
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        out = stop(proc)
+        raise AssertionError(f"process did not end within {timeout} s:\n{out}") from None
+    return proc.returncode, out or ""
 
 
 def stop(proc: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 10) -> str:

@@ -12,7 +12,7 @@ from pmech_ros.contract import TOPICS, resolved
 from pmech_ros.core import params as P
 from pmech_ros.core import simulation as sim
 from tests.conftest import PAPER, ROOT
-from tests.rosutil import new_domain, pmech, start_node, stop, wait_for
+from tests.rosutil import finish, new_domain, pmech, start_node, stop, wait_for
 
 DURATION = "1.2"  # covers the first type-II crossing (0.775 s) and the handover back
 
@@ -125,8 +125,8 @@ def test_two_cells_in_one_domain_under_two_namespaces(tmp_path, offline):
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
              for ns in ("cell_a", "cell_b")]
     for p in procs:
-        _, err = p.communicate(timeout=240)
-        assert p.returncode == 0, err
+        code, err = finish(p, 240)
+        assert code == 0, err
     for ns in ("cell_a", "cell_b"):
         summary = json.loads((tmp_path / ns / "summary.json").read_text())
         assert summary["cell"]["namespace"] == ns
@@ -188,8 +188,8 @@ def test_params_file_and_overrides_reach_the_node(graph_node):
 def test_bad_parameter_stops_the_node_at_start_naming_it(override, words, with_file):
     files = ["--params-file", str(PAPER)] if with_file else []
     proc = start_node(new_domain(), "controller_node", *files, "-p", override)
-    out, _ = proc.communicate(timeout=30)
-    assert proc.returncode == 2
+    code, out = finish(proc, 30)
+    assert code == 2
     for w in words:
         assert w in out
 

@@ -144,6 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", required=True)
     sp.add_argument("--mode", choices=("lockstep", "realtime"))
     sp.add_argument("--duration", type=float)
+    sp.add_argument("--rate", type=float, help="loop rate, Hz")
     sp.add_argument("--strategy", choices=P.STRATEGIES)
     sp.add_argument("--namespace", default="")
     sp.add_argument("--single-process", action="store_true")

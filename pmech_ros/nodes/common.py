@@ -45,7 +45,7 @@ JOB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
 
 JOINTS = ("q1", "q2", "phi1", "phi2")
 REFERENCE_NAMES = ("q1", "q2", "phi1", "phi2", "x", "y")
-REQUEST_NAMES = ("q1", "q2", "phi1", "phi2", "task_x", "task_y")
+REQUEST_NAMES = ("q1", "q2", "phi1", "phi2", "x", "y")
 
 class BadMessage(ValueError):
     """A message that is rejected (the reason is counted and logged, throttled)."""

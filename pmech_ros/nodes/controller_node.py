@@ -91,10 +91,15 @@ class ControllerNode(PmechNode):
                                     (p[2], p[3]), (v[2], v[3]), self.previous_x)
         self.previous_x = meas.x
         req = self.core.step(ref, meas)
-        valid = [float(req.main_valid)] * 2 + [float(req.aux_valid)] * 2 + [1.0, 1.0]
-        # position carries validity flags (1 valid, 0: that drive set is exactly singular)
-        self.last_msg = joint_state(REQUEST_NAMES, stamp_for_step(k, self.rate_hz), valid, (),
+        # position/velocity: the measurement the request was computed for (the supervisor
+        # needs it and then listens to nothing else); frame_id names an exactly singular set
+        self.last_msg = joint_state(REQUEST_NAMES, stamp_for_step(k, self.rate_hz),
+                                    (*meas.q, *meas.phi, *meas.x),
+                                    (*meas.q_dot, *meas.phi_dot, *meas.x_dot),
                                     (*req.main, *req.aux, *req.task_force))
+        self.last_msg.header.frame_id = ",".join(
+            n for n, ok in (("main_singular", req.main_valid), ("aux_singular", req.aux_valid))
+            if not ok)
         self.pub.publish(self.last_msg)
         self.last_k = k
         for old in [r for r in self.refs if r < k]:

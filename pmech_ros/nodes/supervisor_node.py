@@ -14,12 +14,10 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 
-from ..core.control import Requests, measured_from_joints
+from ..core.control import Measured, Requests
 from ..core.supervisor import AUX, Supervisor
 from .common import (LOOP_SUB_QOS, JOINTS, LOOP_QOS, REQUEST_NAMES, WARN, BadMessage, PmechNode, OK,
                      joint_state, read_joints, run_node, stamp_for_step, step_of)
-
-MAX_PENDING = 200
 
 
 class SupervisorNode(PmechNode):
@@ -27,10 +25,7 @@ class SupervisorNode(PmechNode):
         super().__init__("supervisor_node", **kw)
         self.core = Supervisor(self.params)
         self.model = self.core.model
-        self.requests: dict[int, Requests] = {}
-        self.states: dict[int, Any] = {}
-        self.previous_x = tuple(0.5 * (a + b) for a, b in zip(self.params["geometry.base_left"],
-                                                                self.params["geometry.base_right"]))
+        self.position = (0.0, 0.0)
         self.last_k = -1
         self.last_msgs: tuple[JointState, DiagnosticArray | None] | None = None
         self.last_state_key: tuple[str, float] | None = None
@@ -39,7 +34,6 @@ class SupervisorNode(PmechNode):
         self.pub = self.create_publisher(JointState, "drive_command", LOOP_QOS)
         self.state_pub = self.create_publisher(DiagnosticArray, "supervisor/state", LOOP_QOS)
         self.create_subscription(JointState, "torque_request", self.on_request, LOOP_SUB_QOS)
-        self.create_subscription(JointState, "joint_states", self.on_state, LOOP_SUB_QOS)
         self.create_timer(0.5, self.diagnose)
         self.get_logger().info(f"strategy {self.core.strategy}, main limit {self.core.limit} N m")
 
@@ -48,13 +42,13 @@ class SupervisorNode(PmechNode):
 
     def on_request(self, msg: JointState) -> None:
         try:
-            f = read_joints(msg, REQUEST_NAMES, ("position", "effort"))
+            f = read_joints(msg, REQUEST_NAMES, ("position", "velocity", "effort"))
         except BadMessage as e:
             self.reject("torque_request", str(e))
             return
         k = step_of(msg.header.stamp, self.rate_hz)
         if k == self.last_k and self.last_msgs is not None:
-            out, state = self.last_msgs
+            out, state = self.last_msgs  # a repeat (start-up heartbeat): same answer
             self.pub.publish(out)
             if state is not None:
                 self.state_pub.publish(state)
@@ -62,40 +56,19 @@ class SupervisorNode(PmechNode):
         if k < self.last_k:
             self.reject("torque_request", f"stamp of step {k} is older than step {self.last_k}")
             return
-        e, valid = f["effort"], f["position"]
-        self.requests[k] = Requests(k * self.dt, (e[0], e[1]), (e[2], e[3]), (e[4], e[5]),
-                                    valid[0] > 0.5, valid[2] > 0.5)
-        self._trim(self.requests)
-        self.try_step(k)
+        e, p, v = f["effort"], f["position"], f["velocity"]
+        flags = msg.header.frame_id.split(",")
+        req = Requests(k * self.dt, (e[0], e[1]), (e[2], e[3]), (e[4], e[5]),
+                       "main_singular" not in flags, "aux_singular" not in flags)
+        meas = Measured(k * self.dt, (p[0], p[1]), (v[0], v[1]), (p[2], p[3]), (v[2], v[3]),
+                        (p[4], p[5]), (v[4], v[5]))
+        self.step(k, req, meas)
 
-    def on_state(self, msg: JointState) -> None:
-        try:
-            f = read_joints(msg, JOINTS, ("position", "velocity"))
-        except BadMessage as e:
-            self.reject("joint_states", str(e))
-            return
-        k = step_of(msg.header.stamp, self.rate_hz)
-        if k <= self.last_k:
-            return
-        self.states[k] = f
-        self._trim(self.states)
-        self.try_step(k)
-
-    def _trim(self, buf: dict[int, Any]) -> None:
-        while len(buf) > MAX_PENDING:
-            del buf[min(buf)]
-
-    def try_step(self, k: int) -> None:
-        if k not in self.requests or k not in self.states:
-            return
+    def step(self, k: int, req: Requests, meas: Measured) -> None:
         t0 = time.perf_counter()
-        req, f = self.requests.pop(k), self.states.pop(k)
-        p, v = f["position"], f["velocity"]
-        meas = measured_from_joints(self.model, k * self.dt, (p[0], p[1]), (v[0], v[1]),
-                                    (p[2], p[3]), (v[2], v[3]), self.previous_x)
-        self.previous_x = meas.x
         n_events = len(self.core.events)
         cmd = self.core.step(req, meas)
+        self.position = meas.x
         stamp = stamp_for_step(k, self.rate_hz)
         out = joint_state(JOINTS, stamp, (), (), (*cmd.main, *cmd.aux))
         self.pub.publish(out)
@@ -114,8 +87,6 @@ class SupervisorNode(PmechNode):
                                    f"({ev.reason}); torques {[round(x, 3) for x in ev.torque_before]}"
                                    f" -> {[round(x, 3) for x in ev.torque_after]}")
         self.step_times.append(time.perf_counter() - t0)
-        for old in [r for r in self.requests if r < k]:
-            del self.requests[old]
 
     @staticmethod
     def state_msg(stamp: Any, cmd: Any) -> DiagnosticArray:
@@ -137,7 +108,7 @@ class SupervisorNode(PmechNode):
                 "authority": cmd.authority, "blend": cmd.blend,
                 "main torque margin N m": self.core.limit - max(map(abs, cmd.main)),
                 "aux torque margin N m": self.core.aux_limit - max(map(abs, cmd.aux)),
-                "det A": self.model.det_a(*self.previous_x),
+                "det A": self.model.det_a(*self.position),
                 "main sigma": cmd.main_sigma, "aux sigma": cmd.aux_sigma,
                 "authority changes": len(self.core.events)})
         if self.step_times:

@@ -1,0 +1,153 @@
+"""`pmech bench cell`: lockstep steps/s of the cell against a raw rclpy chain with the same
+hops and message types (plant -> controller -> supervisor -> plant, sensor_msgs/JointState,
+the same QoS and executor), measured in the same run; realtime latency at 500 Hz and 1 kHz.
+
+The raw chain is ``python -m pmech_ros.cell_bench head|relay``: a head that publishes a
+JointState stamped k and waits for it to come back through two relays that deserialise it and
+publish a new one, as the cell's nodes do, but compute nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+CHAIN = ("chain_a", "chain_b", "chain_c")
+
+
+def _node_main(role: str, steps: int = 0) -> None:
+    import rclpy
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from .nodes.common import (JOINTS, LOOP_QOS, LOOP_SUB_QOS, joint_state, make_executor,
+                               read_joints, stamp_for_step, step_of, tame_gc)
+    rclpy.init()
+    node = Node(f"raw_{role}")
+    state = {"k": 0, "t0": 0.0, "done": False}
+    if role == "head":
+        pub = node.create_publisher(JointState, CHAIN[0], LOOP_QOS)
+
+        def back(msg: JointState) -> None:
+            if step_of(msg.header.stamp, 1000.0) != state["k"]:
+                return
+            read_joints(msg, JOINTS, ("effort",))
+            state["k"] += 1
+            if state["k"] >= steps:
+                state["done"] = True
+                return
+            pub.publish(joint_state(JOINTS, stamp_for_step(state["k"], 1000.0), [0.1] * 4,
+                                    [0.2] * 4, [0.3] * 4))
+
+        node.create_subscription(JointState, CHAIN[2], back, LOOP_SUB_QOS)
+    else:
+        index = int(role[-1])
+        pub = node.create_publisher(JointState, CHAIN[index + 1], LOOP_QOS)
+
+        def relay(msg: JointState) -> None:
+            f = read_joints(msg, JOINTS, ("effort",))
+            pub.publish(joint_state(JOINTS, msg.header.stamp, (), (), f["effort"]))
+
+        node.create_subscription(JointState, CHAIN[index], relay, LOOP_SUB_QOS)
+    ex = make_executor()
+    ex.add_node(node)
+    tame_gc()
+    if role == "head":
+        while pub.get_subscription_count() < 1 or node.count_publishers(CHAIN[2]) < 1:
+            ex.spin_once(timeout_sec=0.05)
+        time.sleep(0.5)  # let the relays finish matching each other
+        state["t0"] = time.perf_counter()
+        pub.publish(joint_state(JOINTS, stamp_for_step(0, 1000.0), [0.1] * 4, [0.2] * 4,
+                                [0.3] * 4))
+        last = (0, time.monotonic())
+        while not state["done"]:
+            ex.spin_once(timeout_sec=0.1)
+            if state["k"] != last[0]:
+                last = (state["k"], time.monotonic())
+            elif time.monotonic() - last[1] > 0.5:  # lost before the relays had matched
+                last = (state["k"], time.monotonic())
+                pub.publish(joint_state(JOINTS, stamp_for_step(state["k"], 1000.0), [0.1] * 4,
+                                        [0.2] * 4, [0.3] * 4))
+        dt = time.perf_counter() - state["t0"]
+        print(json.dumps({"steps": steps, "wall_s": dt, "steps_per_s": steps / dt}))
+    else:
+        try:
+            while rclpy.ok():
+                ex.spin_once(timeout_sec=0.1)
+        except KeyboardInterrupt:
+            pass
+    rclpy.shutdown()
+
+
+def raw_chain(steps: int, env: dict[str, str]) -> dict[str, Any]:
+    relays = [subprocess.Popen([sys.executable, "-m", "pmech_ros.cell_bench", f"relay{i}"],
+                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                               start_new_session=True) for i in (0, 1)]
+    try:
+        out = subprocess.run([sys.executable, "-m", "pmech_ros.cell_bench", "head", str(steps)],
+                             env=env, capture_output=True, text=True, timeout=300)
+        return json.loads(out.stdout.strip().splitlines()[-1])
+    finally:
+        for r in relays:
+            r.send_signal(2)
+            try:
+                r.wait(10)
+            except subprocess.TimeoutExpired:
+                r.kill()
+
+
+def run_cell(env: dict[str, str], *args: str) -> dict[str, Any]:
+    with tempfile.TemporaryDirectory() as d:
+        r = subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
+                            "config/paper.yaml", "--out", d, "--quiet", *args], env=env,
+                           capture_output=True, text=True, timeout=600)
+        if r.returncode != 0:
+            raise RuntimeError(r.stderr)
+        return json.loads((Path(d) / "summary.json").read_text())
+
+
+def bench_cell() -> list[str]:
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("ROS_DOMAIN_ID", "91")
+    lines = ["## cell (real rclpy over Fast DDS, loopback)"]
+    raw = raw_chain(3000, env)
+    cell = run_cell(env, "--duration", "3.0")
+    single = run_cell(env, "--duration", "3.0", "--single-process")
+    c, s = cell["cell"]["plant"]["steps_per_s"], single["cell"]["plant"]["steps_per_s"]
+    lines += [
+        f"- raw rclpy chain, 3 JointState hops, 3 processes: {raw['steps_per_s']:.0f} steps/s",
+        f"- cell lockstep, 5 processes (4 nodes + recorder): {c:.0f} steps/s; ratio to raw "
+        f"{c / raw['steps_per_s']:.2f} (target >= 0.8 and >= 1000 steps/s)",
+        f"- cell lockstep, single process: {s:.0f} steps/s; ratio to raw "
+        f"{s / raw['steps_per_s']:.2f}",
+        "- CPU s per node (multi-process, 3000 steps): " + ", ".join(
+            f"{k} {v:.2f}" for k, v in cell["cell"]["cpu_s"].items()),
+        "",
+        "| realtime | processes | latency p50 ms | p99 ms | max ms | late | missed | CPU % |",
+        "|---|---|---|---|---|---|---|---|"]
+    for rate in (500, 1000):
+        for label, extra in (("5", []), ("1", ["--single-process"])):
+            r = run_cell(env, "--mode", "realtime", "--rate", str(rate), "--duration", "3.0",
+                         *extra)
+            pl = r["cell"]["plant"]
+            lat = pl["latency_ms"]
+            cpu = 100.0 * sum(r["cell"]["cpu_s"].values()) / max(r["cell"]["wall_s"], 1e-9)
+            lines.append(f"| {rate} Hz | {label} | {lat['p50']:.2f} | {lat['p99']:.2f} | "
+                         f"{lat['max']:.2f} | {pl['late_fraction']:.3f} | "
+                         f"{pl['missed_fraction']:.3f} | {cpu:.0f} |")
+    lines.append("")
+    lines.append("latency: plant publishes the state of step k -> receives the command for k. "
+                 "late: applied one period late (zero-order hold); missed: never arrived. "
+                 "CPU %: all processes of the run over its wall time (200 % = both cores).")
+    return lines
+
+
+if __name__ == "__main__":
+    _node_main(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else 0)
