@@ -29,7 +29,7 @@ bench: setup
 	$(BIN)/pmech bench all --out BENCHMARKS.md
 
 sample-bag: setup
-	$(BIN)/pmech run --config config/paper.yaml --out out/sample --force --duration 1.0
+	$(BIN)/pmech run --config config/paper.yaml --out out/sample --force --quiet
 	rm -rf bags/paper_sample && cp -r out/sample/bag bags/paper_sample
 
 clean:

@@ -171,11 +171,17 @@ class BagWriter:
                              max(0, self.end_ns - (self.start_ns or 0)),
                              list(self.topics.values()))
 
-    def close(self) -> None:
+    def close(self, custom_data: dict[str, str] | None = None) -> None:
+        """Finalise: summary, footer, the rosbag2 metadata record and metadata.yaml.
+
+        ``custom_data`` lands in metadata.yaml (as rosbag2's) and in a ``pmech`` record."""
         if self.closed:
             return
         self.closed = True
         meta = self.metadata()
+        if custom_data:
+            meta["rosbag2_bagfile_information"]["custom_data"] = dict(custom_data)
+            self._writer.add_metadata("pmech", dict(custom_data))
         self._writer.add_metadata("rosbag2", {
             "serialized_metadata": yaml.safe_dump(meta, sort_keys=False),
             "ros_distro": "jazzy"})

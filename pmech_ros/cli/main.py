@@ -168,6 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("bag")
     sp.add_argument("-o", "--output", required=True)
     sp.add_argument("--force", action="store_true")
+    sp.add_argument("--json", action="store_true", help="also print the panels' axis ranges")
     sp.set_defaults(func=_lazy("bag.tools", "cmd_plot"))
 
     sp = sub.add_parser("bag", help="bag tools: info, recover, export")
@@ -200,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
     from ..core.trajectory import PathError
     try:
         args.func(args)
+    except BrokenPipeError:  # `pmech ... | head`
+        return 0
     except (P.ConfigError, UnreachableError, PathError, UsageError) as e:
         print(f"pmech: error: {e}", file=sys.stderr)
         return 2

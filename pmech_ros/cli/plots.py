@@ -55,8 +55,9 @@ def _panel(ax: Any, c: Mapping[str, np.ndarray], which: int, limit: float | None
 
 
 def run_figure(series: np.ndarray, path: Path, title: str = "", limit: float | None = None
-               ) -> Path:
-    """All four panels stacked on one time axis."""
+               ) -> dict[str, tuple[float, float]]:
+    """All four panels stacked on one time axis; returns each panel's y-axis limits (and the
+    time axis) so a caller can check what was drawn."""
     c = _columns(series)
     fig, axes = plt.subplots(4, 1, figsize=(10, 11), sharex=True)
     for i, ax in enumerate(axes):
@@ -65,8 +66,10 @@ def run_figure(series: np.ndarray, path: Path, title: str = "", limit: float | N
     fig.suptitle(title or "pmech run")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
+    ranges = {name: tuple(float(v) for v in ax.get_ylim()) for name, ax in zip(PANELS, axes)}
+    ranges["time t (s)"] = tuple(float(v) for v in axes[-1].get_xlim())
     plt.close(fig)
-    return path
+    return ranges
 
 
 def run_figures(series: np.ndarray, summary: Mapping[str, Any], out: Path) -> list[Path]:
@@ -83,8 +86,8 @@ def run_figures(series: np.ndarray, summary: Mapping[str, Any], out: Path) -> li
         fig.savefig(out / name, dpi=90)
         plt.close(fig)
         files.append(out / name)
-    files.append(run_figure(series, out / "run.png", title, summary.get("torque_limit_nm")))
-    return files
+    run_figure(series, out / "run.png", title, summary.get("torque_limit_nm"))
+    return files + [out / "run.png"]
 
 
 def workspace_maps(p: Mapping[str, Any], out: Path, grid: int = 300, tolerance: float = 1e-4

@@ -8,6 +8,7 @@ SIGKILL loses at most that; SIGINT/SIGTERM drain what is in flight and finalise 
 
 from __future__ import annotations
 
+import json
 import time
 from typing import Any
 
@@ -58,7 +59,8 @@ class RecorderNode(PmechNode):
         return on_message
 
     def finish(self) -> None:
-        self.bag.close()
+        # the run's parameters travel with the bag: plots and summaries need rate and geometry
+        self.bag.close({"pmech_params": json.dumps(self.params)})
         self.get_logger().info(f"bag closed: {self.received} messages in {self.bag.directory}")
 
 

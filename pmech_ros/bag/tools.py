@@ -1,0 +1,210 @@
+"""`pmech bag info | recover | export` and `pmech plot`: the recorded runs made useful.
+
+Every bad input ends in one line naming the file or argument (UsageError, exit code 2);
+nothing is written over an existing output without --force.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shutil
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..cli.common import UsageError
+from ..core import params as P
+from .reader import BagError, iter_messages, iter_raw, mcap_files
+
+
+def _guard(path: Path, force: bool) -> None:
+    if path.exists():
+        if not force:
+            raise UsageError(f"{path} exists: use --force to overwrite")
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+
+
+def bag_params(bag: str | Path) -> dict[str, Any]:
+    """The run's parameters stored by the recorder (defaults for a foreign bag)."""
+    from mcap.reader import make_reader
+    for f in mcap_files(bag):
+        with open(f, "rb") as fh:
+            try:
+                for m in make_reader(fh).iter_metadata():
+                    if m.name == "pmech" and "pmech_params" in m.metadata:
+                        return P.resolve(json.loads(m.metadata["pmech_params"]))
+            except Exception:  # no summary (a cut file): fall through to the defaults
+                pass
+    return P.resolve({})
+
+
+def cmd_info(args: argparse.Namespace) -> None:
+    try:
+        files = mcap_files(args.bag)
+        from mcap.reader import make_reader
+        counts: dict[str, int] = defaultdict(int)
+        types: dict[str, str] = {}
+        first: dict[str, int] = {}
+        last: dict[str, int] = {}
+        for topic, msgtype, t, _ in iter_raw(args.bag):
+            counts[topic] += 1
+            types[topic] = msgtype
+            first.setdefault(topic, t)
+            last[topic] = t
+        checks = []
+        for f in files:
+            with open(f, "rb") as fh:
+                summary = make_reader(fh).get_summary()
+            checks.append(f"{f.name}: summary {'present' if summary else 'MISSING'}")
+        meta = Path(args.bag) / "metadata.yaml"
+        if meta.exists():
+            info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+            listed = {t["topic_metadata"]["name"]: t["message_count"]
+                      for t in info["topics_with_message_count"]}
+            bad = [t for t in counts if listed.get(t) != counts[t]]
+            checks.append("metadata.yaml counts " + ("match" if not bad else f"differ for {bad}"))
+    except BagError as e:
+        raise UsageError(str(e)) from None
+    if not counts:
+        raise UsageError(f"{args.bag}: no messages")
+    start, end = min(first.values()), max(last.values())
+    print(f"bag:       {args.bag}")
+    print(f"files:     {', '.join(f.name for f in files)}")
+    print(f"duration:  {(end - start) / 1e9:.3f} s")
+    print(f"start/end: {start / 1e9:.6f} / {end / 1e9:.6f} s (log time, since epoch)")
+    print(f"messages:  {sum(counts.values())}")
+    print(f"{'topic':<28}{'type':<42}{'count':>8}{'rate Hz':>10}")
+    for topic in sorted(counts):
+        span = (last[topic] - first[topic]) / 1e9
+        rate = (counts[topic] - 1) / span if span > 0 else 0.0
+        print(f"{topic:<28}{types[topic]:<42}{counts[topic]:>8}{rate:>10.1f}")
+    for c in checks:
+        print(f"check:     {c}")
+
+
+def cmd_recover(args: argparse.Namespace) -> None:
+    """Rebuild a valid bag from a recording cut by a crash: every complete message kept."""
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    from .writer import BagWriter
+    src = Path(args.bag)
+    files = sorted(src.glob("*.mcap")) if src.is_dir() else [src]
+    if not src.exists():
+        raise UsageError(f"{src}: no such file or directory")
+    if not files:
+        raise UsageError(f"{src}: no .mcap file to recover")
+    out = Path(args.output) if args.output else src.with_name(src.stem + "_recovered")
+    _guard(out, args.force)
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    kept = 0
+    complete = True
+    bag = BagWriter(out)
+    for f in files:
+        with open(f, "rb") as fh:
+            if fh.read(8) != b"\x89MCAP0\r\n":
+                bag.close()
+                shutil.rmtree(out)
+                raise UsageError(f"{f}: not an MCAP file")
+            fh.seek(0)
+            try:
+                for rec in StreamReader(fh, skip_magic=False).records:
+                    if isinstance(rec, Schema):
+                        schemas[rec.id] = rec
+                    elif isinstance(rec, Channel):
+                        channels[rec.id] = rec
+                    elif isinstance(rec, Message) and rec.channel_id in channels:
+                        ch = channels[rec.channel_id]
+                        if ch.topic not in bag.topics:
+                            qos = yaml.safe_load(ch.metadata.get("offered_qos_profiles") or "[]")
+                            bag.add_topic(ch.topic, schemas[ch.schema_id].name, qos or [],
+                                          ch.metadata.get("topic_type_hash", ""))
+                        bag.write(ch.topic, rec.data, rec.log_time, rec.publish_time)
+                        kept += 1
+            except Exception:  # noqa: BLE001 - the cut can end any record: keep all before it
+                complete = False
+    bag.close()
+    end = (bag.end_ns - (bag.start_ns or 0)) / 1e9
+    print(f"recovered {kept} messages ({end:.3f} s) into {out}"
+          + (" (the source was cut: its last, incomplete chunk is dropped)" if not complete
+             else " (the source was complete)"))
+
+
+def _flatten(msg: Any, prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    if hasattr(msg, "get_fields_and_field_types"):
+        if type(msg).__name__ == "JointState":
+            out[prefix + "stamp"] = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            for i, n in enumerate(msg.name):
+                for field in ("position", "velocity", "effort"):
+                    values = getattr(msg, field)
+                    if i < len(values):
+                        out[f"{prefix}{n}.{field}"] = values[i]
+            return out
+        for name in msg.get_fields_and_field_types():
+            out.update(_flatten(getattr(msg, name), f"{prefix}{name}."))
+        return out
+    key = prefix.rstrip(".")
+    if isinstance(msg, (list, tuple)) or hasattr(msg, "tolist"):
+        items = list(msg)
+        for i, v in enumerate(items):
+            out.update(_flatten(v, f"{prefix}{i}."))
+        return out
+    out[key] = msg.decode(errors="replace") if isinstance(msg, bytes) else msg
+    return out
+
+
+def cmd_export(args: argparse.Namespace) -> None:
+    out = Path(args.csv)
+    _guard(out, args.force)
+    rows: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    try:
+        for topic, t, msg in iter_messages(args.bag):
+            row = {"log_time": t * 1e-9}
+            row.update(_flatten(msg))
+            rows[topic].append(row)
+    except BagError as e:
+        raise UsageError(str(e)) from None
+    out.mkdir(parents=True)
+    for topic, items in rows.items():
+        cols = list(dict.fromkeys(k for r in items for k in r))
+        path = out / (topic.strip("/").replace("/", "__") + ".csv")
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=cols)
+            w.writeheader()
+            w.writerows(items)
+        print(f"{path}: {len(items)} rows, {len(cols)} columns")
+
+
+def cmd_plot(args: argparse.Namespace) -> None:
+    from ..cli import plots
+    from .reader import series_from_bag
+    out = Path(args.output)
+    if out.exists() and not args.force:
+        raise UsageError(f"{out} exists: use --force to overwrite")
+    try:
+        params = bag_params(args.bag)
+        namespace = _namespace_of(args.bag)
+        series, counts = series_from_bag(args.bag, params, namespace)
+    except BagError as e:
+        raise UsageError(str(e)) from None
+    if len(series) == 0:
+        raise UsageError(f"{args.bag}: no complete loop step to plot (per topic: {counts})")
+    ranges = plots.run_figure(series, out, f"{args.bag}: {params['control.working_mode']}, "
+                              f"{params['supervisor.strategy']}",
+                              params["supervisor.torque_limit_nm"])
+    print(f"{out}: {len(series)} steps, {series[-1, 0]:.3f} s")
+    if getattr(args, "json", False):
+        print(json.dumps({"steps": len(series), "ranges": ranges}))
+
+
+def _namespace_of(bag: str | Path) -> str:
+    for topic, _, _, _ in iter_raw(bag):
+        if topic.endswith("/drive_command"):
+            return topic[: -len("/drive_command")]
+    return ""

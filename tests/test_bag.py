@@ -1,0 +1,200 @@
+"""Bag tools: record -> replay -> record, third-party bags, crash recovery, plots, bad input."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from collections import defaultdict
+
+import numpy as np
+import pytest
+
+from pmech_ros.bag.reader import iter_raw
+from pmech_ros.core import simulation as sim
+from tests.conftest import PAPER, ROOT
+from tests.rosutil import finish, new_domain, pmech, ros_env, start_node, stop
+
+SAMPLE = ROOT / "bags" / "paper_sample"
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rec")
+    r = pmech(new_domain(), "run", "--config", str(PAPER), "--out", str(out), "--duration",
+              "0.6", "--quiet")
+    assert r.returncode == 0, r.stderr
+    return out / "bag"
+
+
+def by_topic(bag):
+    out = defaultdict(list)
+    for topic, _, t, data in iter_raw(bag):
+        out[topic].append((t, bytes(data)))
+    return out
+
+
+@pytest.mark.parametrize("rate", [1.0, 4.0])
+def test_record_replay_record_keeps_every_payload_in_order(recorded, tmp_path, rate):
+    domain = new_domain()
+    again = tmp_path / "again"
+    rec = start_node(domain, "recorder_node", "-p", f"output:={again}")
+    time.sleep(1.5)  # discovery
+    try:
+        r = pmech(domain, "replay", str(recorded), "--rate", str(rate))
+        assert r.returncode == 0, r.stderr
+        time.sleep(0.5)
+    finally:
+        stop(rec)
+    first, second = by_topic(recorded), by_topic(again)
+    for topic, msgs in first.items():
+        if topic == "/recorder/ready":
+            continue  # each recorder announces itself
+        payloads = [d for _, d in second[topic]]
+        assert payloads == [d for _, d in msgs], topic  # same bytes, same order
+    # timing: the replayed spacing is the recorded one divided by the rate
+    t1 = np.array([t for t, _ in first["/joint_states"]]) / 1e9
+    t2 = np.array([t for t, _ in second["/joint_states"]]) / 1e9
+    span1, span2 = t1[-1] - t1[0], t2[-1] - t2[0]
+    assert span2 == pytest.approx(span1 / rate, rel=0.05, abs=0.02)
+    drift = (t2 - t2[0]) - (t1 - t1[0]) / rate
+    assert np.percentile(np.abs(drift), 99) < 0.02  # stated tolerance: 20 ms
+
+
+def test_replay_of_a_third_party_bag_reaches_a_subscriber(tmp_path):
+    """A bag written by rosbags (not by this package) replays to a plain rclpy subscriber."""
+    import rclpy
+    from rclpy.node import Node
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+    from sensor_msgs.msg import JointState
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    Msg = ts.types["sensor_msgs/msg/JointState"]
+    Header, Time = ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
+    bag = tmp_path / "foreign"
+    n = 50
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection("/foreign_joints", Msg.__msgtype__, typestore=ts)
+        for i in range(n):
+            m = Msg(header=Header(stamp=Time(sec=0, nanosec=i), frame_id=""), name=["a"],
+                    position=np.array([float(i)]), velocity=np.array([], dtype=float),
+                    effort=np.array([], dtype=float))
+            w.write(conn, 1_000_000_000 + i * 10_000_000, ts.serialize_cdr(m, Msg.__msgtype__))
+    domain = new_domain()
+    rclpy.init(domain_id=domain)
+    node = Node("foreign_listener")
+    got = []
+    node.create_subscription(JointState, "/foreign_joints", lambda m: got.append(m.position[0]),
+                             100)
+    proc = subprocess.Popen([sys.executable, "-m", "pmech_ros.cli.main", "replay", str(bag)],
+                            cwd=ROOT, env=ros_env(domain), stderr=subprocess.PIPE, text=True)
+    from rclpy.executors import SingleThreadedExecutor
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    end = time.monotonic() + 20
+    while time.monotonic() < end and (proc.poll() is None or len(got) < n):
+        ex.spin_once(timeout_sec=0.05)
+        if proc.poll() is not None and time.monotonic() > end - 15:
+            break
+    for _ in range(20):
+        ex.spin_once(timeout_sec=0.05)
+    code, err = finish(proc, 10)
+    node.destroy_node()
+    rclpy.shutdown()
+    assert code == 0, err
+    assert got == [float(i) for i in range(n)]
+
+
+def test_sigkill_of_the_recorder_loses_at_most_a_quarter_second(tmp_path):
+    domain = new_domain()
+    bag = tmp_path / "cut"
+    rec = start_node(domain, "recorder_node", "-p", f"output:={bag}")
+    cell = subprocess.Popen([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
+                             str(PAPER), "--out", str(tmp_path / "run"), "--mode", "realtime",
+                             "--duration", "6", "--quiet", "--single-process"], cwd=ROOT,
+                            env=ros_env(domain), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(4.0)
+        killed_at = time.time_ns()
+        rec.send_signal(signal.SIGKILL)
+        rec.wait(10)
+    finally:
+        cell.send_signal(signal.SIGINT)
+        cell.wait(60)
+    r = pmech(domain, "bag", "recover", str(bag), "-o", str(tmp_path / "fixed"))
+    assert r.returncode == 0, r.stderr
+    assert "recovered" in r.stdout
+    last = max(t for _, _, t, _ in iter_raw(tmp_path / "fixed"))
+    assert (killed_at - last) / 1e9 <= 0.25
+    from rosbags.highlevel import AnyReader
+    with AnyReader([tmp_path / "fixed"]) as reader:
+        assert sum(c.msgcount for c in reader.connections) > 1000
+    assert pmech(domain, "bag", "info", str(tmp_path / "fixed")).returncode == 0
+
+
+def test_plot_has_the_panels_and_the_data_ranges(tmp_path):
+    out = tmp_path / "fig.png"
+    r = pmech(new_domain(), "plot", str(SAMPLE), "-o", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    ranges = json.loads(r.stdout.strip().splitlines()[-1])["ranges"]
+    import matplotlib.image as mpimg
+    img = mpimg.imread(out)
+    assert img.shape[0] > 800 and img.shape[1] > 800 and out.stat().st_size > 50_000
+    summary = json.loads((ROOT / "bags" / "paper_sample.summary.json").read_text())
+    lo, hi = ranges["main drive torque M (N m)"]
+    assert lo <= -summary["peak_main_torque_nm"][0] and hi >= summary["peak_main_torque_nm"][1]
+    assert hi < 80  # the limit line (60 N m) is drawn, nothing far beyond
+    lo, hi = ranges["auxiliary drive torque M* (N m)"]
+    assert lo <= -0.8 and hi < 1.0  # the paper-scale auxiliary torques (~0.88 N m)
+    t0, t1 = ranges["time t (s)"]
+    assert t0 <= 0.0 and 3.1 < t1 < 3.4
+    assert set(ranges) >= {"tracking error |A - A_p| (m)", "det A (main), det A* (aux)"}
+
+
+def test_sample_bag_is_small_and_is_the_paper_scenario():
+    size = sum(f.stat().st_size for f in SAMPLE.iterdir())
+    assert size < 2_000_000
+    from pmech_ros.bag.reader import series_from_bag
+    from pmech_ros.bag.tools import bag_params
+    params = bag_params(SAMPLE)
+    series, _ = series_from_bag(SAMPLE, params)
+    summary = sim.summarize(params, series, [])
+    stored = json.loads((ROOT / "bags" / "paper_sample.summary.json").read_text())
+    assert summary["max_tracking_error_m"] == pytest.approx(stored["max_tracking_error_m"])
+    assert len(summary["handovers"]) == 2 and len(series) == 3143
+
+
+def test_export_writes_one_csv_per_topic_with_joint_names(tmp_path):
+    r = pmech(new_domain(), "bag", "export", str(SAMPLE), "--csv", str(tmp_path / "csv"))
+    assert r.returncode == 0, r.stderr
+    header = (tmp_path / "csv" / "drive_command.csv").read_text().splitlines()[0].split(",")
+    assert "q1.effort" in header and "phi2.effort" in header
+    assert len((tmp_path / "csv" / "joint_states.csv").read_text().splitlines()) == 3144
+
+
+@pytest.mark.parametrize("args, words", [
+    (["bag", "info", "/nonexistent/bag"], ["/nonexistent/bag", "no such file"]),
+    (["replay", "tests"], ["no metadata.yaml"]),
+    (["bag", "info", "README.md"], ["README.md", "not an MCAP file"]),
+    (["replay", str(SAMPLE), "--rate", "0"], ["--rate", "> 0"]),
+    (["replay", str(SAMPLE), "--topics", "/nope"], ["/nope", "is not in"]),
+    (["replay", str(SAMPLE), "--remap", "bad"], ["--remap", "FROM:=TO"]),
+    (["plot", str(SAMPLE), "-o", "README.md"], ["README.md", "--force"]),
+    (["bag", "export", str(SAMPLE), "--csv", "tests"], ["tests", "--force"]),
+])
+def test_bad_input_is_one_line_exit_2_no_traceback(args, words):
+    r = pmech(new_domain(), *args)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    for w in words:
+        assert w in r.stderr
+
+
+def test_truncated_file_is_named(tmp_path):
+    f = next(SAMPLE.glob("*.mcap"))
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+    for args in (["bag", "info", str(cut)], ["replay", str(cut)]):
+        r = pmech(new_domain(), *args)
+        assert r.returncode == 2 and "cut.mcap" in r.stderr and "Traceback" not in r.stderr
