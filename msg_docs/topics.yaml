@@ -5,7 +5,7 @@ qos_profiles:
   loop:
     reliability: reliable
     history: keep_last
-    depth: 100
+    depth: 1000 (publishers, recorder); 100 (loop subscribers)
     durability: transient_local (publishers); volatile (loop subscribers)
   view:
     reliability: reliable

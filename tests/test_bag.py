@@ -51,6 +51,7 @@ def test_record_replay_record_keeps_every_payload_in_order(recorded, tmp_path, r
         if topic == "/recorder/ready":
             continue  # each recorder announces itself
         payloads = [d for _, d in second[topic]]
+        assert len(payloads) == len(msgs), (topic, len(payloads), len(msgs))
         assert payloads == [d for _, d in msgs], topic  # same bytes, same order
     # timing: the replayed spacing is the recorded one divided by the rate
     t1 = np.array([t for t, _ in first["/joint_states"]]) / 1e9

@@ -24,13 +24,13 @@ def offline():
 
 
 def assert_same_run(summary, reference):
+    assert summary["cell"]["steps_recorded"] == summary["cell"]["steps_expected"], summary["cell"]
     for key in ("max_tracking_error_m", "rms_tracking_error_m"):
         assert summary[key] == pytest.approx(reference[key], abs=1e-9, rel=0)
     for key in ("peak_main_torque_nm", "peak_aux_torque_nm", "peak_requested_main_torque_nm"):
         assert np.allclose(summary[key], reference[key], atol=1e-9, rtol=0)
-    assert summary["handovers"] == reference["handovers"]
+    assert summary["handovers"] == reference["handovers"], summary["cell"]
     assert summary["singular_crossings"] == reference["singular_crossings"]
-    assert summary["cell"]["steps_recorded"] == summary["cell"]["steps_expected"]
 
 
 @pytest.fixture(scope="module")
@@ -194,11 +194,11 @@ def test_bad_parameter_stops_the_node_at_start_naming_it(override, words, with_f
         assert w in out
 
 
-def test_running_nodes_match_the_topic_contract(graph_node):
+def test_running_nodes_match_the_topic_contract(graph_node, tmp_path):
     domain, node = graph_node
     procs = [start_node(domain, n, "--params-file", str(PAPER),
                         *(["-p", "start_subscribers:=99"] if n == "plant_node" else []),
-                        *(["-p", f"output:={ROOT / 'out' / f'contract_{domain}'}"]
+                        *(["-p", f"output:={tmp_path / 'bag'}"]
                           if n == "recorder_node" else []))
              for n in ("trajectory_node", "controller_node", "supervisor_node", "plant_node",
                        "recorder_node")]

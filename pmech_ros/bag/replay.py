@@ -46,7 +46,7 @@ def _qos(profiles: list[dict[str, Any]], from_bag: bool) -> Any:
     """By default the most compatible offer (reliable + transient local matches every
     subscriber); with --qos-from-bag exactly what the recording's publishers offered."""
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    q = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+    q = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
     if from_bag and profiles:
         p = profiles[0]
@@ -99,7 +99,12 @@ def cmd_replay(args: argparse.Namespace) -> None:
     clock_pub = node.create_publisher(Clock, "/clock", 10) if args.clock else None
     sent = 0
     try:
-        time.sleep(0.5)  # let subscribers discover the new publishers (ros2 bag play --delay)
+        # let subscribers discover the new publishers: up to 2 s for one on every topic
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end and not all(p.get_subscription_count() for p in
+                                                 pubs.values()):
+            time.sleep(0.02)
+        time.sleep(0.5)  # the readers' side of the match (volatile readers get no history)
         while True:
             sent += _play(args, pubs, clock_pub, stamp_of)
             if not args.loop:

@@ -24,11 +24,12 @@ from sensor_msgs.msg import JointState
 
 from ..core import params as P
 
-# Control-loop topics: reliable (lockstep must lose nothing), keep last 100 (a burst of the
-# loop while a subscriber is busy). Publishers offer transient-local history so the recorder,
-# which asks for it, also gets what was sent before discovery between the two had finished;
-# loop subscribers ask for volatile (a late joiner of the loop wants the present).
-LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+# Control-loop topics: reliable (lockstep must lose nothing). Publishers keep the last 1000
+# samples and offer them transient-local: the recorder is not in the loop, so under load it
+# may fall behind by up to a second of a 1 kHz loop and still get everything, and it also gets
+# what was sent before discovery between the two had finished. Loop subscribers ask for
+# volatile (a late joiner of the loop wants the present) and keep 100.
+LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 LOOP_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
