@@ -26,6 +26,7 @@ topics:
     subscribers:
     - trajectory_node
     - controller_node
+    - supervisor_node
   reference:
     type: sensor_msgs/msg/JointState
     qos: loop
@@ -84,6 +85,13 @@ topics:
     publishers:
     - trajectory_node
     subscribers: []
+  rearm:
+    type: std_msgs/msg/Empty
+    qos: job
+    publishers: []
+    subscribers:
+    - supervisor_node
+    - plant_node
   recorder/ready:
     type: std_msgs/msg/Bool
     qos: job

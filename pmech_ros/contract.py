@@ -11,7 +11,7 @@ from typing import Any
 TOPICS: dict[str, dict[str, Any]] = {
     "joint_states": {"type": "sensor_msgs/msg/JointState", "qos": "loop",
                      "publishers": ["plant_node"],
-                     "subscribers": ["trajectory_node", "controller_node"]},
+                     "subscribers": ["trajectory_node", "controller_node", "supervisor_node"]},
     "reference": {"type": "sensor_msgs/msg/JointState", "qos": "loop",
                   "publishers": ["trajectory_node"], "subscribers": ["controller_node"]},
     "torque_request": {"type": "sensor_msgs/msg/JointState", "qos": "loop",
@@ -30,6 +30,8 @@ TOPICS: dict[str, dict[str, Any]] = {
              "subscribers": ["trajectory_node"]},
     "path_status": {"type": "std_msgs/msg/String", "qos": "job",
                     "publishers": ["trajectory_node"], "subscribers": []},
+    "rearm": {"type": "std_msgs/msg/Empty", "qos": "job", "publishers": [],
+              "subscribers": ["supervisor_node", "plant_node"]},
     "recorder/ready": {"type": "std_msgs/msg/Bool", "qos": "job", "publishers": ["recorder_node"],
                        "subscribers": ["plant_node"]},
     "/diagnostics": {"type": "diagnostic_msgs/msg/DiagnosticArray", "qos": "view",

@@ -63,8 +63,8 @@ def ros_args(args: argparse.Namespace, params: dict[str, Any]) -> list[str]:
 
 def node_specific(name: str, out: Path) -> list[str]:
     if name == "plant_node":
-        # wait for the joint_states subscribers: trajectory, controller and the recorder
-        return ["-p", "start_subscribers:=3", "-p", "wait_for_recorder:=true", "-p",
+        # wait for the joint_states subscribers: trajectory, controller, supervisor, recorder
+        return ["-p", "start_subscribers:=4", "-p", "wait_for_recorder:=true", "-p",
                 f"stats_file:={out / 'plant_stats.json'}"]
     if name == "recorder_node":
         return ["-p", f"output:={out / 'bag'}"]

@@ -30,6 +30,7 @@ from .plant import saturate
 from .scalar import Model
 
 MAIN, AUX, REDUNDANT = "main", "aux", "redundant"
+FAULT = "fault"  # safe state: every drive torque-free until an explicit re-arm
 
 
 @dataclass(frozen=True)

@@ -213,6 +213,14 @@ class PmechNode(Node):
 
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
+MAX_AHEAD_STEPS = 1000  # a stamp further ahead of the loop than this is rejected
+
+
+def stale_after(params: dict[str, Any]) -> float:
+    """Wall time without input after which a peer counts as gone. Realtime: the watchdog.
+    Lockstep: nothing moves while a peer is slow, so at least 1 s (start-up, load)."""
+    w = float(params["supervisor.watchdog_s"])
+    return w if params["simulation.timing"] == "realtime" else max(w, 1.0)
 
 
 def make_executor() -> Any:

@@ -4,17 +4,25 @@ Lockstep: the request of step k is computed when the reference and the joint sta
 with step k have both arrived (keyed on header.stamp, never on the node clock). Realtime:
 on each joint state, with the newest reference at or before it (a missing one is counted).
 A duplicate state (the plant's start-up heartbeat) gets the same request again.
+
+If the reference goes stale (trajectory node gone), the controller holds the last reference
+*position* with zero rate and acceleration: no run-away, no extrapolation; diagnostics say
+so. A reference outside the workspace, or whose joint values do not belong to its point, is
+rejected. Without joint states it computes nothing (and reports the plant stale).
 """
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from sensor_msgs.msg import JointState
 
 from ..core.control import Controller, Reference, measured_from_joints
-from .common import (LOOP_SUB_QOS, JOINTS, LOOP_QOS, REFERENCE_NAMES, REQUEST_NAMES, BadMessage, PmechNode,
-                     joint_state, read_joints, run_node, stamp_for_step, step_of)
+from ..core.kinematics import UnreachableError
+from .common import (ERROR, JOINTS, LOOP_QOS, LOOP_SUB_QOS, MAX_AHEAD_STEPS, OK,
+                     REFERENCE_NAMES, REQUEST_NAMES, WARN, BadMessage, PmechNode, joint_state,
+                     read_joints, run_node, stale_after, stamp_for_step, step_of)
 
 MAX_PENDING = 200  # bounded buffers: a flood or a stuck peer cannot grow memory
 
@@ -30,10 +38,16 @@ class ControllerNode(PmechNode):
         self.last_k = -1
         self.last_msg: JointState | None = None
         self.missing_reference = 0
+        self.holding: Reference | None = None
+        self.last_ref: Reference | None = None
+        self.stale_s = stale_after(self.params)
+        self.last_ref_wall = self.last_state_wall = None
+        self.state_wait: dict[int, float] = {}
         self.pub = self.create_publisher(JointState, "torque_request", LOOP_QOS)
         self.create_subscription(JointState, "reference", self.on_reference, LOOP_SUB_QOS)
         self.create_subscription(JointState, "joint_states", self.on_state, LOOP_SUB_QOS)
         self.create_timer(0.5, self.diagnose)
+        self.create_timer(0.005, self.watchdog)
 
     def on_params(self, params: dict[str, Any]) -> None:
         self.core = type(self.core)(params)  # new gains; the controller holds no other state
@@ -47,7 +61,23 @@ class ControllerNode(PmechNode):
         k = step_of(msg.header.stamp, self.rate_hz)
         if k <= self.last_k and not self.realtime:
             return  # an old or repeated reference: that step is done
+        if self.last_k >= 0 and k > self.last_k + MAX_AHEAD_STEPS:
+            self.reject("reference", f"stamp of step {k} is far ahead of step {self.last_k}")
+            return
         p, v, a = f["position"], f["velocity"], f["effort"]
+        try:
+            m = self.core.model.maps(p[4], p[5], 0.0, 0.0)
+        except UnreachableError as e:
+            self.reject("reference", f"outside the workspace: {e}")
+            return
+        if max(abs(m.q1 - p[0]), abs(m.q2 - p[1]), abs(m.phi1 - p[2]), abs(m.phi2 - p[3])) > 1e-6:
+            self.reject("reference", f"joint values do not belong to the point ({p[4]:.4g}, "
+                        f"{p[5]:.4g}) in mode {self.params['control.working_mode']}")
+            return
+        self.last_ref_wall = time.monotonic()
+        if self.holding is not None:
+            self.get_logger().info("reference back: tracking again")
+            self.holding = None
         self.refs[k] = Reference(k * self.dt, (p[4], p[5]), (v[4], v[5]), (a[4], a[5]),
                                  (p[0], p[1]), (v[0], v[1]), (a[0], a[1]), (p[2], p[3]),
                                  (v[2], v[3]), (a[2], a[3]))
@@ -63,6 +93,10 @@ class ControllerNode(PmechNode):
             self.reject("joint_states", str(e))
             return
         k = step_of(msg.header.stamp, self.rate_hz)
+        self.last_state_wall = time.monotonic()
+        if self.last_k >= 0 and k > self.last_k + MAX_AHEAD_STEPS:
+            self.reject("joint_states", f"stamp of step {k} is far ahead of step {self.last_k}")
+            return
         if k == self.last_k and self.last_msg is not None:
             self.pub.publish(self.last_msg)  # start-up heartbeat: same step, same answer
             return
@@ -70,13 +104,45 @@ class ControllerNode(PmechNode):
             self.reject("joint_states", f"stamp of step {k} is older than step {self.last_k}")
             return
         self.states[k] = f
+        self.state_wait.setdefault(k, time.monotonic())
         self._trim(self.states)
+        if self.holding is not None and k not in self.refs:
+            self.refs[k] = self.hold_at(k)
         if self.realtime and k not in self.refs and self.refs:
             self.missing_reference += 1
             newest = max(r for r in self.refs if r <= k) if min(self.refs) <= k else None
             if newest is not None:
-                self.refs[k] = self.refs[newest]
+                age = time.monotonic() - (self.last_ref_wall or 0.0)
+                if age > self.stale_s:  # the trajectory is gone: hold, do not extrapolate
+                    if self.holding is None:
+                        self.holding = self.refs[newest]
+                        self.get_logger().warn("reference stale: holding the last position")
+                    self.refs[k] = self.hold_at(k)
+                else:
+                    self.refs[k] = self.refs[newest]  # one late sample: the newest one
         self.try_step(k)
+
+    def hold_at(self, k: int) -> Reference:
+        h = self.holding
+        assert h is not None
+        z = (0.0, 0.0)
+        return Reference(k * self.dt, h.x, z, z, h.q, z, z, h.phi, z, z)
+
+    def watchdog(self) -> None:
+        """A state waiting for its reference longer than the stale time: hold position."""
+        now = time.monotonic()
+        waiting = [k for k in self.states if k not in self.refs]
+        if not waiting or now - self.state_wait.get(min(waiting), now) < self.stale_s:
+            return
+        if self.holding is None:
+            newest = self.refs[max(self.refs)] if self.refs else self.last_ref
+            if newest is None:
+                return  # never had a reference: nothing to hold
+            self.holding = newest
+            self.get_logger().warn("reference stale: holding the last reference position")
+        for k in sorted(waiting):
+            self.refs[k] = self.hold_at(k)
+            self.try_step(k)
 
     def _trim(self, buf: dict[int, Any]) -> None:
         while len(buf) > MAX_PENDING:
@@ -86,6 +152,8 @@ class ControllerNode(PmechNode):
         if k not in self.refs or k not in self.states or self.previous_x is None:
             return
         ref, f = self.refs[k], self.states.pop(k)
+        self.state_wait.pop(k, None)
+        self.last_ref = ref if self.holding is None else self.last_ref
         p, v = f["position"], f["velocity"]
         meas = measured_from_joints(self.core.model, k * self.dt, (p[0], p[1]), (v[0], v[1]),
                                     (p[2], p[3]), (v[2], v[3]), self.previous_x)
@@ -106,9 +174,17 @@ class ControllerNode(PmechNode):
             del self.refs[old]
 
     def diagnose(self) -> None:
-        self.publish_diagnostics(0, "computed torque", {
-            "step": self.last_k, "gamma0": self.core.gamma0, "gamma1": self.core.gamma1,
-            "missing reference": self.missing_reference})
+        now = time.monotonic()
+        values: dict[str, Any] = {"step": self.last_k, "gamma0": self.core.gamma0,
+                                  "gamma1": self.core.gamma1,
+                                  "missing reference": self.missing_reference,
+                                  "reference": "holding last position" if self.holding
+                                  else "tracking"}
+        level = WARN if self.holding else OK
+        if self.last_state_wall is not None and now - self.last_state_wall > self.stale_s:
+            values["plant"] = "stale (plant or drive driver gone?): not commanding"
+            level = ERROR
+        self.publish_diagnostics(level, values["reference"], values)
 
 
 def main() -> int:

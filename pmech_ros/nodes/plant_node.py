@@ -18,7 +18,7 @@ from typing import Any
 from geometry_msgs.msg import Point, PointStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, ColorRGBA
+from std_msgs.msg import Bool, ColorRGBA, Empty
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core import kinematics as kin
@@ -73,6 +73,10 @@ class PlantNode(PmechNode):
         self.create_subscription(JointState, "drive_command", self.on_command, LOOP_SUB_QOS)
         self.recorder_ready = not bool(self.get_parameter("wait_for_recorder").value)
         self.create_subscription(Bool, "recorder/ready", self.on_recorder_ready, JOB_QOS)
+        self.create_subscription(Empty, "rearm", self.on_rearm, JOB_QOS)
+        self.fault: str | None = None
+        self.clipped = 0
+        self.create_timer(0.005, self.check_publishers)
         self.create_timer(0.2, self.heartbeat)
         self.create_timer(0.5, self.diagnose)
         if self.realtime:
@@ -125,6 +129,18 @@ class PlantNode(PmechNode):
         return MarkerArray(markers=[links, joints, beam])
 
     # -- stepping --------------------------------------------------------------------------
+    def check_publishers(self) -> None:
+        """Two publishers on drive_command would mix commands: fault, torque-free."""
+        n = self.count_publishers("drive_command")
+        if n > 1 and self.fault is None:
+            self.fault = f"{n} publishers on drive_command"
+            self.get_logger().error(f"FAULT: {self.fault}: drives torque-free until re-armed")
+
+    def on_rearm(self, msg: Empty) -> None:
+        if self.fault is not None and self.count_publishers("drive_command") <= 1:
+            self.get_logger().info(f"re-armed after FAULT ({self.fault})")
+            self.fault = None
+
     def on_recorder_ready(self, msg: Bool) -> None:
         self.recorder_ready = self.recorder_ready or msg.data
 
@@ -190,6 +206,12 @@ class PlantNode(PmechNode):
         if self.k >= self.n_steps:
             self.finish_run()
             return
+        if self.fault is not None:
+            efforts = (0.0, 0.0, 0.0, 0.0)
+        elif any(abs(e) > lim for e, lim in zip(efforts, (self.core.limit, self.core.limit,
+                                                           self.core.aux_limit,
+                                                           self.core.aux_limit))):
+            self.clipped += 1  # the drive amplifier saturates it; counted
         self.core.step(efforts[:2], efforts[2:], self.dt)
         self.k += 1
         self.publish_state()
@@ -218,7 +240,8 @@ class PlantNode(PmechNode):
                 "latency_ms": {"p50": q(0.5), "p99": q(0.99),
                                                 "max": lat[-1] * 1e3 if lat else float("nan")},
                 "late_fraction": self.late / n, "missed_fraction": missed / n,
-                "heartbeats": self.heartbeats, "rejected": dict(self.rejected)}
+                "heartbeats": self.heartbeats, "rejected": dict(self.rejected),
+                "clipped_commands": self.clipped, "fault": self.fault}
 
     def write_stats(self) -> None:
         path = str(self.get_parameter("stats_file").value)
@@ -231,8 +254,9 @@ class PlantNode(PmechNode):
 
     def diagnose(self) -> None:
         s = self.stats()
-        self.publish_diagnostics(ERROR if self.rejected.get("drive_command") else OK,
-                                 "running" if not self.finished else "done",
+        self.publish_diagnostics(ERROR if self.fault else OK,
+                                 f"FAULT: {self.fault}" if self.fault else
+                                 ("running" if not self.finished else "done"),
                                  {"step": self.k, "latency p99 ms": s["latency_ms"]["p99"],
                                   "late fraction": s["late_fraction"],
                                   "missed fraction": s["missed_fraction"]})

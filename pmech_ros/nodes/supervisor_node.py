@@ -2,8 +2,15 @@
 the drive commands that the plant, or the real drive driver, applies.
 
 Publishes ``drive_command`` (JointState efforts for q1, q2, phi1, phi2, already within the
-torque limits), ``supervisor/state`` per step (authority, blend, conditioning) and
+torque limits), ``supervisor/state`` on change (authority, blend, conditioning) and
 ``/diagnostics`` twice a second (authority, torque margins, det A, counters, loop timing).
+
+Safety: if torque requests go stale (``supervisor.watchdog_s`` in realtime; at least 1 s in
+lockstep) or a second publisher appears on ``drive_command``, the supervisor enters the safe
+state FAULT: it commands zero torque (torque-free drives, never a held torque) for every
+joint state the plant sends, and stays there until an explicit re-arm (``rearm``,
+std_msgs/Empty) arrives while requests are fresh again; then torque comes back ramped at
+``supervisor.max_switch_step_nm`` per step.
 """
 
 from __future__ import annotations
@@ -13,11 +20,13 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Empty
 
 from ..core.control import Measured, Requests
-from ..core.supervisor import AUX, Supervisor
-from .common import (LOOP_SUB_QOS, JOINTS, LOOP_QOS, REQUEST_NAMES, WARN, BadMessage, PmechNode, OK,
-                     joint_state, read_joints, run_node, stamp_for_step, step_of)
+from ..core.supervisor import AUX, FAULT, Command, Supervisor
+from .common import (ERROR, JOB_QOS, JOINTS, LOOP_QOS, LOOP_SUB_QOS, MAX_AHEAD_STEPS, OK,
+                     REQUEST_NAMES, WARN, BadMessage, PmechNode, joint_state, read_joints,
+                     run_node, stale_after, stamp_for_step, stamp_from_cdr, step_of)
 
 
 class SupervisorNode(PmechNode):
@@ -29,17 +38,76 @@ class SupervisorNode(PmechNode):
         self.last_k = -1
         self.last_msgs: tuple[JointState, DiagnosticArray | None] | None = None
         self.last_state_key: tuple[str, float] | None = None
-        self.last_cmd: Any = None
+        self.last_cmd: Command | None = None
         self.step_times: list[float] = []
+        self.stale_s = stale_after(self.params)
+        self.fault: str | None = None
+        self.rearm_scale = 1.0  # after a re-arm, torque returns ramped
+        self.faults: list[dict[str, Any]] = []
+        self.last_request_wall: float | None = None
+        self.last_state_wall: float | None = None
         self.pub = self.create_publisher(JointState, "drive_command", LOOP_QOS)
         self.state_pub = self.create_publisher(DiagnosticArray, "supervisor/state", LOOP_QOS)
         self.create_subscription(JointState, "torque_request", self.on_request, LOOP_SUB_QOS)
+        # stamps only (raw): in FAULT the plant still gets a zero command for every state
+        self.create_subscription(JointState, "joint_states", self.on_state, LOOP_SUB_QOS,
+                                 raw=True)
+        self.create_subscription(Empty, "rearm", self.on_rearm, JOB_QOS)
+        self.create_timer(0.005, self.watchdog)
         self.create_timer(0.5, self.diagnose)
         self.get_logger().info(f"strategy {self.core.strategy}, main limit {self.core.limit} N m")
 
     def on_params(self, params: dict[str, Any]) -> None:
         self.core.configure(params)
 
+    # -- safety ----------------------------------------------------------------------------
+    def enter_fault(self, reason: str) -> None:
+        if self.fault is None:
+            self.fault = reason
+            self.faults.append({"t_wall": time.time(), "step": self.last_k, "reason": reason})
+            self.get_logger().error(f"FAULT: {reason}: drives torque-free until re-armed")
+            self.publish_diagnostics(ERROR, f"FAULT: {reason}", {"step": self.last_k})
+
+    def watchdog(self) -> None:
+        now = time.monotonic()
+        if self.count_publishers(self.pub.topic_name) > 1:
+            self.enter_fault("a second publisher on drive_command")
+        # requests stale while the plant is alive: the controller is gone (if the states are
+        # stale too, the plant is: nothing to command, diagnostics say so)
+        plant_alive = self.last_state_wall is not None and now - self.last_state_wall < self.stale_s
+        if (self.last_request_wall is not None and self.fault is None and plant_alive
+                and now - self.last_request_wall > self.stale_s):
+            self.enter_fault(f"torque requests stale for {(now - self.last_request_wall) * 1e3:.0f}"
+                             " ms (controller gone?)")
+
+    def on_rearm(self, msg: Empty) -> None:
+        now = time.monotonic()
+        fresh = self.last_request_wall is not None and now - self.last_request_wall < self.stale_s
+        if self.fault is None:
+            return
+        if not fresh or self.count_publishers(self.pub.topic_name) > 1:
+            self.get_logger().warn(f"re-arm refused: {'requests not fresh' if not fresh else 'second publisher on drive_command'}")
+            return
+        self.get_logger().info(f"re-armed after FAULT ({self.fault})")
+        self.fault = None
+        self.rearm_scale = 0.0
+
+    def on_state(self, data: bytes) -> None:
+        stamp = stamp_from_cdr(data)
+        if stamp is None:
+            self.reject("joint_states", f"message of {len(data)} bytes has no header")
+            return
+        self.last_state_wall = time.monotonic()
+        if self.fault is not None:
+            k = int(round(stamp * self.rate_hz / 1e9))
+            self.pub.publish(joint_state(JOINTS, stamp_for_step(k, self.rate_hz), (), (),
+                                         (0.0, 0.0, 0.0, 0.0)))
+            if self.last_state_key != (FAULT, 0.0):
+                self.last_state_key = (FAULT, 0.0)
+                self.state_pub.publish(self.state_msg(stamp_for_step(k, self.rate_hz), FAULT, 0.0,
+                                                      0.0, 0.0))
+
+    # -- the loop --------------------------------------------------------------------------
     def on_request(self, msg: JointState) -> None:
         try:
             f = read_joints(msg, REQUEST_NAMES, ("position", "velocity", "effort"))
@@ -47,7 +115,7 @@ class SupervisorNode(PmechNode):
             self.reject("torque_request", str(e))
             return
         k = step_of(msg.header.stamp, self.rate_hz)
-        if k == self.last_k and self.last_msgs is not None:
+        if k == self.last_k and self.last_msgs is not None and self.fault is None:
             out, state = self.last_msgs  # a repeat (start-up heartbeat): same answer
             self.pub.publish(out)
             if state is not None:
@@ -56,6 +124,13 @@ class SupervisorNode(PmechNode):
         if k < self.last_k:
             self.reject("torque_request", f"stamp of step {k} is older than step {self.last_k}")
             return
+        if self.last_k >= 0 and k > self.last_k + MAX_AHEAD_STEPS:
+            self.reject("torque_request", f"stamp of step {k} is far ahead of step {self.last_k}")
+            return
+        self.last_request_wall = time.monotonic()
+        if self.fault is not None:
+            self.last_k = k
+            return  # FAULT: zero torque goes out per joint state until re-armed
         e, p, v = f["effort"], f["position"], f["velocity"]
         flags = msg.header.frame_id.split(",")
         req = Requests(k * self.dt, (e[0], e[1]), (e[2], e[3]), (e[4], e[5]),
@@ -68,16 +143,22 @@ class SupervisorNode(PmechNode):
         t0 = time.perf_counter()
         n_events = len(self.core.events)
         cmd = self.core.step(req, meas)
+        torques = (*cmd.main, *cmd.aux)
+        if self.rearm_scale < 1.0:  # bumpless return from FAULT
+            size = max(max(abs(x) for x in torques), 1e-9)
+            self.rearm_scale = min(1.0, self.rearm_scale + self.core.max_step / size)
+            torques = tuple(self.rearm_scale * x for x in torques)
         self.position = meas.x
         stamp = stamp_for_step(k, self.rate_hz)
-        out = joint_state(JOINTS, stamp, (), (), (*cmd.main, *cmd.aux))
+        out = joint_state(JOINTS, stamp, (), (), torques)
         self.pub.publish(out)
         state = None
         key = (cmd.authority, cmd.blend)
         if key != self.last_state_key:
             # on change only (a publish per step costs as much as the loop itself): the
             # authority of step k is that of the newest state stamped <= k
-            state = self.state_msg(stamp, cmd)
+            state = self.state_msg(stamp, cmd.authority, cmd.blend, cmd.main_sigma,
+                                   cmd.aux_sigma)
             self.state_pub.publish(state)
             self.last_state_key = key
         self.last_msgs = (out, state)
@@ -89,20 +170,30 @@ class SupervisorNode(PmechNode):
         self.step_times.append(time.perf_counter() - t0)
 
     @staticmethod
-    def state_msg(stamp: Any, cmd: Any) -> DiagnosticArray:
+    def state_msg(stamp: Any, authority: str, blend: float, main_sigma: float,
+                  aux_sigma: float) -> DiagnosticArray:
         state = DiagnosticArray()
         state.header.stamp = stamp
+        level = ERROR if authority == FAULT else (WARN if authority == AUX else OK)
         state.status = [DiagnosticStatus(
-            level=bytes([WARN if cmd.authority == AUX else OK]), name="authority",
-            message=cmd.authority, hardware_id="pmech_ros",
-            values=[KeyValue(key="blend", value=repr(cmd.blend)),
-                    KeyValue(key="main_sigma", value=repr(cmd.main_sigma)),
-                    KeyValue(key="aux_sigma", value=repr(cmd.aux_sigma))])]
+            level=bytes([level]), name="authority", message=authority, hardware_id="pmech_ros",
+            values=[KeyValue(key="blend", value=repr(blend)),
+                    KeyValue(key="main_sigma", value=repr(main_sigma)),
+                    KeyValue(key="aux_sigma", value=repr(aux_sigma))])]
         return state
 
     def diagnose(self) -> None:
         cmd = self.last_cmd
-        values: dict[str, Any] = {"step": self.last_k, "strategy": self.core.strategy}
+        now = time.monotonic()
+        values: dict[str, Any] = {"step": self.last_k, "strategy": self.core.strategy,
+                                  "fault": self.fault or "none", "faults": len(self.faults)}
+        if self.last_request_wall is not None:
+            values["request age ms"] = (now - self.last_request_wall) * 1e3
+        if self.last_state_wall is not None:
+            age = now - self.last_state_wall
+            values["joint_states age ms"] = age * 1e3
+            if age > self.stale_s:
+                values["plant"] = "stale (plant or drive driver gone?)"
         if cmd is not None:
             values.update({
                 "authority": cmd.authority, "blend": cmd.blend,
@@ -115,7 +206,9 @@ class SupervisorNode(PmechNode):
             ts = sorted(self.step_times)
             values["step time p99 us"] = ts[int(0.99 * (len(ts) - 1))] * 1e6
             self.step_times.clear()
-        self.publish_diagnostics(OK, cmd.authority if cmd else "waiting", values)
+        level = ERROR if self.fault else (WARN if "plant" in values else OK)
+        self.publish_diagnostics(level, f"FAULT: {self.fault}" if self.fault else
+                                 (cmd.authority if cmd else "waiting"), values)
 
 
 def main() -> int:
