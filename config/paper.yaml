@@ -41,7 +41,7 @@
       aux_min_sigma: 0.05
       main_min_sigma: 0.2
       redundant_weights: [1.0, 1.0]
-      watchdog_s: 0.01
+      watchdog_s: 0.05             # s; measured worst latency 16 ms (5 processes, 2 cores)
     trajectory:
       kind: sine
       center: [0.0, 0.0]

@@ -96,6 +96,7 @@ class Cell:
                 [sys.executable, "-m", f"pmech_ros.nodes.{name}", *common,
                  *node_specific(name, out)], stdout=log, stderr=subprocess.STDOUT, env=env,
                 stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
+        (out / "pids.json").write_text(json.dumps({n: p.pid for n, p in self.procs.items()}))
 
     def sample_cpu(self) -> None:
         """CPU seconds (user + system) of each child, read from /proc while it runs."""

@@ -119,3 +119,15 @@ def test_contour_runs_with_quintic_segments(tmp_path):
     c = columns(series)
     assert c["x_ref"][0] == pytest.approx(0.0) and c["y_ref"][-1] == pytest.approx(0.2)
     assert summary["handovers"] == []
+
+
+def test_torque_free_plant_stops_at_the_workspace_boundary(paper_params):
+    """Coasting up the centre line at 0.7 m/s, an arm stretches (type I at y = 0.9165 m):
+    the plant refuses the step, zeroes the velocity and keeps running."""
+    from pmech_ros.core.plant import Plant
+    plant = Plant(paper_params, [0.0, 0.85], [0.0, 0.7])
+    for _ in range(400):
+        plant.step((0.0, 0.0), (0.0, 0.0), 1e-3)
+    assert plant.end_stops >= 1
+    s = plant.sample()
+    assert s.x_dot == (0.0, 0.0) and 0.85 < s.x[1] < 0.9166

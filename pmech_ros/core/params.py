@@ -100,7 +100,9 @@ SPECS: tuple[Spec, ...] = (
     Spec("supervisor.redundant_weights", "float_array", [1.0, 1.0], "",
          "weights of main and auxiliary torques in the redundant allocation", size=2,
          low=1e-6, high=1e6, runtime=True),
-    Spec("supervisor.watchdog_s", "float", 0.01, "s",
+    # 50 loop periods at 1 kHz: above the worst state->command latency measured for the
+    # 5-process cell on 2 cores (16 ms), so load never trips it; a dead peer is seen in 50 ms
+    Spec("supervisor.watchdog_s", "float", 0.05, "s",
          "torque request older than this: safe state", positive=True, high=10.0),
     # trajectory (paper: x = 0, y = 0.7 sin t)
     Spec("trajectory.kind", "str", "sine", "", "reference law", choices=("sine", "path")),

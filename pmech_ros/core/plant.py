@@ -15,7 +15,7 @@ import numpy as np
 
 from . import kinematics as kin
 from .control import Vec2
-from .kinematics import Array, Geometry
+from .kinematics import Array, Geometry, UnreachableError
 from .scalar import Model
 
 
@@ -57,6 +57,7 @@ class Plant:
         self.state = (float(x0[0]), float(x0[1]), float(x_dot0[0]), float(x_dot0[1]))
         self.effort_main: Vec2 = (0.0, 0.0)
         self.effort_aux: Vec2 = (0.0, 0.0)
+        self.end_stops = 0  # steps refused at the workspace boundary
 
     def step(self, main: Any, aux: Any, dt: float) -> None:
         """Advance by dt with the torques held (zero-order hold), saturated at the limits."""
@@ -65,8 +66,15 @@ class Plant:
         torques = self.effort_main + self.effort_aux
         h = dt / self.substeps
         s = self.state
-        for _ in range(self.substeps):
-            s = self.model.rk4(*s, torques, h)
+        try:
+            for _ in range(self.substeps):
+                s = self.model.rk4(*s, torques, h)
+            self.model.maps(s[0], s[1], 0.0, 0.0)  # still inside the workspace?
+        except (UnreachableError, ZeroDivisionError):
+            # an arm reached full stretch (the workspace boundary, type I): the real linkage
+            # stops on it; model an inelastic end stop: stay, velocity to zero, count it
+            s = (self.state[0], self.state[1], 0.0, 0.0)
+            self.end_stops += 1
         self.state = s
         self.steps += 1
         self.t = self.t0 + self.steps * dt

@@ -241,7 +241,8 @@ class PlantNode(PmechNode):
                                                 "max": lat[-1] * 1e3 if lat else float("nan")},
                 "late_fraction": self.late / n, "missed_fraction": missed / n,
                 "heartbeats": self.heartbeats, "rejected": dict(self.rejected),
-                "clipped_commands": self.clipped, "fault": self.fault}
+                "clipped_commands": self.clipped, "fault": self.fault,
+                "end_stops": self.core.end_stops}
 
     def write_stats(self) -> None:
         path = str(self.get_parameter("stats_file").value)

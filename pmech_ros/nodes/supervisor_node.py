@@ -45,6 +45,7 @@ class SupervisorNode(PmechNode):
         self.rearm_scale = 1.0  # after a re-arm, torque returns ramped
         self.faults: list[dict[str, Any]] = []
         self.last_request_wall: float | None = None
+        self.plant_k = -1  # newest step the plant has reported
         self.last_state_wall: float | None = None
         self.pub = self.create_publisher(JointState, "drive_command", LOOP_QOS)
         self.state_pub = self.create_publisher(DiagnosticArray, "supervisor/state", LOOP_QOS)
@@ -98,6 +99,7 @@ class SupervisorNode(PmechNode):
             self.reject("joint_states", f"message of {len(data)} bytes has no header")
             return
         self.last_state_wall = time.monotonic()
+        self.plant_k = max(self.plant_k, int(round(stamp * self.rate_hz / 1e9)))
         if self.fault is not None:
             k = int(round(stamp * self.rate_hz / 1e9))
             self.pub.publish(joint_state(JOINTS, stamp_for_step(k, self.rate_hz), (), (),
@@ -124,8 +126,9 @@ class SupervisorNode(PmechNode):
         if k < self.last_k:
             self.reject("torque_request", f"stamp of step {k} is older than step {self.last_k}")
             return
-        if self.last_k >= 0 and k > self.last_k + MAX_AHEAD_STEPS:
-            self.reject("torque_request", f"stamp of step {k} is far ahead of step {self.last_k}")
+        now_k = max(self.last_k, self.plant_k)
+        if now_k >= 0 and k > now_k + MAX_AHEAD_STEPS:
+            self.reject("torque_request", f"stamp of step {k} is far ahead of step {now_k}")
             return
         self.last_request_wall = time.monotonic()
         if self.fault is not None:

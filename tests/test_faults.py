@@ -1,0 +1,293 @@
+"""Faults injected into real processes on loopback (each test its own domain): the drives
+stay safe and nothing recorded is lost."""
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Empty, String
+
+from pmech_ros.nodes.common import JOB_QOS, LOOP_QOS, joint_state, stamp_of
+from tests.conftest import PAPER, ROOT
+from tests.rosutil import new_domain, ros_env, start_node, stop, wait_for
+
+LIMIT = 60.0
+NODES = ("trajectory_node", "controller_node", "supervisor_node", "plant_node")
+
+
+class Probe:
+    """A test node that listens to the cell (and can publish into it), spun in a thread."""
+
+    def __init__(self, domain):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = Node("fault_probe", context=self.context)
+        self.log = {"drive_command": [], "joint_states": [], "diag": [], "output_point": [],
+                    "torque_request": []}
+        n = self.node
+        n.create_subscription(JointState, "/drive_command",
+                              lambda m: self.log["drive_command"].append(self.entry(m)), 1000)
+        n.create_subscription(JointState, "/joint_states",
+                              lambda m: self.log["joint_states"].append(self.entry(m)), 1000)
+        n.create_subscription(JointState, "/torque_request",
+                              lambda m: self.log["torque_request"].append(time.monotonic()), 1000)
+        n.create_subscription(PointStamped, "/output_point",
+                              lambda m: self.log["output_point"].append(
+                                  (time.monotonic(), m.point.x, m.point.y)), 1000)
+        n.create_subscription(DiagnosticArray, "/diagnostics",
+                              lambda m: self.log["diag"].append(m), 100)
+        from rclpy.executors import SingleThreadedExecutor
+        self.ex = SingleThreadedExecutor(context=self.context)
+        self.ex.add_node(n)
+        self.running = True
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    @staticmethod
+    def entry(m):
+        """(receive time, plant time of the stamp, efforts)."""
+        return (time.monotonic(), m.header.stamp.sec + m.header.stamp.nanosec * 1e-9,
+                list(m.effort))
+
+    def plant_time(self, wall):
+        """The plant time at a wall instant: realtime stamps advance with the wall clock, and
+        the least-lagged sample gives the offset (this probe may lag under load)."""
+        offset = min(t - st for t, st, _ in list(self.log["joint_states"]))
+        return wall - offset
+
+    def _spin(self):
+        while self.running:
+            self.ex.spin_once(timeout_sec=0.02)
+
+    def close(self):
+        self.running = False
+        self.thread.join(5)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+    def rejected(self):
+        """Largest rejected-message counter per (node, topic) seen on /diagnostics."""
+        out = {}
+        for m in list(self.log["diag"]):
+            for st in m.status:
+                for kv in st.values:
+                    if kv.key.startswith("rejected "):
+                        key = (st.name, kv.key[len("rejected "):])
+                        out[key] = max(out.get(key, 0), int(kv.value))
+        return out
+
+
+@pytest.fixture
+def cell():
+    """The four nodes started one by one (realtime, long duration), plus a probe."""
+    domain = new_domain()
+    probe = Probe(domain)
+    # 500 Hz: at 1 kHz five Python processes saturate both cores of this machine (see
+    # BENCHMARKS.md) and commands arrive late; the safety behaviour is the same
+    args = ["--params-file", str(PAPER), "-p", "simulation.timing:=realtime",
+            "-p", "simulation.duration_s:=60.0", "-p", "simulation.rate_hz:=500.0"]
+    procs = {n: start_node(domain, n, *args, *(["-p", "start_subscribers:=3"]
+                                                if n == "plant_node" else []))
+             for n in NODES}
+    assert wait_for(lambda: len(probe.log["drive_command"]) > 500
+                    and len(probe.log["joint_states"]) > 500, 30), "the cell did not run"
+    yield domain, procs, probe, args
+    for p in procs.values():
+        stop(p)
+    probe.close()
+
+
+def zero(e):
+    return all(abs(x) == 0.0 for x in e)
+
+
+def test_controller_killed_supervisor_goes_torque_free_and_needs_rearm(cell):
+    domain, procs, probe, args = cell
+    time.sleep(0.5)
+    killed = time.monotonic()
+    procs["controller_node"].send_signal(signal.SIGKILL)
+    procs["controller_node"].wait(5)
+    assert wait_for(lambda: any(t > killed and zero(e) for t, _, e in
+                                probe.log["drive_command"]), 5)
+    first_zero = min(t for t, _, e in probe.log["drive_command"] if t > killed and zero(e))
+    zero_stamp = min(st for t, st, e in probe.log["drive_command"] if t > killed and zero(e))
+    detection = zero_stamp - probe.plant_time(killed)  # in plant time
+    time.sleep(0.5)
+    after = [e for t, _, e in probe.log["drive_command"] if t >= first_zero]
+    applied = [e for t, _, e in probe.log["joint_states"] if t >= first_zero + 0.06]
+    assert detection < 0.15, detection  # watchdog 50 ms + scheduling
+    assert after and all(zero(e) for e in after)  # never the last torque held
+    assert applied, {n: (p.poll(), stop(p)[-2000:]) for n, p in procs.items() if p.poll()}
+    assert max(abs(x) for e in applied for x in e) == 0.0
+    n_states = len(probe.log["joint_states"])
+    time.sleep(0.3)
+    assert len(probe.log["joint_states"]) > n_states + 100  # the plant keeps publishing
+    # a restarted controller does not resume control by itself ...
+    procs["controller_node"] = start_node(domain, "controller_node", *args)
+    assert wait_for(lambda: any(t > first_zero + 0.5 for t in probe.log["torque_request"]), 20)
+    time.sleep(0.3)
+    mark = time.monotonic()
+    time.sleep(0.3)
+    assert all(zero(e) for t, _, e in probe.log["drive_command"] if t > mark)
+    # ... only an explicit re-arm does, ramped
+    pub = probe.node.create_publisher(Empty, "/rearm", JOB_QOS)
+    armed = time.monotonic()
+    assert wait_for(lambda: (pub.publish(Empty()), any(
+        t > armed and not zero(e) for t, _, e in probe.log["drive_command"]))[1], 10)
+    print(json.dumps({"fault": "controller SIGKILL", "detection_s": detection,
+                      "max_torque_after_nm": 0.0}))
+
+
+def test_trajectory_killed_controller_holds_position(cell):
+    domain, procs, probe, args = cell
+    procs["trajectory_node"].send_signal(signal.SIGKILL)
+    killed = time.monotonic()
+    procs["trajectory_node"].wait(5)
+    time.sleep(1.0)
+    pts = [(t, x, y) for t, x, y in probe.log["output_point"] if t > killed + 0.6]
+    assert len(pts) > 100, {n: (p.poll(), stop(p)[-1500:]) for n, p in procs.items()
+                            if p.poll() is not None}
+    xs, ys = [p[1] for p in pts], [p[2] for p in pts]
+    assert max(xs) - min(xs) < 1e-4 and max(ys) - min(ys) < 1e-4  # at rest, not running away
+    diag = [kv.value for m in probe.log["diag"] for st in m.status for kv in st.values
+            if kv.key == "reference"]
+    assert "holding last position" in diag
+    torques = [e for t, _, e in probe.log["drive_command"] if t > killed]
+    assert max(abs(x) for e in torques for x in e) <= LIMIT
+
+
+def test_plant_killed_controller_and_supervisor_stop_commanding(cell):
+    domain, procs, probe, args = cell
+    procs["plant_node"].send_signal(signal.SIGKILL)
+    killed = time.monotonic()
+    procs["plant_node"].wait(5)
+    time.sleep(1.5)
+    # plant time: nothing commanded after the plant's last step
+    last_state = max(st for _, st, _ in probe.log["joint_states"])
+    late = [st for _, st, _ in probe.log["drive_command"] if st > last_state]
+    assert late == []
+    assert all(t < killed + 0.1 for t in probe.log["torque_request"])
+    plant_reports = [kv.value for m in probe.log["diag"] for st in m.status for kv in st.values
+                     if kv.key == "plant"]
+    assert any("stale" in v for v in plant_reports)
+
+
+def test_supervisor_killed_plant_goes_torque_free(cell):
+    domain, procs, probe, args = cell
+    procs["supervisor_node"].send_signal(signal.SIGKILL)
+    killed = time.monotonic()
+    procs["supervisor_node"].wait(5)
+    assert wait_for(lambda: any(t > killed and zero(e) for t, _, e in
+                                probe.log["joint_states"]), 5)
+    first = min(t for t, _, e in probe.log["joint_states"] if t > killed and zero(e))
+    first_stamp = min(st for t, st, e in probe.log["joint_states"] if t > killed and zero(e))
+    time.sleep(0.3)
+    after = [e for t, _, e in probe.log["joint_states"] if t > first]
+    assert after and all(zero(e) for e in after)
+    detection = first_stamp - probe.plant_time(killed)  # plant time: its own watchdog
+    assert detection < 0.15, detection
+    print(json.dumps({"fault": "supervisor SIGKILL", "detection_s": detection}))
+
+
+def test_second_publisher_on_drive_command_faults_instead_of_mixing(cell):
+    domain, procs, probe, args = cell
+    rogue = probe.node.create_publisher(JointState, "/drive_command", LOOP_QOS)
+    start = time.monotonic()
+    for k in range(200):
+        rogue.publish(joint_state(("q1", "q2", "phi1", "phi2"), stamp_of(k * 1_000_000), (), (),
+                                  (50.0, 50.0, 10.0, 10.0)))
+        time.sleep(0.001)
+    time.sleep(0.3)
+    applied = [e for t, _, e in probe.log["joint_states"] if t > start + 0.1]
+    assert applied, {n: (p.poll(), stop(p)[-1500:]) for n, p in procs.items()
+                     if p.poll() is not None}
+    assert all(zero(e) for e in applied), applied[-3:]
+    states = [st.message for m in probe.log["diag"] for st in m.status]
+    assert any("publishers on drive_command" in s or "second publisher" in s for s in states)
+
+
+BAD = {
+    "nan": dict(position=[math.nan] * 4, velocity=[0.0] * 4),
+    "inf": dict(position=[0.1] * 4, velocity=[math.inf] * 4),
+    "short": dict(position=[0.1] * 3, velocity=[0.0] * 4),
+    "unknown": dict(names=("q1", "q2", "phi1", "bogus"), position=[0.1] * 4, velocity=[0.0] * 4),
+    "missing": dict(names=("q1", "q2", "phi1"), position=[0.1] * 3, velocity=[0.0] * 3),
+    "empty": dict(names=(), position=[], velocity=[]),
+    "future": dict(position=[1.0, 2.0, 0.8, 0.8], velocity=[0.0] * 4, stamp_s=1e6),
+}
+
+
+def test_bad_input_is_rejected_counted_and_never_reaches_the_drives(cell):
+    domain, procs, probe, args = cell
+    n = probe.node
+    pubs = {t: n.create_publisher(JointState, f"/{t}", LOOP_QOS)
+            for t in ("joint_states", "reference", "torque_request")}
+    path_pub = n.create_publisher(String, "/path", JOB_QOS)
+    names4 = ("q1", "q2", "phi1", "phi2")
+    start = time.monotonic()
+    # a flood at 10x the loop rate, every class into every loop topic
+    for i in range(3000):
+        kind = list(BAD)[i % len(BAD)]
+        spec = BAD[kind]
+        for topic, pub in pubs.items():
+            names = spec.get("names", names4)
+            extra = 2 if topic != "joint_states" else 0
+            msg = joint_state(names + (("x", "y") if extra and len(names) == 4 else ()),
+                              stamp_of(int(spec.get("stamp_s", 0.0) * 1e9)),
+                              spec["position"] + [0.1] * (extra if len(names) == 4 else 0),
+                              spec["velocity"] + [0.0] * (extra if len(names) == 4 else 0),
+                              [0.0] * (len(names) + (extra if len(names) == 4 else 0)))
+            pub.publish(msg)
+        if i % 300 == 0:
+            path_pub.publish(String(data="L 5.0 5.0"))  # far outside the workspace
+        time.sleep(0.0001)
+    time.sleep(1.5)
+    for name, p in procs.items():
+        assert p.poll() is None, (name, stop(p)[-3000:])  # every node stays up
+    efforts = [x for t, _, e in probe.log["drive_command"] if t > start for x in e]
+    assert efforts and all(math.isfinite(x) and abs(x) <= LIMIT for x in efforts)
+    applied = [x for t, _, e in probe.log["joint_states"] if t > start for x in e]
+    assert all(math.isfinite(x) and abs(x) <= LIMIT for x in applied)
+    rej = probe.rejected()
+    topics = {topic for (_, topic) in rej}
+    assert {"joint_states", "reference", "torque_request", "path"} <= topics, rej
+    assert len(probe.log["joint_states"]) > 500  # the plant kept publishing through it
+
+
+def test_launcher_ctrl_c_ends_every_node_and_finalises_the_bag(tmp_path):
+    domain = new_domain()
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
+                             str(PAPER), "--out", str(out), "--mode", "realtime", "--duration",
+                             "30", "--quiet"], cwd=ROOT, env=ros_env(domain),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert wait_for(lambda: (out / "bag").exists() and (out / "pids.json").exists(), 30)
+    time.sleep(2.5)
+    pids = json.loads((out / "pids.json").read_text())
+    proc.send_signal(signal.SIGINT)
+    proc.communicate(timeout=60)
+    import os
+    for name, pid in pids.items():
+        try:
+            os.kill(pid, 0)
+            alive = True
+        except ProcessLookupError:
+            alive = False
+        assert not alive, name
+    from rosbags.highlevel import AnyReader
+    meta = (out / "bag" / "metadata.yaml").read_text()
+    import yaml
+    info = yaml.safe_load(meta)["rosbag2_bagfile_information"]
+    with AnyReader([out / "bag"]) as reader:
+        counted = sum(1 for _ in reader.messages())
+    assert counted == info["message_count"] > 1000
