@@ -99,12 +99,14 @@ def cell():
     procs = {n: start_node(domain, n, *args, *(["-p", "start_subscribers:=3"]
                                                 if n == "plant_node" else []))
              for n in NODES}
-    assert wait_for(lambda: len(probe.log["drive_command"]) > 500
-                    and len(probe.log["joint_states"]) > 500, 30), "the cell did not run"
-    yield domain, procs, probe, args
-    for p in procs.values():
-        stop(p)
-    probe.close()
+    try:
+        assert wait_for(lambda: len(probe.log["drive_command"]) > 500
+                        and len(probe.log["joint_states"]) > 500, 30), "the cell did not run"
+        yield domain, procs, probe, args
+    finally:
+        for p in procs.values():
+            stop(p)
+        probe.close()
 
 
 def zero(e):

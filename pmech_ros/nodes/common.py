@@ -217,10 +217,19 @@ MAX_AHEAD_STEPS = 1000  # a stamp further ahead of the loop than this is rejecte
 
 
 def stale_after(params: dict[str, Any]) -> float:
-    """Wall time without input after which a peer counts as gone. Realtime: the watchdog.
-    Lockstep: nothing moves while a peer is slow, so at least 1 s (start-up, load)."""
-    w = float(params["supervisor.watchdog_s"])
-    return w if params["simulation.timing"] == "realtime" else max(w, 1.0)
+    """Wall time without input after which a peer counts as late: the watchdog."""
+    return float(params["supervisor.watchdog_s"])
+
+
+def peer_gone(node: Node, topic: str, params: dict[str, Any], waited_s: float) -> bool:
+    """Is the publisher of ``topic`` gone? Realtime: late beyond the watchdog. Lockstep:
+    a slow peer only slows the loop (nothing moves meanwhile), so only a peer that has left
+    the ROS graph counts; decisions never depend on load, and lockstep stays deterministic."""
+    if waited_s <= stale_after(params):
+        return False
+    if params["simulation.timing"] == "realtime":
+        return True
+    return node.count_publishers(topic) == 0
 
 
 def make_executor() -> Any:

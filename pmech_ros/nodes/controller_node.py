@@ -22,7 +22,8 @@ from ..core.control import Controller, Reference, measured_from_joints
 from ..core.kinematics import UnreachableError
 from .common import (ERROR, JOINTS, LOOP_QOS, LOOP_SUB_QOS, MAX_AHEAD_STEPS, OK,
                      REFERENCE_NAMES, REQUEST_NAMES, WARN, BadMessage, PmechNode, joint_state,
-                     read_joints, run_node, stale_after, stamp_for_step, step_of)
+                     peer_gone, read_joints, run_node, stale_after, stamp_for_step,
+                     step_of)
 
 MAX_PENDING = 200  # bounded buffers: a flood or a stuck peer cannot grow memory
 
@@ -44,7 +45,8 @@ class ControllerNode(PmechNode):
         self.last_ref_wall = self.last_state_wall = None
         self.state_wait: dict[int, float] = {}
         self.pub = self.create_publisher(JointState, "torque_request", LOOP_QOS)
-        self.create_subscription(JointState, "reference", self.on_reference, LOOP_SUB_QOS)
+        self.ref_topic = self.create_subscription(JointState, "reference", self.on_reference,
+                                                  LOOP_SUB_QOS).topic_name
         self.create_subscription(JointState, "joint_states", self.on_state, LOOP_SUB_QOS)
         self.create_timer(0.5, self.diagnose)
         self.create_timer(0.005, self.watchdog)
@@ -132,7 +134,8 @@ class ControllerNode(PmechNode):
         """A state waiting for its reference longer than the stale time: hold position."""
         now = time.monotonic()
         waiting = [k for k in self.states if k not in self.refs]
-        if not waiting or now - self.state_wait.get(min(waiting), now) < self.stale_s:
+        if not waiting or not peer_gone(self, self.ref_topic, self.params,
+                                        now - self.state_wait.get(min(waiting), now)):
             return
         if self.holding is None:
             newest = self.refs[max(self.refs)] if self.refs else self.last_ref

@@ -5,8 +5,9 @@ Publishes ``drive_command`` (JointState efforts for q1, q2, phi1, phi2, already 
 torque limits), ``supervisor/state`` on change (authority, blend, conditioning) and
 ``/diagnostics`` twice a second (authority, torque margins, det A, counters, loop timing).
 
-Safety: if torque requests go stale (``supervisor.watchdog_s`` in realtime; at least 1 s in
-lockstep) or a second publisher appears on ``drive_command``, the supervisor enters the safe
+Safety: if torque requests go stale (``supervisor.watchdog_s`` in realtime; in lockstep when
+the controller has left the ROS graph, since a slow lockstep peer moves nothing) or a second
+publisher appears on ``drive_command``, the supervisor enters the safe
 state FAULT: it commands zero torque (torque-free drives, never a held torque) for every
 joint state the plant sends, and stays there until an explicit re-arm (``rearm``,
 std_msgs/Empty) arrives while requests are fresh again; then torque comes back ramped at
@@ -26,7 +27,8 @@ from ..core.control import Measured, Requests
 from ..core.supervisor import AUX, FAULT, Command, Supervisor
 from .common import (ERROR, JOB_QOS, JOINTS, LOOP_QOS, LOOP_SUB_QOS, MAX_AHEAD_STEPS, OK,
                      REQUEST_NAMES, WARN, BadMessage, PmechNode, joint_state, read_joints,
-                     run_node, stale_after, stamp_for_step, stamp_from_cdr, step_of)
+                     peer_gone, run_node, stale_after, stamp_for_step, stamp_from_cdr,
+                     step_of)
 
 
 class SupervisorNode(PmechNode):
@@ -49,7 +51,8 @@ class SupervisorNode(PmechNode):
         self.last_state_wall: float | None = None
         self.pub = self.create_publisher(JointState, "drive_command", LOOP_QOS)
         self.state_pub = self.create_publisher(DiagnosticArray, "supervisor/state", LOOP_QOS)
-        self.create_subscription(JointState, "torque_request", self.on_request, LOOP_SUB_QOS)
+        self.request_topic = self.create_subscription(
+            JointState, "torque_request", self.on_request, LOOP_SUB_QOS).topic_name
         # stamps only (raw): in FAULT the plant still gets a zero command for every state
         self.create_subscription(JointState, "joint_states", self.on_state, LOOP_SUB_QOS,
                                  raw=True)
@@ -75,9 +78,11 @@ class SupervisorNode(PmechNode):
             self.enter_fault("a second publisher on drive_command")
         # requests stale while the plant is alive: the controller is gone (if the states are
         # stale too, the plant is: nothing to command, diagnostics say so)
-        plant_alive = self.last_state_wall is not None and now - self.last_state_wall < self.stale_s
+        plant_alive = self.last_state_wall is not None and now - self.last_state_wall < max(
+            self.stale_s, 0.5)  # (the lockstep plant re-sends its state every 0.2 s)
         if (self.last_request_wall is not None and self.fault is None and plant_alive
-                and now - self.last_request_wall > self.stale_s):
+                and peer_gone(self, self.request_topic, self.params,
+                              now - self.last_request_wall)):
             self.enter_fault(f"torque requests stale for {(now - self.last_request_wall) * 1e3:.0f}"
                              " ms (controller gone?)")
 

@@ -1,0 +1,70 @@
+"""Property-based tests of the core (hypothesis): round trips and consistency on random input."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pmech_ros.core import accuracy as acc
+from pmech_ros.core import dynamics as dyn
+from pmech_ros.core import kinematics as kin
+from pmech_ros.core import params as P
+from pmech_ros.core.kinematics import Geometry
+from pmech_ros.core.params import MODES
+
+PARAMS = P.resolve({"geometry.l1_right": 0.47, "geometry.l2_left": 0.53,
+                    "dynamics.rotor_inertia": [0.02, 0.015], "dynamics.gravity": [0.0, -9.81]})
+GEOM = Geometry.from_params(PARAMS)
+INERTIA = dyn.Inertia.from_params(PARAMS)
+
+points = st.tuples(st.floats(-0.6, 0.6), st.floats(-0.3, 0.9))
+modes = st.sampled_from(MODES)
+
+
+def regular(p, mode):
+    """Reachable and away from type I / type II (where the round trips are ill-posed)."""
+    q = kin.ik(GEOM, p, mode, strict=False)
+    if not np.all(np.isfinite(q)):
+        return None
+    if abs(kin.type2_measure(GEOM, q, p)) < 0.05 or np.min(np.abs(kin.type1_measure(GEOM, q, p))) < 0.05:
+        return None
+    return q
+
+
+@settings(max_examples=300, deadline=None)
+@given(points, modes)
+def test_ik_fk_round_trip(p, mode):
+    p = np.array(p)
+    q = regular(p, mode)
+    if q is None:
+        return
+    back = kin.fk(GEOM, q, kin.assembly_of(GEOM, q, p))
+    assert np.allclose(back, p, atol=1e-10)
+
+
+@settings(max_examples=200, deadline=None)
+@given(points, modes, st.tuples(st.floats(-1, 1), st.floats(-1, 1)),
+       st.tuples(st.floats(-5, 5), st.floats(-5, 5)))
+def test_inverse_then_forward_dynamics(p, mode, v, a):
+    p, v, a = np.array(p), np.array(v), np.array(a)
+    if regular(p, mode) is None:
+        return
+    m = dyn.joint_maps(GEOM, mode, p, v)
+    torque = dyn.main_torque(GEOM, INERTIA, m.q, m.q_dot, m.k_q @ a + m.c_q, p)
+    back = dyn.forward(GEOM, INERTIA, mode, p, v, torque, np.zeros(2))
+    assert np.allclose(back, a, atol=1e-7 * (1 + np.abs(torque).max()))
+
+
+@settings(max_examples=100, deadline=None)
+@given(points, st.integers(0, 9), st.floats(1e-7, 1e-5))
+def test_accuracy_linear_matches_exact_for_small_errors(p, j, size):
+    p = np.array(p)
+    q = regular(p, "out-out")
+    if q is None:
+        return
+    asm = float(kin.assembly_of(GEOM, q, p))
+    d = np.zeros(10)
+    d[j] = size
+    exact = acc.perturbed_point(GEOM, q, d, asm) - p
+    linear = acc.sensitivity(GEOM, q, p)[:, j] * size
+    # second order: the difference is tiny against the first-order term
+    assert np.linalg.norm(exact - linear) <= 1e-3 * np.linalg.norm(linear) + 1e-13
