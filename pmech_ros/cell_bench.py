@@ -149,5 +149,87 @@ def bench_cell() -> list[str]:
     return lines
 
 
+def bench_bag() -> list[str]:
+    """Replay and recorder throughput against the plain mcap reader/writer, same run."""
+    import shutil
+
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer
+
+    from .bag.reader import iter_raw
+    from .bag.writer import BagWriter
+    bag = Path("bags/paper_sample")
+    msgs = list(iter_raw(bag))
+    n = len(msgs)
+    t0 = time.perf_counter()
+    for f in bag.glob("*.mcap"):
+        with open(f, "rb") as fh:
+            plain = sum(1 for _ in make_reader(fh).iter_messages(log_time_order=True))
+    t_plain_read = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ours = sum(1 for _ in iter_raw(bag))
+    t_read = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        w = BagWriter(Path(d) / "b")
+        for topic, msgtype, t, data in msgs:
+            if topic not in w.topics:
+                w.add_topic(topic, msgtype)
+            w.write(topic, data, t)
+        w.close()
+        t_write = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        with open(Path(d) / "plain.mcap", "wb") as fh:
+            pw = Writer(fh, compression=CompressionType.ZSTD)
+            pw.start(profile="ros2", library="plain")
+            sid = pw.register_schema("s", "ros2msg", b"")
+            chans: dict[str, int] = {}
+            for i, (topic, _, t, data) in enumerate(msgs):
+                if topic not in chans:
+                    chans[topic] = pw.register_channel(topic, "cdr", sid)
+                pw.add_message(chans[topic], t, data, t, i)
+            pw.finish()
+        t_plain_write = time.perf_counter() - t0
+        shutil.rmtree(d, ignore_errors=True)
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("ROS_DOMAIN_ID", "92")
+    r = subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", "replay", str(bag), "--rate",
+                        "1e9"], env=env, capture_output=True, text=True, timeout=300)
+    assert plain == ours == n and r.returncode == 0, r.stderr
+    t_replay = float(r.stderr.rsplit(" in ", 1)[1].split(" s")[0])  # its own publish time
+    return [
+        f"## bag (sample bag: paper scenario, {n} messages)",
+        f"- read: pmech {n / t_read:,.0f} msg/s vs plain mcap reader {n / t_plain_read:,.0f} msg/s"
+        f" (ratio {t_plain_read / t_read:.2f})",
+        f"- write (recorder's BagWriter): {n / t_write:,.0f} msg/s vs plain mcap writer "
+        f"{n / t_plain_write:,.0f} msg/s (ratio {t_plain_write / t_write:.2f})",
+        f"- replay as fast as possible (`--rate 1e9`, raw CDR publish over DDS, no subscriber): "
+        f"{n / max(t_replay, 1e-9):,.0f} msg/s vs reading alone {n / t_read:,.0f} msg/s",
+    ]
+
+
+def bench_soak(duration: float) -> list[str]:
+    """Realtime 1 kHz cell for ``duration`` s: timing, memory per process, bag completeness."""
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("ROS_DOMAIN_ID", "93")
+    lines = [f"## soak: realtime cell, {duration:g} s"]
+    for label, extra in (("5 processes", []), ("single process", ["--single-process"])):
+        r = run_cell(env, "--mode", "realtime", "--duration", str(duration), *extra)
+        c = r["cell"]
+        pl = c["plant"]
+        rss = c.get("rss_mb", {})
+        growth = {k: v[1] - v[0] for k, v in rss.items()}
+        lines += [f"- {label}: latency p50 {pl['latency_ms']['p50']:.2f} ms, p99 "
+                  f"{pl['latency_ms']['p99']:.2f} ms, max {pl['latency_ms']['max']:.2f} ms; late "
+                  f"{pl['late_fraction']:.3f}, missed {pl['missed_fraction']:.4f}; steps "
+                  f"{pl['steps']}, recorded {c['steps_recorded']} of {c['steps_expected']}",
+                  "  - RSS MB start -> end: " + ", ".join(
+                      f"{k} {v[0]:.0f} -> {v[1]:.0f}" for k, v in rss.items())
+                  + (f"; largest growth {max(growth.values()):.1f} MB" if growth else "")]
+    return lines
+
+
 if __name__ == "__main__":
     _node_main(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else 0)

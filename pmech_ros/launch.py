@@ -88,6 +88,7 @@ class Cell:
         self.logs.mkdir(exist_ok=True)
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self.cpu: dict[str, float] = {}
+        self.rss: dict[str, tuple[float, float]] = {}
         common = ros_args(args, params)
         env = ros_env()
         for name in ("recorder_node", *NODES):  # recorder first: it must miss nothing
@@ -99,12 +100,16 @@ class Cell:
         (out / "pids.json").write_text(json.dumps({n: p.pid for n, p in self.procs.items()}))
 
     def sample_cpu(self) -> None:
-        """CPU seconds (user + system) of each child, read from /proc while it runs."""
+        """CPU seconds (user + system) and RSS (first, last) of each child, from /proc."""
         tick = os.sysconf("SC_CLK_TCK")
+        page = os.sysconf("SC_PAGE_SIZE") / 1e6
         for n, p in self.procs.items():
             try:
                 fields = Path(f"/proc/{p.pid}/stat").read_text().rsplit(")", 1)[1].split()
                 self.cpu[n] = (int(fields[11]) + int(fields[12])) / tick
+                rss = int(Path(f"/proc/{p.pid}/statm").read_text().split()[1]) * page
+                first = self.rss.get(n, (rss, rss))[0]
+                self.rss[n] = (first, rss)
             except (OSError, IndexError, ValueError):
                 pass
 
@@ -147,6 +152,7 @@ def progress_of(log: Path) -> int:
 def run_multi(args: argparse.Namespace, params: dict[str, Any], out: Path, n_steps: int
               ) -> dict[str, float]:
     cell = Cell(args, params, out)
+    started = time.monotonic()
     bar = Progress("run", args.quiet)
     plant = cell.procs["plant_node"]
     try:
@@ -158,6 +164,8 @@ def run_multi(args: argparse.Namespace, params: dict[str, Any], out: Path, n_ste
                 raise RuntimeError(f"{name} died (exit code {code}):\n{cell.tail(name)}")
             bar(progress_of(cell.logs / "plant_node.log"), n_steps)
             cell.sample_cpu()
+            if time.monotonic() - started < 1.5:  # the first RSS is taken once started up
+                cell.rss.clear()
             time.sleep(0.1)
     except KeyboardInterrupt:
         cell.stop([n for n in cell.procs if n != "recorder_node"])
@@ -172,6 +180,7 @@ def run_multi(args: argparse.Namespace, params: dict[str, Any], out: Path, n_ste
     failed = [(n, p.returncode) for n, p in cell.procs.items() if p.returncode not in (0, -2)]
     if failed:
         raise RuntimeError(f"{failed[0][0]} exited with {failed[0][1]}:\n{cell.tail(failed[0][0])}")
+    run_multi.rss = cell.rss  # type: ignore[attr-defined]
     return cell.cpu
 
 
@@ -236,7 +245,13 @@ def cmd_run(args: argparse.Namespace) -> None:
     if len(series) == 0:
         raise UsageError(f"the bag {out / 'bag'} holds no complete step ({counts})")
     summary = sim.summarize(params, series, report["singular_crossings"])
+    rss = {} if args.single_process else getattr(run_multi, "rss", {})
+    if args.single_process:
+        import resource
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
+        rss = {"all nodes (peak)": (peak, peak)}
     summary["cell"] = {"processes": 1 if args.single_process else 5, "wall_s": wall,
+                       "rss_mb": rss,
                        "steps_recorded": len(series), "steps_expected": n_steps + 1,
                        "namespace": args.namespace or "/", "timing": params["simulation.timing"],
                        "cpu_s": cpu}

@@ -33,7 +33,7 @@ def test_rates_are_derivatives_of_positions(paper_params, name):
 def test_segments_join_and_stop_at_corners(paper_params):
     law = laws(paper_params)["path"]
     ends = [s.t0 + s.duration for s in law.segments]
-    for seg, t_end in zip(law.segments[:-1], ends[:-1]):
+    for t_end in ends[:-1]:
         x, v, _ = law.sample([t_end - 1e-9, t_end + 1e-9])
         assert np.allclose(x[0], x[1], atol=1e-8) and np.allclose(v, 0.0, atol=1e-6)
     # a line at the feed rate peaks at it

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import bisect
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any
+from collections.abc import Iterator, Mapping
 
 import numpy as np
 import yaml

@@ -98,6 +98,7 @@ def cmd_replay(args: argparse.Namespace) -> None:
                                             _qos(qos, args.qos_from_bag))
     clock_pub = node.create_publisher(Clock, "/clock", 10) if args.clock else None
     sent = 0
+    t_play = 0.0
     try:
         # let subscribers discover the new publishers: up to 2 s for one on every topic
         end = time.monotonic() + 2.0
@@ -105,10 +106,12 @@ def cmd_replay(args: argparse.Namespace) -> None:
                                                  pubs.values()):
             time.sleep(0.02)
         time.sleep(0.5)  # the readers' side of the match (volatile readers get no history)
+        t0 = time.monotonic()
         while True:
             sent += _play(args, pubs, clock_pub, stamp_of)
             if not args.loop:
                 break
+        t_play = time.monotonic() - t0
     except KeyboardInterrupt:
         pass
     except BagError as e:
@@ -117,7 +120,8 @@ def cmd_replay(args: argparse.Namespace) -> None:
         time.sleep(0.2)  # reliable delivery of the last messages before the writers go
         node.destroy_node()
         rclpy.shutdown()
-    print(f"replayed {sent} messages on {len(pubs)} topics", file=sys.stderr)
+    rate = f" in {t_play:.3f} s ({sent / t_play:,.0f} msg/s)" if t_play > 0 else ""
+    print(f"replayed {sent} messages on {len(pubs)} topics{rate}", file=sys.stderr)
 
 
 def _play(args: argparse.Namespace, pubs: dict[str, Any], clock_pub: Any, stamp_of: Any) -> int:

@@ -10,7 +10,8 @@ import gc
 import os
 import platform
 import time
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import numpy as np
 
@@ -147,6 +148,12 @@ def cmd_bench(args: argparse.Namespace) -> None:
     if args.what in ("cell", "all"):
         from ..cell_bench import bench_cell
         sections.append(bench_cell())
+    if args.what in ("bag", "all"):
+        from ..cell_bench import bench_bag
+        sections.append(bench_bag())
+    if args.what in ("soak", "all"):
+        from ..cell_bench import bench_soak
+        sections.append(bench_soak(args.duration if args.what == "soak" else 30.0))
     text = "\n".join(["# pmech benchmarks", "", f"Machine: {machine()}", ""]
                      + ["\n".join(s) + "\n" for s in sections])
     print(text)

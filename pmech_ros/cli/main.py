@@ -6,7 +6,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 from ..core import params as P
 from .common import UsageError, load_config
@@ -188,8 +189,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=_lazy("bag.tools", "cmd_export"))
 
     sp = sub.add_parser("bench", help="benchmarks that print figures")
-    sp.add_argument("what", choices=("kinematics", "simulate", "cell", "all"))
+    sp.add_argument("what", choices=("kinematics", "simulate", "cell", "bag", "soak", "all"))
     sp.add_argument("--out", help="write a markdown report")
+    sp.add_argument("--duration", type=float, default=600.0, help="soak length, s")
     sp.add_argument("--points", type=int, default=1_000_000)
     sp.set_defaults(func=_lazy("cli.bench", "cmd_bench"))
     return ap

@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
 from ..core import simulation as sim
 from .common import UsageError, load_config

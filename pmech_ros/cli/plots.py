@@ -4,7 +4,8 @@ det A, with the authority bands shaded; and workspace maps. Headless (Agg)."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 import matplotlib
 

@@ -24,7 +24,8 @@ inertia resists like the mass does), see ``aux_torque``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -43,7 +44,7 @@ class Inertia:
     friction: Array
 
     @classmethod
-    def from_params(cls, p: Mapping[str, Any]) -> "Inertia":
+    def from_params(cls, p: Mapping[str, Any]) -> Inertia:
         return cls(mass=float(p["dynamics.mass"]),
                    rotor_inertia=np.array(p["dynamics.rotor_inertia"], dtype=float),
                    gravity=np.array(p["dynamics.gravity"], dtype=float),

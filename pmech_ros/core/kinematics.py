@@ -33,7 +33,8 @@ Every function is vectorised: points (..., 2), angles (..., 2).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -66,7 +67,7 @@ class Geometry:
     laser_mirror: Array  # (2,): F
 
     @classmethod
-    def from_params(cls, p: Mapping[str, Any]) -> "Geometry":
+    def from_params(cls, p: Mapping[str, Any]) -> Geometry:
         return cls(
             bases=np.array([p["geometry.base_left"], p["geometry.base_right"]], dtype=float),
             l1=np.array([p["geometry.l1_left"], p["geometry.l1_right"]], dtype=float),

@@ -9,7 +9,8 @@ against them to 1e-12. Formulas and symbols are those of ``dynamics.joint_maps``
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping, NamedTuple
+from typing import Any, NamedTuple
+from collections.abc import Mapping
 
 from .kinematics import UnreachableError, mode_sigma
 

@@ -8,12 +8,11 @@ same ``summary.json`` keys.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any
+from collections.abc import Callable, Mapping
 
 import numpy as np
 
-from . import kinematics as kin
 from . import trajectory as traj
 from .control import Controller, Reference, Requests, measured_from_joints
 from .control import gains

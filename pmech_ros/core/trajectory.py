@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping, Protocol
+from typing import Any, Protocol
+from collections.abc import Mapping
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -98,7 +99,7 @@ class SegmentPath:
         self.duration: float | None = (segments[-1].t0 + segments[-1].duration) if segments else 0.0
 
     @classmethod
-    def parse(cls, text: str, start: ArrayLike, feed_rate: float) -> "SegmentPath":
+    def parse(cls, text: str, start: ArrayLike, feed_rate: float) -> SegmentPath:
         """Parse a path string (see module docstring); errors name the bad command."""
         p = np.asarray(start, dtype=float)
         t = 0.0

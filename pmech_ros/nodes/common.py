@@ -12,7 +12,8 @@ import signal
 import struct
 import sys
 import time
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any
+from collections.abc import Callable, Iterable, Sequence
 
 import rclpy
 from builtin_interfaces.msg import Time
