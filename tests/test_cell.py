@@ -252,3 +252,31 @@ def test_msg_docs_yaml_is_the_contract():
     text = (ROOT / "msg_docs" / "README.md").read_text()
     for topic in TOPICS:
         assert f"`{topic}`" in text
+
+
+def test_safety_parameters_are_read_only_and_others_range_checked(graph_node):
+    domain, node = graph_node
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    proc = start_node(domain, "supervisor_node", "--params-file", str(PAPER))
+    try:
+        cli = node.create_client(SetParameters, "/supervisor_node/set_parameters")
+        assert spin_until(node, lambda: cli.service_is_ready())
+
+        def set_double(name, value):
+            fut = cli.call_async(SetParameters.Request(parameters=[Parameter(
+                name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                                double_value=value))]))
+            assert spin_until(node, fut.done)
+            return fut.result().results[0]
+
+        r = set_double("supervisor.torque_limit_nm", 500.0)  # safety: read-only
+        assert not r.successful and "read-only" in r.reason
+        r = set_double("supervisor.watchdog_s", 5.0)
+        assert not r.successful
+        r = set_double("supervisor.return_torque_nm", 45.0)  # above handover: no hysteresis
+        assert not r.successful and "hysteresis" in r.reason
+        r = set_double("supervisor.handover_torque_nm", 25.0)  # valid: applied
+        assert r.successful
+    finally:
+        stop(proc)

@@ -226,6 +226,8 @@ BAD = {
     "missing": dict(names=("q1", "q2", "phi1"), position=[0.1] * 3, velocity=[0.0] * 3),
     "empty": dict(names=(), position=[], velocity=[]),
     "future": dict(position=[1.0, 2.0, 0.8, 0.8], velocity=[0.0] * 4, stamp_s=1e6),
+    "backwards": dict(position=[1.16, 1.98, 0.82, 0.82], velocity=[0.0] * 4, stamp_s=0.0),
+    "outside": dict(position=[1.16, 1.98, 0.82, 0.82], velocity=[0.0] * 4, xy=(5.0, 5.0)),
 }
 
 
@@ -244,9 +246,10 @@ def test_bad_input_is_rejected_counted_and_never_reaches_the_drives(cell):
         for topic, pub in pubs.items():
             names = spec.get("names", names4)
             extra = 2 if topic != "joint_states" else 0
+            xy = list(spec.get("xy", (0.1, 0.1)))
             msg = joint_state(names + (("x", "y") if extra and len(names) == 4 else ()),
                               stamp_of(int(spec.get("stamp_s", 0.0) * 1e9)),
-                              spec["position"] + [0.1] * (extra if len(names) == 4 else 0),
+                              spec["position"] + (xy if extra and len(names) == 4 else []),
                               spec["velocity"] + [0.0] * (extra if len(names) == 4 else 0),
                               [0.0] * (len(names) + (extra if len(names) == 4 else 0)))
             pub.publish(msg)

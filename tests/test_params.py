@@ -69,3 +69,21 @@ def test_node_section_overlays_wildcard(tmp_path):
 def test_every_spec_default_is_valid():
     assert P.resolve({}) == {s.name: P.check_value(s, s.default) for s in P.SPECS}
     assert PAPER.exists()
+
+
+def test_joint_names_are_mapped_by_name_and_bad_arrays_refused():
+    from sensor_msgs.msg import JointState
+
+    from pmech_ros.nodes.common import BadMessage, read_joints
+    m = JointState(name=["phi2", "q1", "phi1", "q2"], position=[4.0, 1.0, 3.0, 2.0],
+                   velocity=[40.0, 10.0, 30.0, 20.0])
+    f = read_joints(m, ("q1", "q2", "phi1", "phi2"), ("position", "velocity"))
+    assert f["position"] == [1.0, 2.0, 3.0, 4.0] and f["velocity"] == [10.0, 20.0, 30.0, 40.0]
+    for bad, words in (
+            (JointState(name=["q1", "q1", "phi1", "phi2"], position=[0.0] * 4), "duplicate"),
+            (JointState(name=["q1", "q2", "phi1", "phi2"], position=[0.0] * 3), "3 values"),
+            (JointState(name=[], position=[]), "empty"),
+            (JointState(name=["q1", "q2", "phi1", "phi2"], position=[0.0, float("nan"), 0, 0]),
+             "non-finite")):
+        with pytest.raises(BadMessage, match=words):
+            read_joints(bad, ("q1", "q2", "phi1", "phi2"), ("position",))
