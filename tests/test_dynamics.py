@@ -19,6 +19,15 @@ def path(t):
     return x, v, a
 
 
+def energy_rate(geom, inertia, mode, t, h=1e-5):
+    """d(T + V)/dt along ``path`` by central differences: independent of the torque code."""
+    def energy(tt):
+        x, v, _ = path(tt)
+        m = dyn.joint_maps(geom, mode, x, v)
+        return dyn.kinetic_energy(inertia, m.q_dot, v) + dyn.potential_energy(inertia, x)
+    return (energy(t + h) - energy(t - h)) / (2 * h)
+
+
 @pytest.fixture(params=["paper", "skewed"])
 def model(request, paper_params, skewed_params):
     p = paper_params if request.param == "paper" else skewed_params
@@ -30,20 +39,12 @@ def test_energy_balance_main_drives(model, mode):
     """M . q_dot - b q_dot^2 = dT/dt + dV/dt along a trajectory (central differences)."""
     geom, inertia = model
     t = np.linspace(0.05, 0.95, 40)
-    h = 1e-5
-
-    def energy(tt):
-        x, v, _ = path(tt)
-        m = dyn.joint_maps(geom, mode, x, v)
-        return dyn.kinetic_energy(inertia, m.q_dot, v) + dyn.potential_energy(inertia, x)
-
     x, v, a = path(t)
     m = dyn.joint_maps(geom, mode, x, v)
     q_ddot = np.einsum("...ij,...j->...i", m.k_q, a) + m.c_q
     torque = dyn.main_torque(geom, inertia, m.q, m.q_dot, q_ddot, x)
     power = np.sum(torque * m.q_dot, -1) - np.sum(inertia.friction * m.q_dot ** 2, -1)
-    d_energy = (energy(t + h) - energy(t - h)) / (2 * h)
-    assert np.allclose(power, d_energy, rtol=1e-6, atol=1e-6)
+    assert np.allclose(power, energy_rate(geom, inertia, mode, t), rtol=1e-6, atol=1e-6)
     assert np.max(np.abs(power)) > 0.01  # the check is not vacuous
 
 
@@ -52,21 +53,13 @@ def test_energy_balance_aux_drives(model, mode):
     """Main drives torque-free: M* . phi_dot = dT/dt + dV/dt + b q_dot^2."""
     geom, inertia = model
     t = np.linspace(0.05, 0.95, 40)
-    h = 1e-5
-
-    def energy(tt):
-        x, v, _ = path(tt)
-        m = dyn.joint_maps(geom, mode, x, v)
-        return dyn.kinetic_energy(inertia, m.q_dot, v) + dyn.potential_energy(inertia, x)
-
     x, v, a = path(t)
     m = dyn.joint_maps(geom, mode, x, v)
     phi_ddot = np.einsum("...ij,...j->...i", m.k_phi, a) + m.c_phi
     torque = dyn.aux_torque(inertia, m, phi_ddot)
     power = np.sum(torque * m.phi_dot, -1)
-    d_energy = (energy(t + h) - energy(t - h)) / (2 * h)
     loss = np.sum(inertia.friction * m.q_dot ** 2, -1)
-    assert np.allclose(power, d_energy + loss, rtol=1e-6, atol=1e-6)
+    assert np.allclose(power, energy_rate(geom, inertia, mode, t) + loss, rtol=1e-6, atol=1e-6)
 
 
 def test_joint_maps_against_finite_differences(model):

@@ -148,16 +148,19 @@ class PlantNode(PmechNode):
         want = int(self.get_parameter("start_subscribers").value)
         return self.recorder_ready and self.pub.get_subscription_count() >= want
 
-    def heartbeat(self) -> None:
-        if self.finished or self.realtime:
-            return
-        if not self.started:
-            if not self.ready():
-                return
+    def start_if_ready(self) -> bool:
+        """Publish step 0 once every expected subscriber is there; True once started."""
+        if not self.started and self.ready():
             self.started = True
             self.started_at = time.monotonic()
             self.publish_state()
-        elif time.monotonic() - self.sent_at > 0.2:
+            return False  # just started: nothing else this call
+        return self.started
+
+    def heartbeat(self) -> None:
+        if self.finished or self.realtime or not self.start_if_ready():
+            return
+        if time.monotonic() - self.sent_at > 0.2:
             self.heartbeats += 1
             self.publish_state()  # a lost message or a peer not up yet: say it again
 
@@ -186,14 +189,7 @@ class PlantNode(PmechNode):
 
     def tick(self) -> None:
         """Realtime: one step per timer period, with whatever command is current."""
-        if self.finished:
-            return
-        if not self.started:
-            if not self.ready():
-                return
-            self.started = True
-            self.started_at = time.monotonic()
-            self.publish_state()
+        if self.finished or not self.start_if_ready():
             return
         self.advance(self.current_command())
 
