@@ -155,9 +155,19 @@ class Model:
         The lean form of ``task_mass`` / ``task_force`` over ``maps``: no angles (atan2, acos)
         are needed, only the maps, and sin(acos c) = sqrt(1 - c^2); 4 calls per RK4 step."""
         dx, dy, cx, cy = self.dx, self.dy, self.cx, self.cy
-        bx, by = self.elbow(dx, dy, x, y, self.l1l, self.l2l, self.sl)
-        ex, ey = self.elbow(cx, cy, x, y, self.l1r, self.l2r, self.sr)
-        nx1, ny1, nx2, ny2 = bx - dx, by - dy, ex - cx, ey - cy
+        l1l, l2l, l1r, l2r = self.l1l, self.l2l, self.l1r, self.l2r
+        # the elbows, inline (this is the innermost call of the simulator): see ``elbow``
+        hx1, hy1, hx2, hy2 = x - dx, y - dy, x - cx, y - cy
+        d1, d2 = hx1 * hx1 + hy1 * hy1, hx2 * hx2 + hy2 * hy2
+        k1, k2 = (l1l * l1l - l2l * l2l + d1) / (2.0 * d1), (l1r * l1r - l2r * l2r + d2) / (2.0 * d2)
+        e1, e2 = l1l * l1l / d1 - k1 * k1, l1r * l1r / d2 - k2 * k2
+        if e1 < -1e-12 or e2 < -1e-12:
+            raise UnreachableError(f"point ({x:.6g}, {y:.6g}) is unreachable")
+        g1 = self.sl * math.sqrt(e1) if e1 > 0.0 else 0.0
+        g2 = self.sr * math.sqrt(e2) if e2 > 0.0 else 0.0
+        nx1, ny1 = k1 * hx1 - g1 * hy1, k1 * hy1 + g1 * hx1  # B - D
+        nx2, ny2 = k2 * hx2 - g2 * hy2, k2 * hy2 + g2 * hx2  # E - C
+        bx, by, ex, ey = dx + nx1, dy + ny1, cx + nx2, cy + ny2
         rx1, ry1, rx2, ry2 = x - bx, y - by, x - ex, y - ey
         rt1 = -rx1 * ny1 + ry1 * nx1
         rt2 = -rx2 * ny2 + ry2 * nx2
@@ -168,10 +178,9 @@ class Model:
         ux2, uy2 = vx + ny2 * qd2, vy - nx2 * qd2
         cq1 = ((rx1 * nx1 + ry1 * ny1) * qd1 * qd1 + ux1 * ux1 + uy1 * uy1) / rt1
         cq2 = ((rx2 * nx2 + ry2 * ny2) * qd2 * qd2 + ux2 * ux2 + uy2 * uy2) / rt2
-        hx1, hy1, hx2, hy2 = x - dx, y - dy, x - cx, y - cy
-        ll1, ll2 = self.l1l * self.l2l, self.l1r * self.l2r
-        c1 = (self.l1l ** 2 + self.l2l ** 2 - hx1 * hx1 - hy1 * hy1) / (2.0 * ll1)
-        c2 = (self.l1r ** 2 + self.l2r ** 2 - hx2 * hx2 - hy2 * hy2) / (2.0 * ll2)
+        ll1, ll2 = l1l * l2l, l1r * l2r
+        c1 = (l1l * l1l + l2l * l2l - d1) / (2.0 * ll1)
+        c2 = (l1r * l1r + l2r * l2r - d2) / (2.0 * ll2)
         s1 = ll1 * math.sqrt(max(1.0 - c1 * c1, 0.0))
         s2 = ll2 * math.sqrt(max(1.0 - c2 * c2, 0.0))
         j1, j2 = self.j1, self.j2
