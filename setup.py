@@ -32,6 +32,7 @@ setup(
             "supervisor_node = pmech_ros.nodes.supervisor_node:main",
             "plant_node = pmech_ros.nodes.plant_node:main",
             "recorder_node = pmech_ros.nodes.recorder_node:main",
+            "markers_node = pmech_ros.nodes.markers_node:main",
         ],
     },
 )

@@ -150,7 +150,8 @@ def progress_of(log: Path) -> int:
 
 
 def run_multi(args: argparse.Namespace, params: dict[str, Any], out: Path, n_steps: int
-              ) -> dict[str, float]:
+              ) -> tuple[dict[str, float], dict[str, tuple[float, float]]]:
+    """Run the cell as separate processes; return CPU s and RSS MB (first, last) per node."""
     cell = Cell(args, params, out)
     started = time.monotonic()
     bar = Progress("run", args.quiet)
@@ -180,8 +181,7 @@ def run_multi(args: argparse.Namespace, params: dict[str, Any], out: Path, n_ste
     failed = [(n, p.returncode) for n, p in cell.procs.items() if p.returncode not in (0, -2)]
     if failed:
         raise RuntimeError(f"{failed[0][0]} exited with {failed[0][1]}:\n{cell.tail(failed[0][0])}")
-    run_multi.rss = cell.rss  # type: ignore[attr-defined]
-    return cell.cpu
+    return cell.cpu, cell.rss
 
 
 def run_single(args: argparse.Namespace, params: dict[str, Any], out: Path) -> None:
@@ -235,8 +235,11 @@ def cmd_run(args: argparse.Namespace) -> None:
             t_cpu = time.process_time()
             run_single(args, params, out)
             cpu = {"all nodes": time.process_time() - t_cpu}
+            import resource
+            peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
+            rss = {"all nodes (peak)": (peak, peak)}
         else:
-            cpu = run_multi(args, params, out, n_steps)
+            cpu, rss = run_multi(args, params, out, n_steps)
     except RuntimeError as e:
         raise UsageError(f"the cell failed: {e}") from None
     wall = time.monotonic() - t0
@@ -245,11 +248,6 @@ def cmd_run(args: argparse.Namespace) -> None:
     if len(series) == 0:
         raise UsageError(f"the bag {out / 'bag'} holds no complete step ({counts})")
     summary = sim.summarize(params, series, report["singular_crossings"])
-    rss = {} if args.single_process else getattr(run_multi, "rss", {})
-    if args.single_process:
-        import resource
-        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
-        rss = {"all nodes (peak)": (peak, peak)}
     summary["cell"] = {"processes": 1 if args.single_process else 5, "wall_s": wall,
                        "rss_mb": rss,
                        "steps_recorded": len(series), "steps_expected": n_steps + 1,

@@ -199,3 +199,37 @@ def test_truncated_file_is_named(tmp_path):
     for args in (["bag", "info", str(cut)], ["replay", str(cut)]):
         r = pmech(new_domain(), *args)
         assert r.returncode == 2 and "cut.mcap" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_replayed_joint_states_drive_the_markers():
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from visualization_msgs.msg import MarkerArray
+    domain = new_domain()
+    node_proc = start_node(domain, "markers_node", "--params-file", str(PAPER))
+    rclpy.init(domain_id=domain)
+    node = Node("marker_listener")
+    got = []
+    node.create_subscription(MarkerArray, "/markers", got.append, 100)
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    time.sleep(1.0)
+    replay = subprocess.Popen([sys.executable, "-m", "pmech_ros.cli.main", "replay", str(SAMPLE),
+                               "--topics", "/joint_states", "--rate", "2"], cwd=ROOT,
+                              env=ros_env(domain), stderr=subprocess.PIPE, text=True)
+    end = time.monotonic() + 30
+    while replay.poll() is None and time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+    for _ in range(20):
+        ex.spin_once(timeout_sec=0.05)
+    code, err = finish(replay, 10)
+    stop(node_proc)
+    node.destroy_node()
+    rclpy.shutdown()
+    assert code == 0, err
+    assert len(got) > 20  # ~30 Hz over 1.6 s of replay
+    links = got[-1].markers[0]
+    assert [round(p.x, 6) for p in links.points][0] == -0.4  # D
+    a = links.points[2]  # the output point: on the paper law's line x = 0
+    assert abs(a.x) < 1e-6 and 0.0 <= a.y <= 0.7 + 1e-6

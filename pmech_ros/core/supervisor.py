@@ -155,13 +155,3 @@ class Supervisor:
         b = self.blend
         return ((1.0 - b) * req.main[0], (1.0 - b) * req.main[1]), (b * req.aux[0],
                                                                      b * req.aux[1])
-
-    def handover_intervals(self, t_end: float) -> list[dict[str, float]]:
-        """Intervals when the auxiliary drives held authority."""
-        out: list[dict[str, float]] = []
-        for ev in self.events:
-            if ev.target == AUX:
-                out.append({"t_on": ev.t, "t_off": t_end})
-            elif ev.source == AUX and out:
-                out[-1]["t_off"] = ev.t
-        return out

@@ -18,7 +18,7 @@ from typing import Any
 from geometry_msgs.msg import Point, PointStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, ColorRGBA, Empty
+from std_msgs.msg import Bool, ColorRGBA, Empty, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core import kinematics as kin
@@ -30,6 +30,28 @@ from .common import (JOB_QOS, LOOP_SUB_QOS, ERROR, JOINTS, LOOP_QOS, OK, VIEW_QO
                      joint_state, read_joints, run_node, stamp_for_step, step_of)
 
 FRAME = "pmech_base"
+
+
+def linkage_markers(geom: kin.Geometry, q: Any, x: Any, stamp: Any) -> MarkerArray:
+    """The linkage D-B-A-E-C (line strip), its joints (spheres) and the beam F-A."""
+    header = Header(stamp=stamp, frame_id=FRAME)
+    b, e = kin.elbows(geom, q)
+    d, c = geom.bases
+    f = geom.laser_mirror
+    points = [Point(x=float(p[0]), y=float(p[1])) for p in (d, b, x, e, c)]
+
+    def marker(i: int, kind: int, pts: list[Point], rgba: tuple[float, ...], size: float
+               ) -> Marker:
+        m = Marker(header=header, ns="pmech", id=i, type=kind, action=Marker.ADD, points=pts,
+                   color=ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3]))
+        m.scale.x = m.scale.y = m.scale.z = size
+        m.pose.orientation.w = 1.0
+        return m
+
+    beam = [Point(x=float(f[0]), y=float(f[1])), Point(x=float(x[0]), y=float(x[1]))]
+    return MarkerArray(markers=[marker(0, Marker.LINE_STRIP, points, (0.2, 0.4, 0.9, 1.0), 0.02),
+                                marker(1, Marker.SPHERE_LIST, points, (0.9, 0.5, 0.1, 1.0), 0.04),
+                                marker(2, Marker.LINE_LIST, beam, (1.0, 0.0, 0.0, 0.8), 0.005)])
 
 
 class PlantNode(PmechNode):
@@ -102,31 +124,10 @@ class PlantNode(PmechNode):
             self.sent_times.pop(self.k - 1000, None)
 
     def pub_header(self, stamp: Any) -> Any:
-        from std_msgs.msg import Header
         return Header(stamp=stamp, frame_id=FRAME)
 
     def markers(self, js: Any, stamp: Any) -> MarkerArray:
-        b, e = kin.elbows(self.geom, js.q)
-        d, c = self.geom.bases
-        f = self.geom.laser_mirror
-        pts = [d, b, js.x, e, c]
-        links = Marker(header=self.pub_header(stamp), ns="pmech", id=0, type=Marker.LINE_STRIP,
-                       action=Marker.ADD, points=[Point(x=float(p[0]), y=float(p[1])) for p in pts],
-                       color=ColorRGBA(r=0.2, g=0.4, b=0.9, a=1.0))
-        links.scale.x = 0.02
-        links.pose.orientation.w = 1.0
-        joints = Marker(header=self.pub_header(stamp), ns="pmech", id=1, type=Marker.SPHERE_LIST,
-                        action=Marker.ADD, points=links.points,
-                        color=ColorRGBA(r=0.9, g=0.5, b=0.1, a=1.0))
-        joints.scale.x = joints.scale.y = joints.scale.z = 0.04
-        joints.pose.orientation.w = 1.0
-        beam = Marker(header=self.pub_header(stamp), ns="pmech", id=2, type=Marker.LINE_LIST,
-                      action=Marker.ADD, points=[Point(x=float(f[0]), y=float(f[1])),
-                                                 Point(x=float(js.x[0]), y=float(js.x[1]))],
-                      color=ColorRGBA(r=1.0, g=0.0, b=0.0, a=0.8))
-        beam.scale.x = 0.005
-        beam.pose.orientation.w = 1.0
-        return MarkerArray(markers=[links, joints, beam])
+        return linkage_markers(self.geom, js.q, js.x, stamp)
 
     # -- stepping --------------------------------------------------------------------------
     def check_publishers(self) -> None:
