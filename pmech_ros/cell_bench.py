@@ -102,11 +102,11 @@ def raw_chain(steps: int, env: dict[str, str]) -> dict[str, Any]:
                 r.kill()
 
 
-def run_cell(env: dict[str, str], *args: str) -> dict[str, Any]:
+def run_cell(env: dict[str, str], *args: str, timeout: float = 600) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as d:
         r = subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
                             "config/paper.yaml", "--out", d, "--quiet", *args], env=env,
-                           capture_output=True, text=True, timeout=600)
+                           capture_output=True, text=True, timeout=timeout)
         if r.returncode != 0:
             raise RuntimeError(r.stderr)
         return json.loads((Path(d) / "summary.json").read_text())
@@ -216,7 +216,8 @@ def bench_soak(duration: float) -> list[str]:
     env.setdefault("ROS_DOMAIN_ID", "93")
     lines = [f"## soak: realtime cell, {duration:g} s"]
     for label, extra in (("5 processes", []), ("single process", ["--single-process"])):
-        r = run_cell(env, "--mode", "realtime", "--duration", str(duration), *extra)
+        r = run_cell(env, "--mode", "realtime", "--duration", str(duration), *extra,
+                     timeout=duration + 300)
         c = r["cell"]
         pl = c["plant"]
         rss = c.get("rss_mb", {})
