@@ -32,6 +32,36 @@ from .common import (JOB_QOS, LOOP_SUB_QOS, ERROR, JOINTS, LOOP_QOS, OK, VIEW_QO
 FRAME = "pmech_base"
 
 
+class LatencyHistogram:
+    """State-to-command latencies in 10 us bins up to 1 s (overflow in the last bin) and the
+    exact maximum: constant memory however long the run (a list grew 31 MB in 10 min)."""
+
+    BIN_S = 1e-5
+
+    def __init__(self) -> None:
+        self.counts = [0] * 100_001
+        self.n = 0
+        self.max_s = 0.0
+
+    def append(self, dt: float) -> None:
+        self.counts[min(int(dt / self.BIN_S), 100_000)] += 1
+        self.n += 1
+        self.max_s = max(self.max_s, dt)
+
+    def quantile_ms(self, f: float) -> float:
+        if not self.n:
+            return float("nan")
+        target, seen = f * (self.n - 1), 0
+        for i, c in enumerate(self.counts):
+            seen += c
+            if seen > target:
+                return (i + 0.5) * self.BIN_S * 1e3
+        return self.max_s * 1e3
+
+    def max_ms(self) -> float:
+        return self.max_s * 1e3 if self.n else float("nan")
+
+
 def linkage_markers(geom: kin.Geometry, q: Any, x: Any, stamp: Any) -> MarkerArray:
     """The linkage D-B-A-E-C (line strip), its joints (spheres) and the beam F-A."""
     header = Header(stamp=stamp, frame_id=FRAME)
@@ -79,7 +109,7 @@ class PlantNode(PmechNode):
         self.exit_code = 0
         self.command: tuple[int, tuple[float, ...]] | None = None  # (step, efforts)
         self.sent_at = 0.0
-        self.latencies: list[float] = []
+        self.latencies = LatencyHistogram()
         self.late = self.heartbeats = self.received = 0
         self.sent_times: dict[int, float] = {}  # realtime: when each step's state went out
         self.marker_every = max(1, int(self.rate_hz // 30))
@@ -223,19 +253,15 @@ class PlantNode(PmechNode):
             self.write_stats()
 
     def stats(self) -> dict[str, Any]:
-        lat = sorted(self.latencies)
-
-        def q(f: float) -> float:
-            return lat[int(f * (len(lat) - 1))] * 1e3 if lat else float("nan")
-
+        lat = self.latencies
+        q = lat.quantile_ms
         n = max(self.k, 1)
         # lockstep waits for every command; realtime: late = applied a period (or more) late,
         # missed = never arrived
         missed = max(0, self.k - self.received) if self.realtime else 0
         return {"steps": self.k, "loop_wall_s": self.loop_wall_s,
                 "steps_per_s": self.k / self.loop_wall_s if self.loop_wall_s else 0.0,
-                "latency_ms": {"p50": q(0.5), "p99": q(0.99),
-                                                "max": lat[-1] * 1e3 if lat else float("nan")},
+                "latency_ms": {"p50": q(0.5), "p99": q(0.99), "max": lat.max_ms()},
                 "late_fraction": self.late / n, "missed_fraction": missed / n,
                 "heartbeats": self.heartbeats, "rejected": dict(self.rejected),
                 "clipped_commands": self.clipped, "fault": self.fault,
