@@ -99,6 +99,15 @@ topics:
     - recorder_node
     subscribers:
     - plant_node
+    recorded: false
+  recorder/progress:
+    type: std_msgs/msg/Int64
+    qos: view
+    publishers:
+    - recorder_node
+    subscribers:
+    - plant_node
+    recorded: false
   /diagnostics:
     type: diagnostic_msgs/msg/DiagnosticArray
     qos: view

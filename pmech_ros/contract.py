@@ -32,24 +32,34 @@ TOPICS: dict[str, dict[str, Any]] = {
                     "publishers": ["trajectory_node"], "subscribers": []},
     "rearm": {"type": "std_msgs/msg/Empty", "qos": "job", "publishers": [],
               "subscribers": ["supervisor_node", "plant_node"]},
+    # the recorder's own chatter is not recorded: replayed, it would tell a live plant that a
+    # recorder is ready or ahead
     "recorder/ready": {"type": "std_msgs/msg/Bool", "qos": "job", "publishers": ["recorder_node"],
-                       "subscribers": ["plant_node"]},
+                       "subscribers": ["plant_node"], "recorded": False},
+    "recorder/progress": {"type": "std_msgs/msg/Int64", "qos": "view",
+                          "publishers": ["recorder_node"], "subscribers": ["plant_node"],
+                          "recorded": False},
     "/diagnostics": {"type": "diagnostic_msgs/msg/DiagnosticArray", "qos": "view",
                      "publishers": ["trajectory_node", "controller_node", "supervisor_node",
                                     "plant_node"], "subscribers": []},
 }
 
 
+# published once per loop step, stamped with the step: the recorder's progress is the newest
+# step it has of every one of these
+PER_STEP = ("joint_states", "reference", "torque_request", "drive_command", "output_point")
+
+
 def resolved(namespace: str) -> dict[str, dict[str, Any]]:
     """Absolute topic names of a cell in ``namespace`` ('' or '/': the root)."""
+    return {full_name(namespace, name): info for name, info in TOPICS.items()}
+
+
+def full_name(namespace: str, name: str) -> str:
+    """Absolute name of contract topic ``name`` in a cell in ``namespace``."""
     ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
-    out = {}
-    for name, info in TOPICS.items():
-        if name.startswith("/"):
-            full = name
-        elif not ns and "root_name" in info:
-            full = info["root_name"]
-        else:
-            full = f"{ns}/{name}"
-        out[full] = info
-    return out
+    if name.startswith("/"):
+        return name
+    if not ns and "root_name" in TOPICS[name]:
+        return TOPICS[name]["root_name"]
+    return f"{ns}/{name}"

@@ -61,13 +61,16 @@ def ros_args(args: argparse.Namespace, params: dict[str, Any]) -> list[str]:
     return out
 
 
-def node_specific(name: str, out: Path) -> list[str]:
+def node_specific(name: str, out: Path, lockstep: bool) -> list[str]:
     if name == "plant_node":
         # wait for the joint_states subscribers: trajectory, controller, supervisor, recorder
         return ["-p", "start_subscribers:=4", "-p", "wait_for_recorder:=true", "-p",
                 f"stats_file:={out / 'plant_stats.json'}"]
     if name == "recorder_node":
-        return ["-p", f"output:={out / 'bag'}"]
+        # lockstep: the recorder yields the cores to the loop (the plant's back-pressure keeps
+        # it from falling behind); realtime: it must keep up with the wall clock, not niced
+        nice = ["-p", "nice:=10"] if lockstep else []
+        return ["-p", f"output:={out / 'bag'}", *nice]
     return []
 
 
@@ -95,7 +98,7 @@ class Cell:
             log = open(self.logs / f"{name}.log", "wb")
             self.procs[name] = subprocess.Popen(
                 [sys.executable, "-m", f"pmech_ros.nodes.{name}", *common,
-                 *node_specific(name, out)], stdout=log, stderr=subprocess.STDOUT, env=env,
+                 *node_specific(name, out, params["simulation.timing"] == "lockstep")], stdout=log, stderr=subprocess.STDOUT, env=env,
                 stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
         (out / "pids.json").write_text(json.dumps({n: p.pid for n, p in self.procs.items()}))
 
@@ -203,7 +206,7 @@ def run_single(args: argparse.Namespace, params: dict[str, Any], out: Path) -> N
         for cls, name in ((RecorderNode, "recorder_node"), (ControllerNode, "controller_node"),
                           (SupervisorNode, "supervisor_node"),
                           (TrajectoryNode, "trajectory_node"), (PlantNode, "plant_node")):
-            nodes.append(cls(cli_args=common + node_specific(name, out),
+            nodes.append(cls(cli_args=common + node_specific(name, out, False),
                              use_global_arguments=False))
         plant, recorder = nodes[-1], nodes[0]
         spin(nodes, plant.done, drain_s=0.3)

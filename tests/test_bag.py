@@ -21,8 +21,10 @@ SAMPLE = ROOT / "bags" / "paper_sample"
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     out = tmp_path_factory.mktemp("rec")
+    # realtime: the log times of a lockstep run only say when the (niced, catching-up)
+    # recorder got each message; a realtime run's are the loop's own timing
     r = pmech(new_domain(), "run", "--config", str(PAPER), "--out", str(out), "--duration",
-              "0.6", "--quiet")
+              "0.6", "--mode", "realtime", "--quiet")
     assert r.returncode == 0, r.stderr
     return out / "bag"
 
@@ -48,8 +50,7 @@ def test_record_replay_record_keeps_every_payload_in_order(recorded, tmp_path, r
         stop(rec)
     first, second = by_topic(recorded), by_topic(again)
     for topic, msgs in first.items():
-        if topic == "/recorder/ready":
-            continue  # each recorder announces itself
+        assert not topic.startswith("/recorder/"), topic  # the recorder's own chatter: not recorded
         payloads = [d for _, d in second[topic]]
         assert len(payloads) == len(msgs), (topic, len(payloads), len(msgs))
         assert payloads == [d for _, d in msgs], topic  # same bytes, same order

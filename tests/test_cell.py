@@ -232,7 +232,7 @@ def test_running_nodes_match_the_topic_contract(graph_node, tmp_path):
         # and nothing undocumented on the pmech topics (the recorder listens to all of them)
         for name, (pubs, subs) in g.items():
             if name == "recorder_node":
-                assert set(subs) >= set(want) - {"/recorder/ready"}
+                assert set(subs) == {t for t, i in want.items() if i.get("recorded", True)}
                 continue
             for topic in list(pubs) + list(subs):
                 if topic.startswith("/rosout") or topic.startswith("/parameter_events"):

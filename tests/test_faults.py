@@ -72,7 +72,9 @@ class Probe:
     def close(self):
         self.running = False
         self.thread.join(5)
-        self.node.destroy_node()
+        self.ex.shutdown(timeout_sec=5)
+        if not self.thread.is_alive():  # (else destroy would wait for the spinning thread)
+            self.node.destroy_node()
         rclpy.shutdown(context=self.context)
 
     def rejected(self):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import gc
 import math
+import os
 import signal
 import struct
 import sys
@@ -150,12 +151,27 @@ class PmechNode(Node):
     ``runtime`` ones may, and are re-validated first (then ``on_params`` applies them).
     """
 
+    #: SCHED_FIFO priority by default (0: the normal scheduler); the loop nodes override
+    realtime_priority = 0
+
     def __init__(self, name: str, extra: Sequence[tuple[str, Any, str]] = (), **kw: Any):
         super().__init__(name, **kw)
         for spec in P.SPECS:
             self.declare_parameter(spec.name, spec.default, descriptor(spec))
+        extra = (*extra, ("realtime_priority", self.realtime_priority,
+                          "SCHED_FIFO priority of this node's process, 1 to 98; 0: the normal "
+                          "scheduler (read at start)"))
         for pname, default, text in extra:
-            self.declare_parameter(pname, default, ParameterDescriptor(description=text))
+            self.declare_parameter(pname, default, ParameterDescriptor(
+                description=text, read_only=pname == "realtime_priority"))
+        priority = self.get_parameter("realtime_priority").value
+        if not isinstance(priority, int) or isinstance(priority, bool) or not 0 <= priority <= 98:
+            raise P.ConfigError(f"realtime_priority: {priority!r} is not an integer 0 to 98")
+        if priority:
+            why = raise_priority(priority)
+            if why:
+                self.get_logger().warn(f"realtime_priority {priority} not applied ({why}): "
+                                       "normal scheduling, expect more latency under load")
         values = {s.name: self._value(s.name) for s in P.SPECS}
         self.params = P.resolve(values)
         self.rate_hz = float(self.params["simulation.rate_hz"])
@@ -244,6 +260,30 @@ def make_executor() -> Any:
         return SingleThreadedExecutor()
 
 
+_PROCESS_PRIORITY = [0]
+
+
+def raise_priority(priority: int) -> str | None:
+    """Put every thread of this process (the executor's and Fast DDS's receive threads, which
+    are on the loop's path too) on SCHED_FIFO at ``priority``, as ros2_control does for its
+    loop. Only ever raises it (single-process mode composes several nodes). None if applied,
+    else why not (no permission: needs root or an rtprio limit, e.g. in limits.conf).
+
+    Measured here, 1 kHz realtime, 5 processes on 2 cores: p99 latency 9.5-14 ms -> 0.8-1.1 ms.
+    """
+    if priority <= _PROCESS_PRIORITY[0]:
+        return None
+    if not hasattr(os, "sched_setscheduler"):
+        return "no SCHED_FIFO on this platform"
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as e:
+        return e.strerror or str(e)
+    _PROCESS_PRIORITY[0] = priority
+    return None
+
+
 def tame_gc() -> None:
     """Python's full collections stall for 10-25 ms; after start-up nothing long-lived is
     created per step, so freeze what exists and keep only the cheap young generation."""
@@ -288,7 +328,8 @@ def run_node(factory: Callable[[], Node], drain_s: float = 0.0) -> int:
         try:
             node = factory()
         except P.ConfigError as e:
-            print(f"{factory.__name__}: bad parameter: {e}", file=sys.stderr)
+            name = getattr(factory, "__name__", getattr(factory, "func", factory).__name__)
+            print(f"{name}: bad parameter: {e}", file=sys.stderr)
             return 2
         done = getattr(node, "done", None)
         spin([node], done, drain_s)

@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import json
 import time
+
 from typing import Any
 
 from geometry_msgs.msg import Point, PointStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, ColorRGBA, Empty, Header
+from std_msgs.msg import Bool, ColorRGBA, Empty, Header, Int64
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core import kinematics as kin
@@ -30,6 +31,9 @@ from .common import (JOB_QOS, LOOP_SUB_QOS, ERROR, JOINTS, LOOP_QOS, OK, VIEW_QO
                      joint_state, read_joints, run_node, stamp_for_step, step_of)
 
 FRAME = "pmech_base"
+# Lockstep back-pressure: the recorder takes loop messages from the publishers' history
+# (LOOP_QOS depth 1000); the plant waits while the recorder is more than half of that behind.
+RECORDER_MAX_LAG = LOOP_QOS.depth // 2
 
 
 class LatencyHistogram:
@@ -85,12 +89,15 @@ def linkage_markers(geom: kin.Geometry, q: Any, x: Any, stamp: Any) -> MarkerArr
 
 
 class PlantNode(PmechNode):
+    realtime_priority = 50  # on the loop's critical path
+
     def __init__(self, **kw: Any):
         super().__init__("plant_node", extra=(
             ("start_subscribers", 0, "joint_states subscribers to wait for before step 0"),
             ("exit_when_done", True, "exit after simulation.duration_s"),
             ("stats_file", "", "write timing statistics (JSON) here at the end"),
-            ("wait_for_recorder", False, "start only after recorder/ready"),
+            ("wait_for_recorder", False, "start only after recorder/ready; lockstep: stay "
+             "within RECORDER_MAX_LAG steps of recorder/progress"),
             ("clock_rate_hz", 100.0, "clock publication rate in simulated time (0: every step)")),
             **kw)
         p = self.params
@@ -125,6 +132,12 @@ class PlantNode(PmechNode):
         self.create_subscription(JointState, "drive_command", self.on_command, LOOP_SUB_QOS)
         self.recorder_ready = not bool(self.get_parameter("wait_for_recorder").value)
         self.create_subscription(Bool, "recorder/ready", self.on_recorder_ready, JOB_QOS)
+        self.recorded_k = -1  # recorder/progress: newest step recorded on every loop topic
+        self.waiting_for_recorder = False
+        self.follow_recorder = not self.realtime and not self.recorder_ready
+        self.recorder_waits = 0
+        self.create_subscription(Int64, "recorder/progress", self.on_recorder_progress,
+                                 VIEW_QOS)
         self.create_subscription(Empty, "rearm", self.on_rearm, JOB_QOS)
         self.fault: str | None = None
         self.clipped = 0
@@ -162,6 +175,11 @@ class PlantNode(PmechNode):
     # -- stepping --------------------------------------------------------------------------
     def check_publishers(self) -> None:
         """Two publishers on drive_command would mix commands: fault, torque-free."""
+        if self.waiting_for_recorder and self.count_publishers("recorder/progress") == 0:
+            self.get_logger().warn("recorder gone: not waiting for it any more")
+            self.follow_recorder = False
+            self.waiting_for_recorder = False
+            self.publish_state()
         n = self.count_publishers("drive_command")
         if n > 1 and self.fault is None:
             self.fault = f"{n} publishers on drive_command"
@@ -174,6 +192,16 @@ class PlantNode(PmechNode):
 
     def on_recorder_ready(self, msg: Bool) -> None:
         self.recorder_ready = self.recorder_ready or msg.data
+
+    def recorder_behind(self) -> bool:
+        """Lockstep with a recorder: is it too far behind to take another step now?"""
+        return self.follow_recorder and self.k - self.recorded_k > RECORDER_MAX_LAG
+
+    def on_recorder_progress(self, msg: Int64) -> None:
+        self.recorded_k = max(self.recorded_k, msg.data)
+        if self.waiting_for_recorder and not self.recorder_behind():
+            self.waiting_for_recorder = False
+            self.publish_state()
 
     def ready(self) -> bool:
         want = int(self.get_parameter("start_subscribers").value)
@@ -191,6 +219,8 @@ class PlantNode(PmechNode):
     def heartbeat(self) -> None:
         if self.finished or self.realtime or not self.start_if_ready():
             return
+        if self.waiting_for_recorder:
+            return  # nothing lost: step k goes out when the recorder has caught up
         if time.monotonic() - self.sent_at > 0.2:
             self.heartbeats += 1
             self.publish_state()  # a lost message or a peer not up yet: say it again
@@ -241,7 +271,11 @@ class PlantNode(PmechNode):
             self.clipped += 1  # the drive amplifier saturates it; counted
         self.core.step(efforts[:2], efforts[2:], self.dt)
         self.k += 1
-        self.publish_state()
+        if self.recorder_behind():
+            self.waiting_for_recorder = True  # on_recorder_progress publishes step k
+            self.recorder_waits += 1
+        else:
+            self.publish_state()
         if self.k % max(1, self.n_steps // 10) == 0:
             self.get_logger().info(f"progress {self.k}/{self.n_steps}")
 
@@ -263,7 +297,8 @@ class PlantNode(PmechNode):
                 "steps_per_s": self.k / self.loop_wall_s if self.loop_wall_s else 0.0,
                 "latency_ms": {"p50": q(0.5), "p99": q(0.99), "max": lat.max_ms()},
                 "late_fraction": self.late / n, "missed_fraction": missed / n,
-                "heartbeats": self.heartbeats, "rejected": dict(self.rejected),
+                "heartbeats": self.heartbeats, "recorder_waits": self.recorder_waits,
+                "rejected": dict(self.rejected),
                 "clipped_commands": self.clipped, "fault": self.fault,
                 "end_stops": self.core.end_stops}
 

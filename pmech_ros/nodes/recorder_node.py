@@ -8,31 +8,48 @@ SIGKILL loses at most that; SIGINT/SIGTERM drain what is in flight and finalise 
 
 from __future__ import annotations
 
+import functools
 import json
+import os
 import time
 from typing import Any
 
-from std_msgs.msg import Bool
+from std_msgs.msg import Bool, Int64
 
 from ..bag.writer import BagWriter, qos_dicts
-from ..contract import resolved
-from .common import JOB_QOS, LOOP_QOS, VIEW_QOS, PmechNode, message_class, run_node
+from ..contract import PER_STEP, full_name, resolved
+from ..core import params as P
+from .common import (JOB_QOS, LOOP_QOS, VIEW_QOS, PmechNode, message_class, run_node,
+                     stamp_from_cdr)
 
 # the recorder asks loop publishers for their transient-local history
 QOS = {"loop": LOOP_QOS, "view": VIEW_QOS, "job": JOB_QOS}
 
 
 class RecorderNode(PmechNode):
-    def __init__(self, **kw: Any):
+    def __init__(self, own_process: bool = False, **kw: Any):
         super().__init__("recorder_node", extra=(
             ("output", "bag", "bag directory to create"),
-            ("flush_period_s", 0.1, "chunk flush period: bounds what a crash can lose")), **kw)
+            ("flush_period_s", 0.1, "chunk flush period: bounds what a crash can lose"),
+            ("nice", 0, "niceness of the recorder's own process, 0 to 19 (pmech run: 10 in "
+                        "lockstep)")), **kw)
+        nice = self.get_parameter("nice").value
+        if not isinstance(nice, int) or isinstance(nice, bool) or not 0 <= nice <= 19:
+            raise P.ConfigError(f"nice: {nice!r} is not an integer 0 to 19")
+        if own_process and nice:
+            # Off the loop's critical path: yield the cores to the loop's nodes and catch up
+            # from the publishers' history (woken less often, it also batches its takes).
+            os.nice(nice)
         self.bag = BagWriter(self.get_parameter("output").value)
         self.received = 0
-        self.topics = resolved(self.get_namespace())
+        self.topics = {n: i for n, i in resolved(self.get_namespace()).items()
+                       if i.get("recorded", True)}
+        per_step = {full_name(self.get_namespace(), t) for t in PER_STEP}
+        self.newest: dict[str, int] = {name: -1 for name in per_step}  # stamp ns per topic
         for name, info in self.topics.items():
             msgtype = message_class(info["type"])
-            self.create_subscription(msgtype, name, self._callback(name, info["type"]),
+            self.create_subscription(msgtype, name, self._callback(name, info["type"],
+                                                                   name in per_step),
                                      QOS[info["qos"]], raw=True)
         self.create_timer(float(self.get_parameter("flush_period_s").value), self.bag.flush)
         # tell the plant when every loop topic has a publisher in the graph (with the
@@ -41,6 +58,10 @@ class RecorderNode(PmechNode):
                             if i["qos"] == "loop" and i["publishers"]]
         self.ready_pub = self.create_publisher(Bool, "recorder/ready", JOB_QOS)
         self.ready_timer = self.create_timer(0.02, self.check_ready)
+        # lockstep back-pressure: the plant does not run further ahead of this than half the
+        # publishers' history, so a recorder starved of CPU is slow but never loses a message
+        self.progress_pub = self.create_publisher(Int64, "recorder/progress", VIEW_QOS)
+        self.create_timer(0.02, self.publish_progress)
         self.get_logger().info(f"recording {len(self.topics)} topics to {self.bag.directory}")
 
     def check_ready(self) -> None:
@@ -48,8 +69,18 @@ class RecorderNode(PmechNode):
             self.ready_pub.publish(Bool(data=True))
             self.ready_timer.cancel()
 
-    def _callback(self, name: str, msgtype: str) -> Any:
+    def publish_progress(self) -> None:
+        """The newest loop step of which every per-step topic has been recorded (-1: none)."""
+        newest = min(self.newest.values()) if self.newest else -1
+        step = int(round(newest * self.rate_hz / 1e9)) if newest >= 0 else -1
+        self.progress_pub.publish(Int64(data=step))
+
+    def _callback(self, name: str, msgtype: str, per_step: bool) -> Any:
         def on_message(data: bytes) -> None:
+            if per_step:
+                stamp = stamp_from_cdr(data)
+                if stamp is not None and stamp > self.newest[name]:
+                    self.newest[name] = stamp
             if name not in self.bag.topics:
                 infos = self.get_publishers_info_by_topic(name)
                 self.bag.add_topic(name, msgtype, qos_dicts([i.qos_profile for i in infos]),
@@ -65,7 +96,7 @@ class RecorderNode(PmechNode):
 
 
 def main() -> int:
-    return run_node(RecorderNode, drain_s=0.3)
+    return run_node(functools.partial(RecorderNode, own_process=True), drain_s=0.3)
 
 
 if __name__ == "__main__":
