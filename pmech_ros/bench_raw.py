@@ -113,14 +113,18 @@ def _main(role: str, steps: int) -> None:
             read_joints(msg, REQUEST_NAMES, ("position", "velocity", "effort"))
             cmd.publish(joint_state(JOINTS, msg.header.stamp, (), (), _fill(JOINTS, 0.1)))
         node.create_subscription(JointState, "torque_request", on_request, LOOP_SUB_QOS)
-        node.create_subscription(JointState, "joint_states", stamp_from_cdr, LOOP_SUB_QOS,
-                                 raw=True)
+        node.create_subscription(JointState, "joint_states", lambda data: stamp_from_cdr(data),
+                                 LOOP_SUB_QOS, raw=True)
     elif role == "recorder":
         os.nice(10)
+        got = [0]
+
+        def take(data: bytes) -> None:
+            got[0] += 1
         for topic, msgtype in (("joint_states", JointState), ("output_point", PointStamped),
                                ("reference", JointState), ("torque_request", JointState),
                                ("drive_command", JointState)):
-            node.create_subscription(msgtype, topic, bytes, LOOP_QOS, raw=True)
+            node.create_subscription(msgtype, topic, take, LOOP_QOS, raw=True)
     if head:
         def back(msg: JointState) -> None:
             read_joints(msg, JOINTS, ("effort",))
@@ -163,23 +167,29 @@ def _main(role: str, steps: int) -> None:
 
 def run(kind: str, steps: int, env: dict[str, str]) -> dict[str, Any]:
     """steps/s of the ``chain`` or the ``mirror`` baseline (its processes ended by PID)."""
+    import tempfile
     roles, head = (("relay0", "relay1"), "head") if kind == "chain" else (MIRROR_ROLES, "plant")
-    others = [subprocess.Popen([sys.executable, "-m", "pmech_ros.bench_raw", r], env=env,
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                               start_new_session=True) for r in roles]
-    try:
-        out = subprocess.run([sys.executable, "-m", "pmech_ros.bench_raw", head, str(steps)],
-                             env=env, capture_output=True, text=True, timeout=300)
-        return json.loads(out.stdout.strip().splitlines()[-1])
-    finally:
-        for p in others:
-            p.send_signal(2)
-        for p in others:
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+    with tempfile.TemporaryFile() as errors:
+        others = [subprocess.Popen([sys.executable, "-m", "pmech_ros.bench_raw", r], env=env,
+                                   stdout=subprocess.DEVNULL, stderr=errors,
+                                   start_new_session=True) for r in roles]
+        try:
+            out = subprocess.run([sys.executable, "-m", "pmech_ros.bench_raw", head, str(steps)],
+                                 env=env, capture_output=True, text=True, timeout=120)
+            if out.returncode != 0 or any(p.poll() is not None for p in others):
+                errors.seek(0)
+                raise RuntimeError(f"raw {kind} failed: {out.stderr[-2000:]}"
+                                   f"{errors.read()[-2000:].decode(errors='replace')}")
+            return json.loads(out.stdout.strip().splitlines()[-1])
+        finally:
+            for p in others:
+                p.send_signal(2)
+            for p in others:
+                try:
+                    p.wait(10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
 
 
 if __name__ == "__main__":

@@ -1,10 +1,6 @@
-"""`pmech bench cell`: lockstep steps/s of the cell against a raw rclpy chain with the same
-hops and message types (plant -> controller -> supervisor -> plant, sensor_msgs/JointState,
-the same QoS and executor), measured in the same run; realtime latency at 500 Hz and 1 kHz.
-
-The raw chain is ``python -m pmech_ros.cell_bench head|relay``: a head that publishes a
-JointState stamped k and waits for it to come back through two relays that deserialise it and
-publish a new one, as the cell's nodes do, but compute nothing.
+"""`pmech bench cell`: lockstep steps/s of the cell against raw rclpy baselines measured in
+the same run (``bench_raw``: the cell's own topology computing nothing, and a bare 3-hop
+chain); realtime latency at 500 Hz and 1 kHz; bag and soak figures.
 """
 
 from __future__ import annotations
@@ -18,89 +14,18 @@ import time
 from pathlib import Path
 from typing import Any
 
-CHAIN = ("chain_a", "chain_b", "chain_c")
+from . import bench_raw
 
 
-def _node_main(role: str, steps: int = 0) -> None:
-    import rclpy
-    from rclpy.node import Node
-    from sensor_msgs.msg import JointState
-
-    from .nodes.common import (JOINTS, LOOP_QOS, LOOP_SUB_QOS, joint_state, make_executor,
-                               read_joints, stamp_for_step, step_of, tame_gc)
-    rclpy.init()
-    node = Node(f"raw_{role}")
-    state = {"k": 0, "t0": 0.0, "done": False}
-    if role == "head":
-        pub = node.create_publisher(JointState, CHAIN[0], LOOP_QOS)
-
-        def back(msg: JointState) -> None:
-            if step_of(msg.header.stamp, 1000.0) != state["k"]:
-                return
-            read_joints(msg, JOINTS, ("effort",))
-            state["k"] += 1
-            if state["k"] >= steps:
-                state["done"] = True
-                return
-            pub.publish(joint_state(JOINTS, stamp_for_step(state["k"], 1000.0), [0.1] * 4,
-                                    [0.2] * 4, [0.3] * 4))
-
-        node.create_subscription(JointState, CHAIN[2], back, LOOP_SUB_QOS)
-    else:
-        index = int(role[-1])
-        pub = node.create_publisher(JointState, CHAIN[index + 1], LOOP_QOS)
-
-        def relay(msg: JointState) -> None:
-            f = read_joints(msg, JOINTS, ("effort",))
-            pub.publish(joint_state(JOINTS, msg.header.stamp, (), (), f["effort"]))
-
-        node.create_subscription(JointState, CHAIN[index], relay, LOOP_SUB_QOS)
-    ex = make_executor()
-    ex.add_node(node)
-    tame_gc()
-    if role == "head":
-        while pub.get_subscription_count() < 1 or node.count_publishers(CHAIN[2]) < 1:
-            ex.spin_once(timeout_sec=0.05)
-        time.sleep(0.5)  # let the relays finish matching each other
-        state["t0"] = time.perf_counter()
-        pub.publish(joint_state(JOINTS, stamp_for_step(0, 1000.0), [0.1] * 4, [0.2] * 4,
-                                [0.3] * 4))
-        last = (0, time.monotonic())
-        while not state["done"]:
-            ex.spin_once(timeout_sec=0.1)
-            if state["k"] != last[0]:
-                last = (state["k"], time.monotonic())
-            elif time.monotonic() - last[1] > 0.5:  # lost before the relays had matched
-                last = (state["k"], time.monotonic())
-                pub.publish(joint_state(JOINTS, stamp_for_step(state["k"], 1000.0), [0.1] * 4,
-                                        [0.2] * 4, [0.3] * 4))
-        dt = time.perf_counter() - state["t0"]
-        print(json.dumps({"steps": steps, "wall_s": dt, "steps_per_s": steps / dt}))
-    else:
-        try:
-            while rclpy.ok():
-                ex.spin_once(timeout_sec=0.1)
-        except KeyboardInterrupt:
-            pass
-    rclpy.shutdown()
+def _runs(values: list[float]) -> str:
+    return ", ".join(f"{v:.0f}" for v in values)
 
 
-def raw_chain(steps: int, env: dict[str, str]) -> dict[str, Any]:
-    relays = [subprocess.Popen([sys.executable, "-m", "pmech_ros.cell_bench", f"relay{i}"],
-                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                               start_new_session=True) for i in (0, 1)]
-    try:
-        out = subprocess.run([sys.executable, "-m", "pmech_ros.cell_bench", "head", str(steps)],
-                             env=env, capture_output=True, text=True, timeout=300)
-        return json.loads(out.stdout.strip().splitlines()[-1])
-    finally:
-        for r in relays:
-            r.send_signal(2)
-            try:
-                r.wait(10)
-            except subprocess.TimeoutExpired:
-                r.kill()
-
+def _fifo_allowed() -> bool:
+    """Can this process's children get SCHED_FIFO (as the loop nodes ask)?"""
+    probe = subprocess.run([sys.executable, "-c", "import os; os.sched_setscheduler(0, "
+                            "os.SCHED_FIFO, os.sched_param(1))"], capture_output=True)
+    return probe.returncode == 0
 
 def run_cell(env: dict[str, str], *args: str, timeout: float = 600) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as d:
@@ -117,16 +42,24 @@ def bench_cell() -> list[str]:
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.setdefault("ROS_DOMAIN_ID", "91")
     lines = ["## cell (real rclpy over Fast DDS, loopback)"]
-    raw = raw_chain(3000, env)
-    cell = run_cell(env, "--duration", "3.0")
+    chain = bench_raw.run("chain", 3000, env)["steps_per_s"]
+    mirrors, cells = [], []
+    for _ in range(3):  # interleaved, best of 3 each: the machine's noise is +-10 %
+        mirrors.append(bench_raw.run("mirror", 3000, env)["steps_per_s"])
+        cell = run_cell(env, "--duration", "3.0")
+        cells.append(cell["cell"]["plant"]["steps_per_s"])
     single = run_cell(env, "--duration", "3.0", "--single-process")
-    c, s = cell["cell"]["plant"]["steps_per_s"], single["cell"]["plant"]["steps_per_s"]
+    m, c, s = max(mirrors), max(cells), single["cell"]["plant"]["steps_per_s"]
+    fifo = "SCHED_FIFO" if _fifo_allowed() else "normal scheduling (SCHED_FIFO not permitted)"
     lines += [
-        f"- raw rclpy chain, 3 JointState hops, 3 processes: {raw['steps_per_s']:.0f} steps/s",
-        f"- cell lockstep, 5 processes (4 nodes + recorder): {c:.0f} steps/s; ratio to raw "
-        f"{c / raw['steps_per_s']:.2f} (target >= 0.8 and >= 1000 steps/s)",
-        f"- cell lockstep, single process: {s:.0f} steps/s; ratio to raw "
-        f"{s / raw['steps_per_s']:.2f}",
+        f"- scheduling: {fifo}",
+        f"- raw mirror of the cell (same 5 processes, topics, types, QoS, fan-out, scheduling; "
+        f"computes nothing): {m:.0f} steps/s (runs: {_runs(mirrors)})",
+        f"- cell lockstep, 5 processes (4 nodes + recorder): {c:.0f} steps/s (runs: "
+        f"{_runs(cells)}); ratio to the mirror {c / m:.2f} (target >= 0.8 and >= 1000 steps/s)",
+        f"- bare raw chain, 3 JointState hops, 3 processes: {chain:.0f} steps/s; cell / chain "
+        f"{c / chain:.2f}",
+        f"- cell lockstep, single process: {s:.0f} steps/s; ratio to the mirror {s / m:.2f}",
         "- CPU s per node (multi-process, 3000 steps): " + ", ".join(
             f"{k} {v:.2f}" for k, v in cell["cell"]["cpu_s"].items()),
         "",
@@ -230,7 +163,3 @@ def bench_soak(duration: float) -> list[str]:
                       f"{k} {v[0]:.0f} -> {v[1]:.0f}" for k, v in rss.items())
                   + (f"; largest growth {max(growth.values()):.1f} MB" if growth else "")]
     return lines
-
-
-if __name__ == "__main__":
-    _node_main(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else 0)

@@ -184,6 +184,7 @@ def test_params_file_and_overrides_reach_the_node(graph_node):
     ("control.working_mode:=sideways", ["control.working_mode", "out-out"], True),
     # (rcl itself drops a -p value whose type differs from the params file's, so no file here)
     ("supervisor.torque_limit_nm:=fast", ["supervisor.torque_limit_nm", "number"], False),
+    ("realtime_priority:=120", ["realtime_priority", "0 to 98"], True),
 ])
 def test_bad_parameter_stops_the_node_at_start_naming_it(override, words, with_file):
     files = ["--params-file", str(PAPER)] if with_file else []

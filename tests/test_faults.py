@@ -298,3 +298,28 @@ def test_launcher_ctrl_c_ends_every_node_and_finalises_the_bag(tmp_path):
     with AnyReader([out / "bag"]) as reader:
         counted = sum(1 for _ in reader.messages())
     assert counted == info["message_count"] > 1000
+
+
+def test_lockstep_waits_for_a_stalled_recorder_and_loses_nothing(tmp_path):
+    """SIGSTOP the recorder for 1.5 s in a lockstep run (longer than the publishers' 1000-step
+    history lasts at full speed): the plant waits on recorder/progress, the bag is complete."""
+    import os
+    domain = new_domain()
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
+                             str(PAPER), "--out", str(out), "--duration", "4", "--quiet"],
+                            cwd=ROOT, env=ros_env(domain), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    assert wait_for(lambda: (out / "pids.json").exists(), 30)
+    pid = json.loads((out / "pids.json").read_text())["recorder_node"]
+    assert wait_for(lambda: any((out / "bag").glob("*.mcap")), 30)
+    time.sleep(0.8)  # the loop is running
+    os.kill(pid, signal.SIGSTOP)
+    time.sleep(1.5)
+    os.kill(pid, signal.SIGCONT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    cell = summary["cell"]
+    assert cell["plant"]["recorder_waits"] >= 1  # it did wait
+    assert cell["steps_recorded"] == cell["steps_expected"] == 4001
