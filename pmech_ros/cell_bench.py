@@ -66,7 +66,8 @@ def bench_cell() -> list[str]:
         "| realtime | processes | latency p50 ms | p99 ms | max ms | late | missed | CPU % |",
         "|---|---|---|---|---|---|---|---|"]
     for rate in (500, 1000):
-        for label, extra in (("5", []), ("1", ["--single-process"])):
+        for label, extra in (("5", []), ("5, FIFO 50", ["--realtime-priority", "50"]),
+                             ("1", ["--single-process"])):
             r = run_cell(env, "--mode", "realtime", "--rate", str(rate), "--duration", "3.0",
                          *extra)
             pl = r["cell"]["plant"]

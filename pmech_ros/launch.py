@@ -61,17 +61,31 @@ def ros_args(args: argparse.Namespace, params: dict[str, Any]) -> list[str]:
     return out
 
 
-def node_specific(name: str, out: Path, lockstep: bool) -> list[str]:
+def loop_priority(args: argparse.Namespace, lockstep: bool) -> int:
+    """SCHED_FIFO priority for the loop nodes. Lockstep: 50 (the plant's back-pressure paces
+    the loop to the recorder, so the loop cannot starve it). Realtime: off unless asked: at
+    1 kHz on 2 cores the loop leaves the recorder too little; a 600 s soak with it ended with
+    two FIFO threads spinning (reliable repairs to a starved recorder) and the run stuck."""
+    chosen = getattr(args, "realtime_priority", None)
+    if chosen is not None:
+        if not 0 <= chosen <= 98:
+            raise SystemExit(f"pmech run: --realtime-priority {chosen}: not 0 to 98")
+        return chosen
+    return 50 if lockstep else 0
+
+
+def node_specific(name: str, out: Path, lockstep: bool, priority: int = 0) -> list[str]:
+    fifo = ["-p", f"realtime_priority:={max(priority - 5, 1) if priority else 0}"] \
+        if name == "trajectory_node" else ["-p", f"realtime_priority:={priority}"]
     if name == "plant_node":
         # wait for the joint_states subscribers: trajectory, controller, supervisor, recorder
         return ["-p", "start_subscribers:=4", "-p", "wait_for_recorder:=true", "-p",
-                f"stats_file:={out / 'plant_stats.json'}"]
+                f"stats_file:={out / 'plant_stats.json'}", *fifo]
     if name == "recorder_node":
         # lockstep: the recorder yields the cores to the loop (the plant's back-pressure keeps
         # it from falling behind); realtime: it must keep up with the wall clock, not niced
-        nice = ["-p", "nice:=10"] if lockstep else []
-        return ["-p", f"output:={out / 'bag'}", *nice]
-    return []
+        return ["-p", f"output:={out / 'bag'}", *(["-p", "nice:=10"] if lockstep else [])]
+    return fifo
 
 
 def run_params(args: argparse.Namespace) -> dict[str, Any]:
@@ -94,11 +108,13 @@ class Cell:
         self.rss: dict[str, tuple[float, float]] = {}
         common = ros_args(args, params)
         env = ros_env()
+        lockstep = params["simulation.timing"] == "lockstep"
+        priority = loop_priority(args, lockstep)
         for name in ("recorder_node", *NODES):  # recorder first: it must miss nothing
             log = open(self.logs / f"{name}.log", "wb")
             self.procs[name] = subprocess.Popen(
                 [sys.executable, "-m", f"pmech_ros.nodes.{name}", *common,
-                 *node_specific(name, out, params["simulation.timing"] == "lockstep")], stdout=log, stderr=subprocess.STDOUT, env=env,
+                 *node_specific(name, out, lockstep, priority)], stdout=log, stderr=subprocess.STDOUT, env=env,
                 stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
         (out / "pids.json").write_text(json.dumps({n: p.pid for n, p in self.procs.items()}))
 
@@ -206,7 +222,8 @@ def run_single(args: argparse.Namespace, params: dict[str, Any], out: Path) -> N
         for cls, name in ((RecorderNode, "recorder_node"), (ControllerNode, "controller_node"),
                           (SupervisorNode, "supervisor_node"),
                           (TrajectoryNode, "trajectory_node"), (PlantNode, "plant_node")):
-            nodes.append(cls(cli_args=common + node_specific(name, out, False),
+            nodes.append(cls(cli_args=common + node_specific(
+                name, out, False, loop_priority(args, params["simulation.timing"] == "lockstep")),
                              use_global_arguments=False))
         plant, recorder = nodes[-1], nodes[0]
         spin(nodes, plant.done, drain_s=0.3)

@@ -49,6 +49,7 @@ def test_record_replay_record_keeps_every_payload_in_order(recorded, tmp_path, r
     finally:
         stop(rec)
     first, second = by_topic(recorded), by_topic(again)
+    assert len(first["/markers"]) >= 10  # realtime: markers go out once a step's command is in
     for topic, msgs in first.items():
         assert not topic.startswith("/recorder/"), topic  # the recorder's own chatter: not recorded
         payloads = [d for _, d in second[topic]]

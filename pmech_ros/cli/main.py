@@ -149,6 +149,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--strategy", choices=P.STRATEGIES)
     sp.add_argument("--namespace", default="")
     sp.add_argument("--single-process", action="store_true")
+    sp.add_argument("--realtime-priority", type=int, metavar="N",
+                    help="SCHED_FIFO priority of the loop nodes (trajectory N-5), 0 = normal "
+                    "scheduling; default 50 in lockstep, 0 in realtime (see README)")
     sp.add_argument("--plot", action="store_true")
     sp.add_argument("--force", action="store_true")
     sp.add_argument("--quiet", action="store_true")

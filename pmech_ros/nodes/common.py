@@ -151,7 +151,7 @@ class PmechNode(Node):
     ``runtime`` ones may, and are re-validated first (then ``on_params`` applies them).
     """
 
-    #: SCHED_FIFO priority by default (0: the normal scheduler); the loop nodes override
+    #: SCHED_FIFO priority by default: 0, the normal scheduler (`pmech run` chooses per mode)
     realtime_priority = 0
 
     def __init__(self, name: str, extra: Sequence[tuple[str, Any, str]] = (), **kw: Any):

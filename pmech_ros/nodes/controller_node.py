@@ -29,7 +29,6 @@ MAX_PENDING = 200  # bounded buffers: a flood or a stuck peer cannot grow memory
 
 
 class ControllerNode(PmechNode):
-    realtime_priority = 50  # on the loop's critical path
     def __init__(self, **kw: Any):
         super().__init__("controller_node", **kw)
         self.core = Controller(self.params)

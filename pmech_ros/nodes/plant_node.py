@@ -89,7 +89,6 @@ def linkage_markers(geom: kin.Geometry, q: Any, x: Any, stamp: Any) -> MarkerArr
 
 
 class PlantNode(PmechNode):
-    realtime_priority = 50  # on the loop's critical path
 
     def __init__(self, **kw: Any):
         super().__init__("plant_node", extra=(
@@ -120,6 +119,7 @@ class PlantNode(PmechNode):
         self.late = self.heartbeats = self.received = 0
         self.sent_times: dict[int, float] = {}  # realtime: when each step's state went out
         self.marker_every = max(1, int(self.rate_hz // 30))
+        self.marker_k = -self.marker_every  # realtime: step of the last markers
         clock_hz = float(self.get_parameter("clock_rate_hz").value)
         # /clock is for sim-time tools; the loop keys on header stamps, so 100 Hz is plenty and
         # saves a DDS publish per step (what `ros2 bag play --clock` does by default, too)
@@ -159,7 +159,7 @@ class PlantNode(PmechNode):
                                             point=Point(x=js.x[0], y=js.x[1], z=0.0)))
         if self.k % self.clock_every == 0:
             self.clock_pub.publish(Clock(clock=stamp))
-        if self.k % self.marker_every == 0:
+        if self.k % self.marker_every == 0 and not self.realtime:
             self.marker_pub.publish(self.markers(js, stamp))
         self.sent_at = time.monotonic()
         if self.realtime:
@@ -242,6 +242,12 @@ class PlantNode(PmechNode):
                 self.late += 1  # the next tick came first: held one period (zero-order hold)
             if self.command is None or k > self.command[0]:
                 self.command = (k, tuple(f["effort"]))
+            if k - self.marker_k >= self.marker_every:
+                self.marker_k = k
+                # a MarkerArray costs ~0.25 ms to build and serialise: here, with step k's
+                # command in, it delays nobody (single-process: the loop shares this thread)
+                self.marker_pub.publish(self.markers(self.core.sample(), stamp_for_step(
+                    self.k, self.rate_hz)))
             return
         if k != self.k or self.finished or not self.started:
             return  # a repeat of a step already taken

@@ -32,7 +32,6 @@ from .common import (ERROR, JOB_QOS, JOINTS, LOOP_QOS, LOOP_SUB_QOS, MAX_AHEAD_S
 
 
 class SupervisorNode(PmechNode):
-    realtime_priority = 50  # on the loop's critical path
     def __init__(self, **kw: Any):
         super().__init__("supervisor_node", **kw)
         self.core = Supervisor(self.params)

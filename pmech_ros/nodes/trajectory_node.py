@@ -40,7 +40,6 @@ class Shifted:
 
 
 class TrajectoryNode(PmechNode):
-    realtime_priority = 45  # one step ahead of the loop: below the critical path
     def __init__(self, **kw: Any):
         super().__init__("trajectory_node", **kw)
         self.model = Model(self.params)
