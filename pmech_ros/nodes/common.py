@@ -269,7 +269,8 @@ def raise_priority(priority: int) -> str | None:
     loop. Only ever raises it (single-process mode composes several nodes). None if applied,
     else why not (no permission: needs root or an rtprio limit, e.g. in limits.conf).
 
-    Measured here, 1 kHz realtime, 5 processes on 2 cores: p99 latency 9.5-14 ms -> 0.8-1.1 ms.
+    Measured here, 1 kHz realtime, 5 processes on 2 cores, 3 s runs: p99 latency 10-90 ms ->
+    0.9-1.1 ms; but see README (Scheduling) for why realtime runs do not default to it.
     """
     if priority <= _PROCESS_PRIORITY[0]:
         return None
