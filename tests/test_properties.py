@@ -1,7 +1,8 @@
-"""Property-based tests of the core (hypothesis): round trips and consistency on random input."""
+"""Property-based tests of the core (hypothesis, derandomized so CI is repeatable): round trips
+and consistency on generated input."""
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from pmech_ros.core import accuracy as acc
@@ -30,7 +31,7 @@ def regular(p, mode):
     return q
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(points, modes)
 def test_ik_fk_round_trip(p, mode):
     p = np.array(p)
@@ -41,7 +42,7 @@ def test_ik_fk_round_trip(p, mode):
     assert np.allclose(back, p, atol=1e-10)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(points, modes, st.tuples(st.floats(-1, 1), st.floats(-1, 1)),
        st.tuples(st.floats(-5, 5), st.floats(-5, 5)))
 def test_inverse_then_forward_dynamics(p, mode, v, a):
@@ -54,17 +55,27 @@ def test_inverse_then_forward_dynamics(p, mode, v, a):
     assert np.allclose(back, a, atol=1e-7 * (1 + np.abs(torque).max()))
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=100, deadline=None, derandomize=True)
 @given(points, st.integers(0, 9), st.floats(1e-7, 1e-5))
+@example(p=(0.0, 0.5), j=0, size=8.956332760489382e-06)  # near type II: once failed 1e-3
 def test_accuracy_linear_matches_exact_for_small_errors(p, j, size):
     p = np.array(p)
     q = regular(p, "out-out")
     if q is None:
         return
     asm = float(kin.assembly_of(GEOM, q, p))
-    d = np.zeros(10)
-    d[j] = size
-    exact = acc.perturbed_point(GEOM, q, d, asm) - p
-    linear = acc.sensitivity(GEOM, q, p)[:, j] * size
-    # second order: the difference is tiny against the first-order term
-    assert np.linalg.norm(exact - linear) <= 1e-3 * np.linalg.norm(linear) + 1e-13
+    linear_unit = acc.sensitivity(GEOM, q, p)[:, j]
+
+    def remainder(h):
+        d = np.zeros(10)
+        d[j] = h
+        return np.linalg.norm(acc.perturbed_point(GEOM, q, d, asm) - p - linear_unit * h)
+
+    # second order: the remainder is small against the first-order term (near a type II
+    # singularity the curvature is large, so the bound grows as 1/measure^2) ...
+    measure = abs(kin.type2_measure(GEOM, q, p))
+    full = remainder(size)
+    assert full <= 1e-4 / measure**2 * np.linalg.norm(linear_unit * size) + 1e-13
+    # ... and it is quadratic: halving the error quarters it (above round-off)
+    if full > 1e-12:
+        assert 0.15 < remainder(size / 2) / full < 0.35
