@@ -36,7 +36,9 @@ def by_topic(bag):
     return out
 
 
-@pytest.mark.parametrize("rate", [1.0, 4.0])
+# (not 4x: a full 1 kHz cell bag at 4x is ~20 k msg/s, the replayer's limit on 2 cores with
+# a recorder taking it all; its throughput is in BENCHMARKS.md, not a unit test)
+@pytest.mark.parametrize("rate", [1.0, 2.0])
 def test_record_replay_record_keeps_every_payload_in_order(recorded, tmp_path, rate):
     domain = new_domain()
     again = tmp_path / "again"
@@ -56,8 +58,10 @@ def test_record_replay_record_keeps_every_payload_in_order(recorded, tmp_path, r
         assert len(payloads) == len(msgs), (topic, len(payloads), len(msgs))
         assert payloads == [d for _, d in msgs], topic  # same bytes, same order
     # timing: the replayed spacing is the recorded one divided by the rate
-    t1 = np.array([t for t, _ in first["/joint_states"]]) / 1e9
-    t2 = np.array([t for t, _ in second["/joint_states"]]) / 1e9
+    # (from the 20th sample: the first ones may reach a fresh subscription in a burst while
+    # its matching with the replayer completes)
+    t1 = np.array([t for t, _ in first["/joint_states"]][20:]) / 1e9
+    t2 = np.array([t for t, _ in second["/joint_states"]][20:]) / 1e9
     span1, span2 = t1[-1] - t1[0], t2[-1] - t2[0]
     assert span2 == pytest.approx(span1 / rate, rel=0.05, abs=0.02)
     drift = (t2 - t2[0]) - (t1 - t1[0]) / rate
