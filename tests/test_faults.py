@@ -111,6 +111,14 @@ def cell():
         probe.close()
 
 
+def sigkill(procs, name):
+    """SIGKILL one node of the cell (by PID) and wait for it; the wall time it was sent."""
+    procs[name].send_signal(signal.SIGKILL)
+    sent = time.monotonic()
+    procs[name].wait(5)
+    return sent
+
+
 def zero(e):
     return all(abs(x) == 0.0 for x in e)
 
@@ -154,9 +162,7 @@ def test_controller_killed_supervisor_goes_torque_free_and_needs_rearm(cell):
 
 def test_trajectory_killed_controller_holds_position(cell):
     domain, procs, probe, args = cell
-    procs["trajectory_node"].send_signal(signal.SIGKILL)
-    killed = time.monotonic()
-    procs["trajectory_node"].wait(5)
+    killed = sigkill(procs, "trajectory_node")
     time.sleep(1.0)
     pts = [(t, x, y) for t, x, y in probe.log["output_point"] if t > killed + 0.6]
     assert len(pts) > 100, {n: (p.poll(), stop(p)[-1500:]) for n, p in procs.items()
@@ -172,9 +178,7 @@ def test_trajectory_killed_controller_holds_position(cell):
 
 def test_plant_killed_controller_and_supervisor_stop_commanding(cell):
     domain, procs, probe, args = cell
-    procs["plant_node"].send_signal(signal.SIGKILL)
-    killed = time.monotonic()
-    procs["plant_node"].wait(5)
+    killed = sigkill(procs, "plant_node")
     time.sleep(1.5)
     # plant time: nothing commanded after the plant's last step
     last_state = max(st for _, st, _ in probe.log["joint_states"])
@@ -188,9 +192,7 @@ def test_plant_killed_controller_and_supervisor_stop_commanding(cell):
 
 def test_supervisor_killed_plant_goes_torque_free(cell):
     domain, procs, probe, args = cell
-    procs["supervisor_node"].send_signal(signal.SIGKILL)
-    killed = time.monotonic()
-    procs["supervisor_node"].wait(5)
+    killed = sigkill(procs, "supervisor_node")
     assert wait_for(lambda: any(t > killed and zero(e) for t, _, e in
                                 probe.log["joint_states"]), 5)
     first = min(t for t, _, e in probe.log["joint_states"] if t > killed and zero(e))
