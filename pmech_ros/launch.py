@@ -114,8 +114,9 @@ class Cell:
             log = open(self.logs / f"{name}.log", "wb")
             self.procs[name] = subprocess.Popen(
                 [sys.executable, "-m", f"pmech_ros.nodes.{name}", *common,
-                 *node_specific(name, out, lockstep, priority)], stdout=log, stderr=subprocess.STDOUT, env=env,
-                stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
+                 *node_specific(name, out, lockstep, priority)], stdout=log,
+                stderr=subprocess.STDOUT, env=env, stdin=subprocess.DEVNULL,
+                start_new_session=True, preexec_fn=_die_with_parent)
         (out / "pids.json").write_text(json.dumps({n: p.pid for n, p in self.procs.items()}))
 
     def sample_cpu(self) -> None:
@@ -222,6 +223,7 @@ def run_single(args: argparse.Namespace, params: dict[str, Any], out: Path) -> N
         for cls, name in ((RecorderNode, "recorder_node"), (ControllerNode, "controller_node"),
                           (SupervisorNode, "supervisor_node"),
                           (TrajectoryNode, "trajectory_node"), (PlantNode, "plant_node")):
+            # (lockstep=False: no nice for the recorder, it would nice the whole process)
             nodes.append(cls(cli_args=common + node_specific(
                 name, out, False, loop_priority(args, params["simulation.timing"] == "lockstep")),
                              use_global_arguments=False))

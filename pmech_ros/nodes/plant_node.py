@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import time
-
 from typing import Any
 
 from geometry_msgs.msg import Point, PointStamped
@@ -89,7 +88,6 @@ def linkage_markers(geom: kin.Geometry, q: Any, x: Any, stamp: Any) -> MarkerArr
 
 
 class PlantNode(PmechNode):
-
     def __init__(self, **kw: Any):
         super().__init__("plant_node", extra=(
             ("start_subscribers", 0, "joint_states subscribers to wait for before step 0"),
