@@ -135,6 +135,9 @@ def test_controller_killed_supervisor_goes_torque_free_and_needs_rearm(cell):
     zero_stamp = min(st for t, st, e in probe.log["drive_command"] if t > killed and zero(e))
     detection = zero_stamp - probe.plant_time(killed)  # in plant time
     time.sleep(0.5)
+    # (the probe is one Python executor taking 2500 messages/s: under load it may lag)
+    wait_for(lambda: sum(t >= first_zero + 0.06 for t, _, _ in probe.log["joint_states"]) > 50,
+             10)
     after = [e for t, _, e in probe.log["drive_command"] if t >= first_zero]
     applied = [e for t, _, e in probe.log["joint_states"] if t >= first_zero + 0.06]
     assert detection < 0.15, detection  # watchdog 50 ms + scheduling
