@@ -177,7 +177,10 @@ class PlantNode(PmechNode):
             self.get_logger().warn("recorder gone: not waiting for it any more")
             self.follow_recorder = False
             self.waiting_for_recorder = False
-            self.publish_state()
+            if self.k >= self.n_steps:
+                self.finish_run()
+            else:
+                self.publish_state()
         n = self.count_publishers("drive_command")
         if n > 1 and self.fault is None:
             self.fault = f"{n} publishers on drive_command"
@@ -197,7 +200,11 @@ class PlantNode(PmechNode):
 
     def on_recorder_progress(self, msg: Int64) -> None:
         self.recorded_k = max(self.recorded_k, msg.data)
-        if self.waiting_for_recorder and not self.recorder_behind():
+        if self.waiting_for_recorder and self.k >= self.n_steps:
+            if self.recorded_k >= self.n_steps:
+                self.waiting_for_recorder = False
+                self.finish_run()
+        elif self.waiting_for_recorder and not self.recorder_behind():
             self.waiting_for_recorder = False
             self.publish_state()
 
@@ -265,6 +272,9 @@ class PlantNode(PmechNode):
 
     def advance(self, efforts: tuple[float, ...]) -> None:
         if self.k >= self.n_steps:
+            if self.follow_recorder and self.recorded_k < self.n_steps:
+                self.waiting_for_recorder = True  # lockstep ends when the bag has every step
+                return
             self.finish_run()
             return
         if self.fault is not None:

@@ -45,7 +45,10 @@ class RecorderNode(PmechNode):
         self.topics = {n: i for n, i in resolved(self.get_namespace()).items()
                        if i.get("recorded", True)}
         per_step = {full_name(self.get_namespace(), t) for t in PER_STEP}
-        self.newest: dict[str, int] = {name: -1 for name in per_step}  # stamp ns per topic
+        # per per-step topic: every step up to the frontier is recorded; steps beyond it
+        # that arrived out of order (a repair of a lost sample comes later) wait in a set
+        self.frontier: dict[str, int] = {name: -1 for name in per_step}
+        self.beyond: dict[str, set[int]] = {name: set() for name in per_step}
         for name, info in self.topics.items():
             msgtype = message_class(info["type"])
             self.create_subscription(msgtype, name, self._callback(name, info["type"],
@@ -70,17 +73,25 @@ class RecorderNode(PmechNode):
             self.ready_timer.cancel()
 
     def publish_progress(self) -> None:
-        """The newest loop step of which every per-step topic has been recorded (-1: none)."""
-        newest = min(self.newest.values()) if self.newest else -1
-        step = int(round(newest * self.rate_hz / 1e9)) if newest >= 0 else -1
-        self.progress_pub.publish(Int64(data=step))
+        """The newest loop step k such that every per-step topic has been recorded for every
+        step up to k (-1: none)."""
+        self.progress_pub.publish(Int64(data=min(self.frontier.values(), default=-1)))
+
+    def _advance(self, name: str, k: int) -> None:
+        if k <= self.frontier[name]:
+            return  # a repeat (heartbeat)
+        beyond = self.beyond[name]
+        beyond.add(k)
+        while self.frontier[name] + 1 in beyond:
+            self.frontier[name] += 1
+            beyond.discard(self.frontier[name])
 
     def _callback(self, name: str, msgtype: str, per_step: bool) -> Any:
         def on_message(data: bytes) -> None:
             if per_step:
                 stamp = stamp_from_cdr(data)
-                if stamp is not None and stamp > self.newest[name]:
-                    self.newest[name] = stamp
+                if stamp is not None:
+                    self._advance(name, int(round(stamp * self.rate_hz / 1e9)))
             if name not in self.bag.topics:
                 infos = self.get_publishers_info_by_topic(name)
                 self.bag.add_topic(name, msgtype, qos_dicts([i.qos_profile for i in infos]),
