@@ -46,7 +46,7 @@ def bench_cell() -> list[str]:
     mirrors, cells = [], []
     for _ in range(3):  # interleaved, best of 3 each: the machine's noise is +-10 %
         mirrors.append(bench_raw.run("mirror", 3000, env)["steps_per_s"])
-        cell = run_cell(env, "--duration", "3.0")
+        cell = run_cell(env, "--duration", "3.0", "--realtime-priority", "50")
         cells.append(cell["cell"]["plant"]["steps_per_s"])
     single = run_cell(env, "--duration", "3.0", "--single-process")
     m, c, s = max(mirrors), max(cells), single["cell"]["plant"]["steps_per_s"]
@@ -55,7 +55,8 @@ def bench_cell() -> list[str]:
         f"- scheduling: {fifo}",
         f"- raw mirror of the cell (same 5 processes, topics, types, QoS, fan-out, scheduling; "
         f"computes nothing): {m:.0f} steps/s (runs: {_runs(mirrors)})",
-        f"- cell lockstep, 5 processes (4 nodes + recorder): {c:.0f} steps/s (runs: "
+        f"- cell lockstep, 5 processes (4 nodes + recorder), --realtime-priority 50: "
+        f"{c:.0f} steps/s (runs: "
         f"{_runs(cells)}); ratio to the mirror {c / m:.2f} (target >= 0.8 and >= 1000 steps/s)",
         f"- bare raw chain, 3 JointState hops, 3 processes: {chain:.0f} steps/s; cell / chain "
         f"{c / chain:.2f}",

@@ -62,16 +62,16 @@ def ros_args(args: argparse.Namespace, params: dict[str, Any]) -> list[str]:
 
 
 def loop_priority(args: argparse.Namespace, lockstep: bool) -> int:
-    """SCHED_FIFO priority for the loop nodes. Lockstep: 50 (the plant's back-pressure paces
-    the loop to the recorder, so the loop cannot starve it). Realtime: off unless asked: at
-    1 kHz on 2 cores the loop leaves the recorder too little; a 600 s soak with it ended with
-    two FIFO threads spinning (reliable repairs to a starved recorder) and the run stuck."""
+    """SCHED_FIFO priority for the loop nodes: 0 (normal scheduling) unless asked. FIFO makes
+    the loop fast (lockstep 1190-1260 steps/s, realtime 1 kHz p99 0.9 ms) but on 2 cores it
+    starves the recorder: a 600 s realtime soak with it got stuck with two FIFO threads
+    spinning, and two lockstep cells at once lost a supervisor/state sample. Opt-in."""
     chosen = getattr(args, "realtime_priority", None)
-    if chosen is not None:
-        if not 0 <= chosen <= 98:
-            raise SystemExit(f"pmech run: --realtime-priority {chosen}: not 0 to 98")
-        return chosen
-    return 50 if lockstep else 0
+    if chosen is None:
+        return 0
+    if not 0 <= chosen <= 98:
+        raise SystemExit(f"pmech run: --realtime-priority {chosen}: not 0 to 98")
+    return chosen
 
 
 def node_specific(name: str, out: Path, lockstep: bool, priority: int = 0) -> list[str]:
@@ -82,9 +82,10 @@ def node_specific(name: str, out: Path, lockstep: bool, priority: int = 0) -> li
         return ["-p", "start_subscribers:=4", "-p", "wait_for_recorder:=true", "-p",
                 f"stats_file:={out / 'plant_stats.json'}", *fifo]
     if name == "recorder_node":
-        # lockstep: the recorder yields the cores to the loop (the plant's back-pressure keeps
-        # it from falling behind); realtime: it must keep up with the wall clock, not niced
-        return ["-p", f"output:={out / 'bag'}", *(["-p", "nice:=10"] if lockstep else [])]
+        # lockstep with a FIFO loop: the recorder yields the cores to the loop (the plant's
+        # back-pressure keeps it from falling behind); realtime: it must keep up, not niced
+        nice = ["-p", "nice:=10"] if lockstep and priority else []
+        return ["-p", f"output:={out / 'bag'}", *nice]
     return fifo
 
 

@@ -151,7 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--single-process", action="store_true")
     sp.add_argument("--realtime-priority", type=int, metavar="N",
                     help="SCHED_FIFO priority of the loop nodes (trajectory N-5), 0 = normal "
-                    "scheduling; default 50 in lockstep, 0 in realtime (see README)")
+                    "scheduling (the default; see README, Scheduling)")
     sp.add_argument("--plot", action="store_true")
     sp.add_argument("--force", action="store_true")
     sp.add_argument("--quiet", action="store_true")
