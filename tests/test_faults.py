@@ -201,6 +201,7 @@ def test_supervisor_killed_plant_goes_torque_free(cell):
     first = min(t for t, _, e in probe.log["joint_states"] if t > killed and zero(e))
     first_stamp = min(st for t, st, e in probe.log["joint_states"] if t > killed and zero(e))
     time.sleep(0.3)
+    wait_for(lambda: sum(t > first for t, _, _ in probe.log["joint_states"]) > 50, 10)  # lag
     after = [e for t, _, e in probe.log["joint_states"] if t > first]
     assert after and all(zero(e) for e in after)
     detection = first_stamp - probe.plant_time(killed)  # plant time: its own watchdog
