@@ -43,7 +43,8 @@ class Probe:
                               lambda m: self.log["torque_request"].append(time.monotonic()), 1000)
         n.create_subscription(PointStamped, "/output_point",
                               lambda m: self.log["output_point"].append(
-                                  (time.monotonic(), m.point.x, m.point.y)), 1000)
+                                  (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9,
+                                   m.point.x, m.point.y)), 1000)
         n.create_subscription(DiagnosticArray, "/diagnostics",
                               lambda m: self.log["diag"].append(m), 100)
         from rclpy.executors import SingleThreadedExecutor
@@ -166,8 +167,11 @@ def test_controller_killed_supervisor_goes_torque_free_and_needs_rearm(cell):
 def test_trajectory_killed_controller_holds_position(cell):
     domain, procs, probe, args = cell
     killed = sigkill(procs, "trajectory_node")
+    # judged in plant time (stamps), from 0.6 s after the kill: the probe may lag under load
+    settled = probe.plant_time(killed) + 0.6
     time.sleep(1.0)
-    pts = [(t, x, y) for t, x, y in probe.log["output_point"] if t > killed + 0.6]
+    wait_for(lambda: sum(st > settled for st, _, _ in probe.log["output_point"]) > 150, 10)
+    pts = [(st, x, y) for st, x, y in probe.log["output_point"] if st > settled]
     assert len(pts) > 100, {n: (p.poll(), stop(p)[-1500:]) for n, p in procs.items()
                             if p.poll() is not None}
     xs, ys = [p[1] for p in pts], [p[2] for p in pts]
@@ -318,8 +322,8 @@ def test_lockstep_waits_for_a_stalled_recorder_and_loses_nothing(tmp_path):
                             stderr=subprocess.PIPE, text=True)
     assert wait_for(lambda: (out / "pids.json").exists(), 30)
     pid = json.loads((out / "pids.json").read_text())["recorder_node"]
-    assert wait_for(lambda: any((out / "bag").glob("*.mcap")), 30)
-    time.sleep(0.8)  # the loop is running
+    log = out / "logs" / "plant_node.log"
+    assert wait_for(lambda: log.exists() and "progress" in log.read_text(), 30)  # running
     os.kill(pid, signal.SIGSTOP)
     time.sleep(1.5)
     os.kill(pid, signal.SIGCONT)
