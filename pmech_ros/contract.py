@@ -46,7 +46,7 @@ TOPICS: dict[str, dict[str, Any]] = {
 
 
 # published once per loop step, stamped with the step: the recorder's progress is the newest
-# step it has of every one of these
+# step up to which it has every step of every one of these
 PER_STEP = ("joint_states", "reference", "torque_request", "drive_command", "output_point")
 
 

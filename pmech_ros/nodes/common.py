@@ -151,22 +151,17 @@ class PmechNode(Node):
     ``runtime`` ones may, and are re-validated first (then ``on_params`` applies them).
     """
 
-    #: SCHED_FIFO priority by default: 0, the normal scheduler (`pmech run` chooses per mode)
-    realtime_priority = 0
-
     def __init__(self, name: str, extra: Sequence[tuple[str, Any, str]] = (), **kw: Any):
         super().__init__(name, **kw)
         for spec in P.SPECS:
             self.declare_parameter(spec.name, spec.default, descriptor(spec))
-        extra = (*extra, ("realtime_priority", self.realtime_priority,
+        extra = (*extra, ("realtime_priority", 0,
                           "SCHED_FIFO priority of this node's process, 1 to 98; 0: the normal "
                           "scheduler (read at start)"))
         for pname, default, text in extra:
             self.declare_parameter(pname, default, ParameterDescriptor(
                 description=text, read_only=pname == "realtime_priority"))
-        priority = self.get_parameter("realtime_priority").value
-        if not isinstance(priority, int) or isinstance(priority, bool) or not 0 <= priority <= 98:
-            raise P.ConfigError(f"realtime_priority: {priority!r} is not an integer 0 to 98")
+        priority = self.int_parameter("realtime_priority", 0, 98)
         if priority:
             why = raise_priority(priority)
             if why:
@@ -180,6 +175,13 @@ class PmechNode(Node):
         self._last_log: dict[str, float] = {}
         self.add_on_set_parameters_callback(self._on_set)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", VIEW_QOS)
+
+    def int_parameter(self, name: str, low: int, high: int) -> int:
+        """A node-level integer parameter, or ConfigError naming it."""
+        value = self.get_parameter(name).value
+        if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
+            raise P.ConfigError(f"{name}: {value!r} is not an integer {low} to {high}")
+        return value
 
     def _value(self, name: str) -> Any:
         v = self.get_parameter(name).value

@@ -18,7 +18,6 @@ from std_msgs.msg import Bool, Int64
 
 from ..bag.writer import BagWriter, qos_dicts
 from ..contract import PER_STEP, full_name, resolved
-from ..core import params as P
 from .common import (JOB_QOS, LOOP_QOS, VIEW_QOS, PmechNode, message_class, run_node,
                      stamp_from_cdr)
 
@@ -33,9 +32,7 @@ class RecorderNode(PmechNode):
             ("flush_period_s", 0.1, "chunk flush period: bounds what a crash can lose"),
             ("nice", 0, "niceness of the recorder's own process, 0 to 19 (pmech run: 10 in "
                         "lockstep)")), **kw)
-        nice = self.get_parameter("nice").value
-        if not isinstance(nice, int) or isinstance(nice, bool) or not 0 <= nice <= 19:
-            raise P.ConfigError(f"nice: {nice!r} is not an integer 0 to 19")
+        nice = self.int_parameter("nice", 0, 19)
         if own_process and nice:
             # Off the loop's critical path: yield the cores to the loop's nodes and catch up
             # from the publishers' history (woken less often, it also batches its takes).
