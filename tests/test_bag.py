@@ -64,8 +64,13 @@ def test_record_replay_record_keeps_every_payload_in_order(recorded, tmp_path, r
     t2 = np.array([t for t, _ in second["/joint_states"]][20:]) / 1e9
     span1, span2 = t1[-1] - t1[0], t2[-1] - t2[0]
     assert span2 == pytest.approx(span1 / rate, rel=0.05, abs=0.02)
+    # each sample against its due time; aligned on the median offset, so one late sample
+    # (a receiver's hiccup) is counted once, not as an offset of all the others
     drift = (t2 - t2[0]) - (t1 - t1[0]) / rate
+    drift -= np.median(drift)
     assert np.percentile(np.abs(drift), 99) < 0.02  # stated tolerance: 20 ms
+    late_ms = float(r.stderr.rsplit("at most ", 1)[1].split(" ms late")[0])
+    assert late_ms < 50, r.stderr  # the replayer stalled (the drift above is what it delivered)
 
 
 def test_replay_of_a_third_party_bag_reaches_a_subscriber(tmp_path):

@@ -85,7 +85,7 @@ def cmd_replay(args: argparse.Namespace) -> None:
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
 
-    from ..nodes.common import message_class, stamp_of
+    from ..nodes.common import message_class, stamp_of, tame_gc
     rclpy.init(args=[])
     node = Node("pmech_replay")
     pubs: dict[str, Any] = {}
@@ -99,6 +99,7 @@ def cmd_replay(args: argparse.Namespace) -> None:
     clock_pub = node.create_publisher(Clock, "/clock", 10) if args.clock else None
     sent = 0
     t_play = 0.0
+    late = [0.0]  # worst lateness of a publish against its due time, s
     try:
         # let subscribers discover the new publishers: up to 2 s for one on every topic
         end = time.monotonic() + 2.0
@@ -106,9 +107,10 @@ def cmd_replay(args: argparse.Namespace) -> None:
                                                  pubs.values()):
             time.sleep(0.02)
         time.sleep(0.5)  # the readers' side of the match (volatile readers get no history)
+        tame_gc()  # a full collection mid-bag stalls the pacing by 10-25 ms
         t0 = time.monotonic()
         while True:
-            sent += _play(args, pubs, clock_pub, stamp_of)
+            sent += _play(args, pubs, clock_pub, stamp_of, late)
             if not args.loop:
                 break
         t_play = time.monotonic() - t0
@@ -120,13 +122,15 @@ def cmd_replay(args: argparse.Namespace) -> None:
         time.sleep(0.2)  # reliable delivery of the last messages before the writers go
         node.destroy_node()
         rclpy.shutdown()
-    rate = f" in {t_play:.3f} s ({sent / t_play:,.0f} msg/s)" if t_play > 0 else ""
+    rate = (f" in {t_play:.3f} s ({sent / t_play:,.0f} msg/s, at most "
+            f"{late[0] * 1e3:.1f} ms late)" if t_play > 0 else "")
     print(f"replayed {sent} messages on {len(pubs)} topics{rate}", file=sys.stderr)
 
 
-def _play(args: argparse.Namespace, pubs: dict[str, Any], clock_pub: Any, stamp_of: Any) -> int:
+def _play(args: argparse.Namespace, pubs: dict[str, Any], clock_pub: Any, stamp_of: Any,
+          late: list[float]) -> int:
     from rosgraph_msgs.msg import Clock
-    start_wall = time.monotonic()
+    start_wall = 0.0
     t0: int | None = None
     next_clock = 0.0
     count = 0
@@ -136,6 +140,8 @@ def _play(args: argparse.Namespace, pubs: dict[str, Any], clock_pub: Any, stamp_
             t0 = t + offset_ns
         if t < t0:
             continue
+        if not start_wall:  # the clock starts at the first message played, not at the open
+            start_wall = time.monotonic()  # (opening a bag takes ~10 ms)
         due = start_wall + (t - t0) / 1e9 / args.rate
         while True:
             now = time.monotonic()
@@ -146,6 +152,7 @@ def _play(args: argparse.Namespace, pubs: dict[str, Any], clock_pub: Any, stamp_
             if now >= due:
                 break
             time.sleep(min(due - now, 0.002))
+        late[0] = max(late[0], now - due)
         pubs[topic].publish(bytes(data))
         count += 1
     return count
