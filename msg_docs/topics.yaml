@@ -26,7 +26,6 @@ topics:
     subscribers:
     - trajectory_node
     - controller_node
-    - supervisor_node
   reference:
     type: sensor_msgs/msg/JointState
     qos: loop

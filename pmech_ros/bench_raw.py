@@ -113,8 +113,6 @@ def _main(role: str, steps: int) -> None:
             read_joints(msg, REQUEST_NAMES, ("position", "velocity", "effort"))
             cmd.publish(joint_state(JOINTS, msg.header.stamp, (), (), _fill(JOINTS, 0.1)))
         node.create_subscription(JointState, "torque_request", on_request, LOOP_SUB_QOS)
-        node.create_subscription(JointState, "joint_states", lambda data: stamp_from_cdr(data),
-                                 LOOP_SUB_QOS, raw=True)
     elif role == "recorder":
         os.nice(10)
         got = [0]
@@ -146,7 +144,8 @@ def _main(role: str, steps: int) -> None:
         except (KeyboardInterrupt, Exception):
             pass
         return
-    want = 1 if role == "head" else len(MIRROR_ROLES)  # joint_states subscribers
+    # joint_states subscribers: the chain's relay; the cell's trajectory, controller, recorder
+    want = 1 if role == "head" else 3
     while pub.get_subscription_count() < want or node.count_publishers(back_topic) < 1:
         ex.spin_once(timeout_sec=0.05)
     time.sleep(1.0)  # let the others finish matching each other

@@ -11,7 +11,8 @@ from typing import Any
 TOPICS: dict[str, dict[str, Any]] = {
     "joint_states": {"type": "sensor_msgs/msg/JointState", "qos": "loop",
                      "publishers": ["plant_node"],
-                     "subscribers": ["trajectory_node", "controller_node", "supervisor_node"]},
+                     # (and the supervisor while in FAULT: it answers each with zero torque)
+                     "subscribers": ["trajectory_node", "controller_node"]},
     "reference": {"type": "sensor_msgs/msg/JointState", "qos": "loop",
                   "publishers": ["trajectory_node"], "subscribers": ["controller_node"]},
     "torque_request": {"type": "sensor_msgs/msg/JointState", "qos": "loop",

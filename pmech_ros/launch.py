@@ -78,8 +78,9 @@ def node_specific(name: str, out: Path, lockstep: bool, priority: int = 0) -> li
     fifo = ["-p", f"realtime_priority:={max(priority - 5, 1) if priority else 0}"] \
         if name == "trajectory_node" else ["-p", f"realtime_priority:={priority}"]
     if name == "plant_node":
-        # wait for the joint_states subscribers: trajectory, controller, supervisor, recorder
-        return ["-p", "start_subscribers:=4", "-p", "wait_for_recorder:=true", "-p",
+        # wait for the joint_states subscribers: trajectory, controller, recorder (the
+        # supervisor subscribes only in FAULT)
+        return ["-p", "start_subscribers:=3", "-p", "wait_for_recorder:=true", "-p",
                 f"stats_file:={out / 'plant_stats.json'}", *fifo]
     if name == "recorder_node":
         # lockstep with a FIFO loop: the recorder yields the cores to the loop (the plant's

@@ -25,6 +25,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 
 from ..core import params as P
+from .fifo_guard import FifoGuard
 
 # Control-loop topics: reliable (lockstep must lose nothing). Publishers keep the last 1000
 # samples and offer them transient-local: the recorder is not in the loop, so under load it
@@ -163,7 +164,8 @@ class PmechNode(Node):
                 description=text, read_only=pname == "realtime_priority"))
         priority = self.int_parameter("realtime_priority", 0, 98)
         if priority:
-            why = raise_priority(priority)
+            why = raise_priority(priority, lambda reason: self.get_logger().error(
+                f"realtime_priority {priority} dropped, back to normal scheduling: {reason}"))
             if why:
                 self.get_logger().warn(f"realtime_priority {priority} not applied ({why}): "
                                        "normal scheduling, expect more latency under load")
@@ -263,9 +265,11 @@ def make_executor() -> Any:
 
 
 _PROCESS_PRIORITY = [0]
+_GUARD: list[FifoGuard] = []
 
 
-def raise_priority(priority: int) -> str | None:
+def raise_priority(priority: int, on_demote: Callable[[str], None] | None = None
+                   ) -> str | None:
     """Put every thread of this process (the executor's and Fast DDS's receive threads, which
     are on the loop's path too) on SCHED_FIFO at ``priority``, as ros2_control does for its
     loop. Only ever raises it (single-process mode composes several nodes). None if applied,
@@ -273,7 +277,11 @@ def raise_priority(priority: int) -> str | None:
 
     Measured here, 1 kHz realtime, 5 processes on 2 cores, 3 s runs: p99 latency 10-90 ms ->
     0.9-1.1 ms; but see README (Scheduling) for why realtime runs do not default to it.
+    A FifoGuard then watches the process: FIFO threads that keep every core busy drop it
+    back to normal scheduling (``on_demote`` says why).
     """
+    if _GUARD and _GUARD[0].demoted:
+        return f"dropped earlier: {_GUARD[0].demoted}"
     if priority <= _PROCESS_PRIORITY[0]:
         return None
     if not hasattr(os, "sched_setscheduler"):
@@ -284,6 +292,9 @@ def raise_priority(priority: int) -> str | None:
     except OSError as e:
         return e.strerror or str(e)
     _PROCESS_PRIORITY[0] = priority
+    if not _GUARD:
+        _GUARD.append(FifoGuard(on_demote or (lambda reason: print(reason, file=sys.stderr))))
+        _GUARD[0].start()
     return None
 
 

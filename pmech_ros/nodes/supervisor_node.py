@@ -7,11 +7,12 @@ torque limits), ``supervisor/state`` on change (authority, blend, conditioning) 
 
 Safety: if torque requests go stale (``supervisor.watchdog_s`` in realtime; in lockstep when
 the controller has left the ROS graph, since a slow lockstep peer moves nothing) or a second
-publisher appears on ``drive_command``, the supervisor enters the safe
-state FAULT: it commands zero torque (torque-free drives, never a held torque) for every
-joint state the plant sends, and stays there until an explicit re-arm (``rearm``,
-std_msgs/Empty) arrives while requests are fresh again; then torque comes back ramped at
-``supervisor.max_switch_step_nm`` per step.
+publisher appears on ``drive_command``, the supervisor enters the safe state FAULT: it
+subscribes to ``joint_states`` (from then on) and commands zero torque (torque-free drives,
+never a held torque) for every joint state the plant sends, and stays there until an
+explicit re-arm (``rearm``, std_msgs/Empty) arrives while requests are fresh again; then
+torque comes back ramped at ``supervisor.max_switch_step_nm`` per step. Outside FAULT it
+reads only the requests (they carry the measurement they were computed for).
 """
 
 from __future__ import annotations
@@ -47,15 +48,13 @@ class SupervisorNode(PmechNode):
         self.rearm_scale = 1.0  # after a re-arm, torque returns ramped
         self.faults: list[dict[str, Any]] = []
         self.last_request_wall: float | None = None
-        self.plant_k = -1  # newest step the plant has reported
         self.last_state_wall: float | None = None
+        self.state_sub: Any = None  # joint_states, from the first FAULT on
         self.pub = self.create_publisher(JointState, "drive_command", LOOP_QOS)
         self.state_pub = self.create_publisher(DiagnosticArray, "supervisor/state", LOOP_QOS)
         self.request_topic = self.create_subscription(
             JointState, "torque_request", self.on_request, LOOP_SUB_QOS).topic_name
-        # stamps only (raw): in FAULT the plant still gets a zero command for every state
-        self.create_subscription(JointState, "joint_states", self.on_state, LOOP_SUB_QOS,
-                                 raw=True)
+        self.state_topic = self.resolve_topic_name("joint_states")
         self.create_subscription(Empty, "rearm", self.on_rearm, JOB_QOS)
         self.create_timer(0.005, self.watchdog)
         self.create_timer(0.5, self.diagnose)
@@ -70,6 +69,14 @@ class SupervisorNode(PmechNode):
             self.fault = reason
             self.faults.append({"t_wall": time.time(), "step": self.last_k, "reason": reason})
             self.get_logger().error(f"FAULT: {reason}: drives torque-free until re-armed")
+            # the controller may be gone: the plant's states, stamps only (raw), each get a
+            # zero command. Subscribed from the first FAULT on (kept after a re-arm: removing
+            # an entity from a spinning executor is not worth the risk); before, not at all:
+            # a delivery per step costs ~8 % of the cell's CPU, and the request carries the
+            # measurement
+            if self.state_sub is None:
+                self.state_sub = self.create_subscription(JointState, "joint_states",
+                                                          self.on_state, LOOP_SUB_QOS, raw=True)
             self.publish_diagnostics(ERROR, f"FAULT: {reason}", {"step": self.last_k})
 
     def watchdog(self) -> None:
@@ -78,8 +85,7 @@ class SupervisorNode(PmechNode):
             self.enter_fault("a second publisher on drive_command")
         # requests stale while the plant is alive: the controller is gone (if the states are
         # stale too, the plant is: nothing to command, diagnostics say so)
-        plant_alive = self.last_state_wall is not None and now - self.last_state_wall < max(
-            self.stale_s, 0.5)  # (the lockstep plant re-sends its state every 0.2 s)
+        plant_alive = self.count_publishers(self.state_topic) > 0
         if (self.last_request_wall is not None and self.fault is None and plant_alive
                 and peer_gone(self, self.request_topic, self.params,
                               now - self.last_request_wall)):
@@ -104,7 +110,6 @@ class SupervisorNode(PmechNode):
             self.reject("joint_states", f"message of {len(data)} bytes has no header")
             return
         self.last_state_wall = time.monotonic()
-        self.plant_k = max(self.plant_k, int(round(stamp * self.rate_hz / 1e9)))
         if self.fault is not None:
             k = int(round(stamp * self.rate_hz / 1e9))
             self.pub.publish(joint_state(JOINTS, stamp_for_step(k, self.rate_hz), (), (),
@@ -131,9 +136,8 @@ class SupervisorNode(PmechNode):
         if k < self.last_k:
             self.reject("torque_request", f"stamp of step {k} is older than step {self.last_k}")
             return
-        now_k = max(self.last_k, self.plant_k)
-        if now_k >= 0 and k > now_k + MAX_AHEAD_STEPS:
-            self.reject("torque_request", f"stamp of step {k} is far ahead of step {now_k}")
+        if self.last_k >= 0 and k > self.last_k + MAX_AHEAD_STEPS:
+            self.reject("torque_request", f"stamp of step {k} is far ahead of step {self.last_k}")
             return
         self.last_request_wall = time.monotonic()
         if self.fault is not None:
@@ -197,11 +201,13 @@ class SupervisorNode(PmechNode):
                                   "fault": self.fault or "none", "faults": len(self.faults)}
         if self.last_request_wall is not None:
             values["request age ms"] = (now - self.last_request_wall) * 1e3
-        if self.last_state_wall is not None:
+        if self.fault is not None and self.last_state_wall is not None:
             age = now - self.last_state_wall
             values["joint_states age ms"] = age * 1e3
             if age > self.stale_s:
                 values["plant"] = "stale (plant or drive driver gone?)"
+        elif self.count_publishers(self.state_topic) == 0:
+            values["plant"] = "gone (no joint_states publisher)"
         if cmd is not None:
             values.update({
                 "authority": cmd.authority, "blend": cmd.blend,

@@ -1,0 +1,75 @@
+"""The SCHED_FIFO guard: FIFO threads that keep every core busy are put back on normal
+scheduling; FIFO threads that leave a core free are left alone. Busy threads hash in C with
+the GIL released, so they really do take the cores; each case runs in its own process."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from tests.conftest import ROOT
+
+CASE = r"""
+import hashlib, json, os, sys, threading, time
+from pmech_ros.nodes.fifo_guard import FifoGuard, is_fifo
+n = int(sys.argv[1])
+guard = FifoGuard(lambda reason: None, window_s=0.25, windows=2)
+t0 = time.monotonic()
+stop_at = t0 + 3.0
+tids, demoted_at = [], []
+def busy():
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+    tids.append(threading.get_native_id())
+    data = b"x" * (1 << 20)
+    while time.monotonic() < stop_at:
+        hashlib.sha256(data).digest()
+        if guard.demoted and not demoted_at:
+            demoted_at.append(time.monotonic() - t0)
+guard.start()
+threads = [threading.Thread(target=busy) for _ in range(n)]
+for t in threads:
+    t.start()
+time.sleep(2.5)
+still_fifo = [is_fifo(t) for t in tids]
+for t in threads:
+    t.join()
+print(json.dumps({"reason": guard.demoted, "after_s": demoted_at[0] if demoted_at else None,
+                  "still_fifo": still_fifo}))
+"""
+
+
+def fifo_allowed():
+    try:
+        out = subprocess.run([sys.executable, "-c", "import os; os.sched_setscheduler("
+                              "0, os.SCHED_FIFO, os.sched_param(1))"], capture_output=True)
+    except OSError:
+        return False
+    return out.returncode == 0
+
+
+pytestmark = pytest.mark.skipif(not hasattr(os, "sched_setscheduler") or not fifo_allowed(),
+                                reason="SCHED_FIFO not permitted here (needs root or rtprio)")
+CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+
+
+def run_case(n):
+    r = subprocess.run([sys.executable, "-c", CASE, str(n)], cwd=ROOT, capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def test_fifo_threads_taking_every_core_are_put_back_on_normal_scheduling():
+    got = run_case(CORES)
+    assert got["reason"] and "SCHED_FIFO threads kept" in got["reason"], got
+    assert got["after_s"] is not None and got["after_s"] < 2.0, got  # 2 windows of 0.25 s
+    assert got["still_fifo"] and not any(got["still_fifo"]), got
+
+
+@pytest.mark.skipif(CORES < 2, reason="needs a core left free")
+def test_fifo_threads_leaving_a_core_free_are_left_alone():
+    got = run_case(CORES - 1)
+    assert got["reason"] is None, got
+    assert got["still_fifo"] and all(got["still_fifo"]), got
