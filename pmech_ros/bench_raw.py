@@ -4,10 +4,11 @@
   relays (3 hops, 3 processes), as plant -> controller -> supervisor -> plant.
 - mirror: the cell's own topology with nothing computed: the same 5 processes, topics,
   message types, QoS, fan-out (the recorder's raw subscriptions included), stamps and
-  scheduling (SCHED_FIFO loop, niced recorder) as a lockstep run; each role deserialises what
-  the cell's node deserialises and publishes what it publishes, computing nothing. It leaves
-  out what is not per step (clock at 100 Hz, markers at 30 Hz, diagnostics at 2 Hz) and the
-  plant's back-pressure, so it is an upper bound for the cell.
+  scheduling (normal, or a SCHED_FIFO loop with a niced recorder) as a lockstep run; each
+  role deserialises what the cell's node deserialises and publishes what it publishes,
+  computing nothing. It leaves out what is not per step (clock at 100 Hz, markers at 30
+  Hz, diagnostics at 2 Hz) and the plant's back-pressure, so it is an upper bound for the
+  cell.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ def _fill(names: tuple[str, ...], value: float) -> list[float]:
     return [value] * len(names)
 
 
-def _main(role: str, steps: int) -> None:
+def _main(role: str, steps: int, priority: int) -> None:
     import rclpy
     from geometry_msgs.msg import PointStamped
     from rclpy.node import Node
@@ -61,7 +62,7 @@ def _main(role: str, steps: int) -> None:
             out.publish(joint_state(JOINTS, msg.header.stamp, (), (), f["effort"]))
         node.create_subscription(JointState, CHAIN[index], relay, LOOP_SUB_QOS)
     elif role == "plant":
-        raise_priority(50)
+        raise_priority(priority)
         pub = node.create_publisher(JointState, "joint_states", LOOP_QOS)
         point = node.create_publisher(PointStamped, "output_point", LOOP_QOS)
 
@@ -72,7 +73,7 @@ def _main(role: str, steps: int) -> None:
             point.publish(m)
         back_topic = "drive_command"
     elif role == "trajectory":
-        raise_priority(45)
+        raise_priority(max(priority - 5, 1) if priority else 0)
         ref = node.create_publisher(JointState, "reference", LOOP_QOS)
 
         def on_state(data: bytes) -> None:
@@ -86,7 +87,7 @@ def _main(role: str, steps: int) -> None:
                     st["sent"] = j
         node.create_subscription(JointState, "joint_states", on_state, LOOP_SUB_QOS, raw=True)
     elif role == "controller":
-        raise_priority(50)
+        raise_priority(priority)
         req = node.create_publisher(JointState, "torque_request", LOOP_QOS)
         have: dict[str, set[int]] = {"ref": set(), "state": set()}
 
@@ -106,7 +107,7 @@ def _main(role: str, steps: int) -> None:
         node.create_subscription(JointState, "joint_states", lambda m: arrived(
             "state", m, JOINTS, ("position", "velocity")), LOOP_SUB_QOS)
     elif role == "supervisor":
-        raise_priority(50)
+        raise_priority(priority)
         cmd = node.create_publisher(JointState, "drive_command", LOOP_QOS)
 
         def on_request(msg: JointState) -> None:
@@ -114,7 +115,8 @@ def _main(role: str, steps: int) -> None:
             cmd.publish(joint_state(JOINTS, msg.header.stamp, (), (), _fill(JOINTS, 0.1)))
         node.create_subscription(JointState, "torque_request", on_request, LOOP_SUB_QOS)
     elif role == "recorder":
-        os.nice(10)
+        if priority:
+            os.nice(10)  # as the launcher does in lockstep with a FIFO loop
         got = [0]
 
         def take(data: bytes) -> None:
@@ -164,16 +166,19 @@ def _main(role: str, steps: int) -> None:
     rclpy.shutdown()
 
 
-def run(kind: str, steps: int, env: dict[str, str]) -> dict[str, Any]:
-    """steps/s of the ``chain`` or the ``mirror`` baseline (its processes ended by PID)."""
+def run(kind: str, steps: int, env: dict[str, str], priority: int = 0) -> dict[str, Any]:
+    """steps/s of the ``chain`` or the ``mirror`` baseline (its processes ended by PID);
+    ``priority``: the mirror's loop on SCHED_FIFO, as ``pmech run --realtime-priority``."""
     import tempfile
     roles, head = (("relay0", "relay1"), "head") if kind == "chain" else (MIRROR_ROLES, "plant")
     with tempfile.TemporaryFile() as errors:
-        others = [subprocess.Popen([sys.executable, "-m", "pmech_ros.bench_raw", r], env=env,
+        others = [subprocess.Popen([sys.executable, "-m", "pmech_ros.bench_raw", r, "0",
+                                    str(priority)], env=env,
                                    stdout=subprocess.DEVNULL, stderr=errors,
                                    start_new_session=True) for r in roles]
         try:
-            out = subprocess.run([sys.executable, "-m", "pmech_ros.bench_raw", head, str(steps)],
+            out = subprocess.run([sys.executable, "-m", "pmech_ros.bench_raw", head, str(steps),
+                                  str(priority)],
                                  env=env, capture_output=True, text=True, timeout=120)
             if out.returncode != 0 or any(p.poll() is not None for p in others):
                 errors.seek(0)
@@ -192,4 +197,4 @@ def run(kind: str, steps: int, env: dict[str, str]) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    _main(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else 0)
+    _main(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]))

@@ -43,29 +43,39 @@ def bench_cell() -> list[str]:
     env.setdefault("ROS_DOMAIN_ID", "91")
     lines = ["## cell (real rclpy over Fast DDS, loopback)"]
     chain = bench_raw.run("chain", 3000, env)["steps_per_s"]
-    mirrors, cells = [], []
-    for _ in range(3):  # interleaved, best of 3 each: the machine's noise is +-10 %
-        mirrors.append(bench_raw.run("mirror", 3000, env)["steps_per_s"])
-        cell = run_cell(env, "--duration", "3.0", "--realtime-priority", "50")
-        cells.append(cell["cell"]["plant"]["steps_per_s"])
+    fifo = _fifo_allowed()
+    lines += [f"- SCHED_FIFO: {'permitted' if fifo else 'not permitted (rows run normally)'}",
+              "- bare raw chain, 3 JointState hops, 3 processes, normal scheduling: "
+              f"{chain:.0f} steps/s", "",
+              "| lockstep, 5 processes | raw mirror steps/s (best; runs) | cell steps/s "
+              "(best; runs) | cell / mirror | CPU s per node (best cell run, 3000 steps) |",
+              "|---|---|---|---|---|"]
+    for label, priority in (("normal scheduling (default)", 0),
+                            ("--realtime-priority 50", 50)):
+        mirrors, cells, best = [], [], None
+        for _ in range(3):  # interleaved, best of 3 each: the machine's noise is +-10 %
+            mirrors.append(bench_raw.run("mirror", 3000, env, priority)["steps_per_s"])
+            cell = run_cell(env, "--duration", "3.0", "--realtime-priority", str(priority))
+            cells.append(cell["cell"]["plant"]["steps_per_s"])
+            if cells[-1] == max(cells):
+                best = cell
+        m, c = max(mirrors), max(cells)
+        assert best is not None
+        cpu = ", ".join(f"{k.removesuffix('_node')} {v:.2f}"
+                        for k, v in best["cell"]["cpu_s"].items())
+        lines.append(f"| {label} | {m:.0f} ({_runs(mirrors)}) | {c:.0f} ({_runs(cells)}) | "
+                     f"{c / m:.2f} | {cpu} |")
     single = run_cell(env, "--duration", "3.0", "--single-process")
-    m, c, s = max(mirrors), max(cells), single["cell"]["plant"]["steps_per_s"]
-    fifo = "SCHED_FIFO" if _fifo_allowed() else "normal scheduling (SCHED_FIFO not permitted)"
-    lines += [
-        f"- scheduling: {fifo}",
-        f"- raw mirror of the cell (same 5 processes, topics, types, QoS, fan-out, scheduling; "
-        f"computes nothing): {m:.0f} steps/s (runs: {_runs(mirrors)})",
-        f"- cell lockstep, 5 processes (4 nodes + recorder), --realtime-priority 50: "
-        f"{c:.0f} steps/s (runs: "
-        f"{_runs(cells)}); ratio to the mirror {c / m:.2f} (target >= 0.8 and >= 1000 steps/s)",
-        f"- bare raw chain, 3 JointState hops, 3 processes: {chain:.0f} steps/s; cell / chain "
-        f"{c / chain:.2f}",
-        f"- cell lockstep, single process: {s:.0f} steps/s; ratio to the mirror {s / m:.2f}",
-        "- CPU s per node (multi-process, 3000 steps): " + ", ".join(
-            f"{k} {v:.2f}" for k, v in cell["cell"]["cpu_s"].items()),
-        "",
-        "| realtime | processes | latency p50 ms | p99 ms | max ms | late | missed | CPU % |",
-        "|---|---|---|---|---|---|---|---|"]
+    lines += ["",
+              "targets: cell / mirror >= 0.8 and >= 1000 steps/s (a lockstep run at least as "
+              "fast as real time at 1 kHz). The mirror is the cell's topology computing nothing "
+              "(`bench_raw.py`), with the same scheduling.",
+              f"- cell lockstep, single process: "
+              f"{single['cell']['plant']['steps_per_s']:.0f} steps/s",
+              "",
+              "| realtime | processes | latency p50 ms | p99 ms | max ms | late | missed | "
+              "CPU % |",
+              "|---|---|---|---|---|---|---|---|"]
     for rate in (500, 1000):
         for label, extra in (("5", []), ("5, FIFO 50", ["--realtime-priority", "50"]),
                              ("1", ["--single-process"])):

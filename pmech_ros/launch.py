@@ -26,6 +26,7 @@ from .cli.offline import Progress, prepare_out, print_summary, sim_params
 from .core import simulation as sim
 from .core import trajectory as traj
 from .core.kinematics import Geometry
+from .nodes.fifo_guard import DROPPED, FifoGuard
 
 NODES = ("controller_node", "supervisor_node", "trajectory_node", "plant_node")
 
@@ -172,9 +173,19 @@ def progress_of(log: Path) -> int:
 
 
 def run_multi(args: argparse.Namespace, params: dict[str, Any], out: Path, n_steps: int
-              ) -> tuple[dict[str, float], dict[str, tuple[float, float]]]:
-    """Run the cell as separate processes; return CPU s and RSS MB (first, last) per node."""
+              ) -> tuple[dict[str, float], dict[str, tuple[float, float]], str | None]:
+    """Run the cell as separate processes; return CPU s and RSS MB (first, last) per node,
+    and why the launcher's FifoGuard dropped SCHED_FIFO (None: it did not)."""
     cell = Cell(args, params, out)
+    guard = None
+    if loop_priority(args, params["simulation.timing"] == "lockstep"):
+        # the nodes' own guards need their GIL, which a thread stuck in a blocked publish
+        # holds: this one has its own (FIFO, above the loop) and guards every child
+        guard = FifoGuard(lambda reason: print(f"pmech run: {DROPPED} in every node: "
+                                               f"{reason}", file=sys.stderr),
+                          pids=[p.pid for p in cell.procs.values()],
+                          labels={p.pid: n for n, p in cell.procs.items()})
+        guard.start()
     started = time.monotonic()
     bar = Progress("run", args.quiet)
     plant = cell.procs["plant_node"]
@@ -194,6 +205,9 @@ def run_multi(args: argparse.Namespace, params: dict[str, Any], out: Path, n_ste
         cell.stop([n for n in cell.procs if n != "recorder_node"])
         cell.stop(["recorder_node"])
         raise
+    finally:
+        if guard is not None:
+            guard.stop()
     bar(n_steps, n_steps)
     code = plant.returncode
     cell.stop(["controller_node", "supervisor_node", "trajectory_node"])
@@ -203,7 +217,7 @@ def run_multi(args: argparse.Namespace, params: dict[str, Any], out: Path, n_ste
     failed = [(n, p.returncode) for n, p in cell.procs.items() if p.returncode not in (0, -2)]
     if failed:
         raise RuntimeError(f"{failed[0][0]} exited with {failed[0][1]}:\n{cell.tail(failed[0][0])}")
-    return cell.cpu, cell.rss
+    return cell.cpu, cell.rss, guard.demoted if guard else None
 
 
 def run_single(args: argparse.Namespace, params: dict[str, Any], out: Path) -> None:
@@ -263,10 +277,19 @@ def cmd_run(args: argparse.Namespace) -> None:
             peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
             rss = {"all nodes (peak)": (peak, peak)}
         else:
-            cpu, rss = run_multi(args, params, out, n_steps)
+            cpu, rss, launcher_dropped = run_multi(args, params, out, n_steps)
     except RuntimeError as e:
         raise UsageError(f"the cell failed: {e}") from None
     wall = time.monotonic() - t0
+    if args.single_process:
+        from .nodes.common import fifo_dropped
+        dropped = ["all nodes"] if fifo_dropped() else []
+    else:
+        dropped = [n for n in NODES if DROPPED in (out / "logs" / f"{n}.log").read_text(
+            errors="replace")] + (["launcher (all nodes)"] if launcher_dropped else [])
+    if dropped:
+        print(f"pmech run: warning: SCHED_FIFO dropped (normal threads starved) in "
+              f"{', '.join(dropped)}; see the logs", file=sys.stderr)
     from .bag.reader import series_from_bag
     series, counts = series_from_bag(out / "bag", params, args.namespace)
     if len(series) == 0:
@@ -276,7 +299,7 @@ def cmd_run(args: argparse.Namespace) -> None:
                        "rss_mb": rss,
                        "steps_recorded": len(series), "steps_expected": n_steps + 1,
                        "namespace": args.namespace or "/", "timing": params["simulation.timing"],
-                       "cpu_s": cpu}
+                       "cpu_s": cpu, "fifo_dropped": dropped}
     stats = out / "plant_stats.json"
     if stats.exists():
         summary["cell"]["plant"] = json.loads(stats.read_text())

@@ -1,5 +1,6 @@
-"""The SCHED_FIFO guard: FIFO threads that keep every core busy are put back on normal
-scheduling; FIFO threads that leave a core free are left alone. Busy threads hash in C with
+"""The SCHED_FIFO guard: FIFO threads that keep every core busy (its normal-priority canary
+starves) are put back on normal scheduling; FIFO threads that leave a core free are left
+alone. Busy threads hash in C with
 the GIL released, so they really do take the cores; each case runs in its own process."""
 
 import json
@@ -15,7 +16,7 @@ CASE = r"""
 import hashlib, json, os, sys, threading, time
 from pmech_ros.nodes.fifo_guard import FifoGuard, is_fifo
 n = int(sys.argv[1])
-guard = FifoGuard(lambda reason: None, window_s=0.25, windows=2)
+guard = FifoGuard(lambda reason: None, window_s=0.25, starved_s=0.1, windows=2)
 t0 = time.monotonic()
 stop_at = t0 + 3.0
 tids, demoted_at = [], []
@@ -63,7 +64,7 @@ def run_case(n):
 
 def test_fifo_threads_taking_every_core_are_put_back_on_normal_scheduling():
     got = run_case(CORES)
-    assert got["reason"] and "SCHED_FIFO threads kept" in got["reason"], got
+    assert got["reason"] and "normal threads starved" in got["reason"], got
     assert got["after_s"] is not None and got["after_s"] < 2.0, got  # 2 windows of 0.25 s
     assert got["still_fifo"] and not any(got["still_fifo"]), got
 

@@ -17,7 +17,7 @@ import yaml
 from mcap.reader import make_reader
 
 from ..core.scalar import Model
-from ..core.simulation import AUTHORITY_CODE
+from ..core.simulation import AUTHORITY_CODE, step_of_ns
 
 
 class BagError(ValueError):
@@ -82,7 +82,7 @@ def iter_messages(bag: str | Path, topics: set[str] | None = None
 
 
 def _k(stamp: Any, rate: float) -> int:
-    return int(round((stamp.sec * 1_000_000_000 + stamp.nanosec) * rate / 1e9))
+    return step_of_ns(stamp.sec * 1_000_000_000 + stamp.nanosec, rate)
 
 
 def series_from_bag(bag: str | Path, params: Mapping[str, Any], namespace: str = ""

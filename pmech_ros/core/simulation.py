@@ -39,6 +39,15 @@ def steps_for(params: Mapping[str, Any], law: traj.Law) -> tuple[int, float]:
     return int(round(duration * rate)), 1.0 / rate
 
 
+def step_of_ns(stamp_ns: int, rate_hz: float) -> int:
+    """Loop step k of a stamp: the cell stamps step k with k / rate, rounded to the ns."""
+    return int(round(stamp_ns * rate_hz / 1e9))
+
+
+def ns_of_step(k: int, rate_hz: float) -> int:
+    return int(round(k * 1e9 / rate_hz))
+
+
 class Loop:
     """The four stages as step objects, wired like the ROS cell (used offline and in tests)."""
 

@@ -25,7 +25,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 
 from ..core import params as P
-from .fifo_guard import FifoGuard
+from ..core.simulation import ns_of_step, step_of_ns
+from .fifo_guard import DROPPED, FifoGuard
 
 # Control-loop topics: reliable (lockstep must lose nothing). Publishers keep the last 1000
 # samples and offer them transient-local: the recorder is not in the loop, so under load it
@@ -86,12 +87,11 @@ def stamp_from_cdr(data: bytes) -> int | None:
 
 
 def step_of(stamp: Time, rate_hz: float) -> int:
-    """Loop step index of a stamp (stamps are k / rate, rounded to ns)."""
-    return int(round(ns_of(stamp) * rate_hz / 1e9))
+    return step_of_ns(ns_of(stamp), rate_hz)
 
 
 def stamp_for_step(k: int, rate_hz: float) -> Time:
-    return stamp_of(int(round(k * 1e9 / rate_hz)))
+    return stamp_of(ns_of_step(k, rate_hz))
 
 
 def joint_state(names: Sequence[str], stamp: Time, position: Iterable[float] = (),
@@ -165,7 +165,7 @@ class PmechNode(Node):
         priority = self.int_parameter("realtime_priority", 0, 98)
         if priority:
             why = raise_priority(priority, lambda reason: self.get_logger().error(
-                f"realtime_priority {priority} dropped, back to normal scheduling: {reason}"))
+                f"realtime_priority {priority} {DROPPED}: {reason}"))
             if why:
                 self.get_logger().warn(f"realtime_priority {priority} not applied ({why}): "
                                        "normal scheduling, expect more latency under load")
@@ -296,6 +296,11 @@ def raise_priority(priority: int, on_demote: Callable[[str], None] | None = None
         _GUARD.append(FifoGuard(on_demote or (lambda reason: print(reason, file=sys.stderr))))
         _GUARD[0].start()
     return None
+
+
+def fifo_dropped() -> str | None:
+    """Why this process's FifoGuard put it back on normal scheduling (None: it did not)."""
+    return _GUARD[0].demoted if _GUARD else None
 
 
 def tame_gc() -> None:

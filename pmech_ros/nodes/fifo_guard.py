@@ -1,33 +1,49 @@
 """A guard for SCHED_FIFO (``realtime_priority`` > 0): FIFO threads that never block starve
-everything of lower priority. On 2 cores a 600 s realtime soak ended so: the plant's main
-thread and a Fast DDS writer thread of the same process spun at 100 % for 15 min, and the
-recorder and the launcher (normal scheduling) got only the kernel's 5 % real-time throttling.
+everything of lower priority. On 2 cores 600 s realtime soaks ended so, twice: after a while
+the plant's and the controller's main threads and their Fast DDS writer threads (reliable
+repairs to a recorder that could no longer keep up) took both cores for good, and the
+recorder and the launcher (normal scheduling) got only the kernel's real-time throttling.
 
-The guard samples its process's threads' CPU time from /proc. When the process's FIFO threads
-together keep more than ``busy_fraction`` of all the cores for ``windows`` windows in a row,
-it puts every thread of the process back on normal scheduling, once, and says why: a slower
-loop is better than a machine nobody can stop. It runs itself at the highest FIFO priority
-(it sleeps between samples), so that it gets to run. Linux only, no rclpy.
+The guard keeps a canary: a normal-priority thread of its process that wakes every 10 ms.
+When the canary cannot run for ``starved_s`` in each of ``windows`` windows in a row while
+the guarded processes have FIFO threads, normal threads are starving: the guard puts every
+thread of those processes back on normal scheduling, once, and says why (a slower loop is better than a
+machine nobody can stop). The guard itself runs at the highest FIFO priority (it sleeps
+between samples) so that it gets to run. Linux only, no rclpy.
 """
 
 from __future__ import annotations
 
 import os
 import threading
+import time
 from collections.abc import Callable
 
 
-def thread_cpu_s() -> dict[int, tuple[str, float]]:
-    """tid -> (thread name, user + system CPU seconds) of every thread of this process."""
+# what a node logs when its guard acted (the launcher looks for it in the node logs)
+DROPPED = "dropped, back to normal scheduling"
+
+
+def _tids(pid: int | str) -> list[int]:
+    try:
+        return [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        return []  # the process has ended
+
+
+def thread_cpu_s(pids: list[int | str], labels: dict[int | str, str] | None = None
+                 ) -> dict[int, tuple[str, float]]:
+    """tid -> ("label/thread name", user + system CPU seconds) of every thread of ``pids``."""
     tick = os.sysconf("SC_CLK_TCK")
     out: dict[int, tuple[str, float]] = {}
-    for tid in os.listdir("/proc/self/task"):
+    for pid, tid in ((p, t) for p in pids for t in _tids(p)):
         try:
-            with open(f"/proc/self/task/{tid}/stat") as f:
+            with open(f"/proc/{tid}/stat") as f:
                 stat = f.read()
         except OSError:
             continue  # the thread has just ended
         name = stat[stat.index("(") + 1:stat.rindex(")")]
+        name = f"{(labels or {}).get(pid, pid)}/{name}"
         fields = stat[stat.rindex(")") + 2:].split()  # from field 3 (state) on
         out[int(tid)] = (name, (int(fields[11]) + int(fields[12])) / tick)
     return out
@@ -40,29 +56,50 @@ def is_fifo(tid: int) -> bool:
         return False
 
 
-def demote_all() -> None:
-    """Every thread of this process back on SCHED_OTHER."""
-    for tid in os.listdir("/proc/self/task"):
+def demote_all(pids: list[int | str]) -> None:
+    """Every thread of ``pids`` back on SCHED_OTHER."""
+    for tid in (t for pid in pids for t in _tids(pid)):
         try:
-            os.sched_setscheduler(int(tid), os.SCHED_OTHER, os.sched_param(0))
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
         except OSError:
             pass
 
 
 class FifoGuard(threading.Thread):
     """Start once SCHED_FIFO is applied; ``on_demote(reason)`` is called (from this thread)
-    when it had to put the process back on normal scheduling."""
+    when it had to put the processes back on normal scheduling. ``pids``: the processes it
+    guards (default: its own). A guard in the process it guards needs that process's GIL,
+    which a thread stuck in C++ (a blocked publish) may never give up: so the launcher, with
+    a GIL of its own, also guards all the cell's processes."""
 
-    def __init__(self, on_demote: Callable[[str], None], window_s: float = 1.0,
-                 busy_fraction: float = 0.9, windows: int = 3):
+    def __init__(self, on_demote: Callable[[str], None], pids: list[int] | None = None,
+                 labels: dict[int | str, str] | None = None, window_s: float = 1.0,
+                 starved_s: float = 0.2, windows: int = 3):
         super().__init__(name="pmech_fifo_guard", daemon=True)
         self.on_demote = on_demote
+        self.pids: list[int | str] = list(pids) if pids else ["self"]
+        self.labels = labels
         self.window_s = window_s
-        self.busy_fraction = busy_fraction
+        self.starved_s = starved_s
         self.windows = windows
-        self.cores = len(os.sched_getaffinity(0))
         self.stopped = threading.Event()
         self.demoted: str | None = None
+        self._beat = time.monotonic()
+        self._worst_gap = 0.0
+        self._canary = threading.Thread(target=self._chirp, name="pmech_fifo_canary",
+                                        daemon=True)
+
+    def _chirp(self) -> None:
+        """Normal scheduling (set explicitly: threads inherit the creator's policy)."""
+        try:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            pass
+        while not self.stopped.is_set():
+            now = time.monotonic()
+            self._worst_gap = max(self._worst_gap, now - self._beat)
+            self._beat = now
+            time.sleep(0.01)
 
     def run(self) -> None:
         try:
@@ -70,24 +107,30 @@ class FifoGuard(threading.Thread):
                 os.sched_get_priority_max(os.SCHED_FIFO)))
         except OSError:
             pass  # then it relies on the kernel's real-time throttling to get to run
-        me = threading.get_native_id()
-        before = thread_cpu_s()
+        self._canary.start()
+        me = {threading.get_native_id(), self._canary.native_id}
+        before, t_before = thread_cpu_s(self.pids, self.labels), time.monotonic()
         strikes = 0
         while not self.stopped.wait(self.window_s):
-            now = thread_cpu_s()
-            busy = {tid: (name, (cpu - before[tid][1]) / self.window_s)
+            t = time.monotonic()
+            gap = max(self._worst_gap, t - self._beat)
+            self._worst_gap = 0.0
+            now = thread_cpu_s(self.pids, self.labels)
+            span, t_before = max(t - t_before, 1e-3), t  # (throttled, it may wake late)
+            busy = {tid: (name, (cpu - before[tid][1]) / span)
                     for tid, (name, cpu) in now.items()
-                    if tid in before and tid != me and is_fifo(tid)}
+                    if tid in before and tid not in me and is_fifo(tid)}
             before = now
-            total = sum(f for _, f in busy.values())
-            strikes = strikes + 1 if total > self.busy_fraction * self.cores else 0
+            strikes = strikes + 1 if busy and gap > self.starved_s else 0
             if strikes >= self.windows:
-                demote_all()
-                top = sorted(busy.values(), key=lambda nf: -nf[1])[:3]
-                self.demoted = (f"SCHED_FIFO threads kept {total:.2f} of {self.cores} cores "
-                                f"for {self.windows * self.window_s:g} s ("
-                                + ", ".join(f"'{n}' {f:.0%}" for n, f in top) + ")")
+                demote_all(self.pids)
+                top = sorted(busy.values(), key=lambda nf: -nf[1])[:4]
+                self.demoted = (f"normal threads starved for {self.windows} windows of "
+                                f"{self.window_s:g} s (a 10 ms canary waited up to "
+                                f"{gap:.2f} s); busiest FIFO threads: "
+                                + ", ".join(f"'{n}' {f:.0%}" for n, f in top))
                 self.on_demote(self.demoted)
+                self.stopped.set()
                 return
 
     def stop(self) -> None:

@@ -18,6 +18,7 @@ from std_msgs.msg import Bool, Int64
 
 from ..bag.writer import BagWriter, qos_dicts
 from ..contract import PER_STEP, full_name, resolved
+from ..core.simulation import step_of_ns
 from .common import (JOB_QOS, LOOP_QOS, VIEW_QOS, PmechNode, message_class, run_node,
                      stamp_from_cdr)
 
@@ -88,7 +89,7 @@ class RecorderNode(PmechNode):
             if per_step:
                 stamp = stamp_from_cdr(data)
                 if stamp is not None:
-                    self._advance(name, int(round(stamp * self.rate_hz / 1e9)))
+                    self._advance(name, step_of_ns(stamp, self.rate_hz))
             if name not in self.bag.topics:
                 infos = self.get_publishers_info_by_topic(name)
                 self.bag.add_topic(name, msgtype, qos_dicts([i.qos_profile for i in infos]),

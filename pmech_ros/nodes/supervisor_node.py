@@ -26,6 +26,7 @@ from std_msgs.msg import Empty
 
 from ..core.control import Measured, Requests
 from ..core.supervisor import AUX, FAULT, Command, Supervisor
+from ..core.simulation import step_of_ns
 from .common import (ERROR, JOB_QOS, JOINTS, LOOP_QOS, LOOP_SUB_QOS, MAX_AHEAD_STEPS, OK,
                      REQUEST_NAMES, WARN, BadMessage, PmechNode, joint_state, read_joints,
                      peer_gone, run_node, stale_after, stamp_for_step, stamp_from_cdr,
@@ -111,7 +112,7 @@ class SupervisorNode(PmechNode):
             return
         self.last_state_wall = time.monotonic()
         if self.fault is not None:
-            k = int(round(stamp * self.rate_hz / 1e9))
+            k = step_of_ns(stamp, self.rate_hz)
             self.pub.publish(joint_state(JOINTS, stamp_for_step(k, self.rate_hz), (), (),
                                          (0.0, 0.0, 0.0, 0.0)))
             if self.last_state_key != (FAULT, 0.0):

@@ -20,6 +20,7 @@ from std_msgs.msg import String
 from ..core import trajectory as traj
 from ..core.kinematics import Geometry
 from ..core.scalar import Model
+from ..core.simulation import step_of_ns
 from .common import (LOOP_SUB_QOS, JOB_QOS, LOOP_QOS, REFERENCE_NAMES, PmechNode, joint_state, run_node,
                      stamp_for_step, stamp_from_cdr)
 
@@ -76,7 +77,7 @@ class TrajectoryNode(PmechNode):
         if stamp is None:
             self.reject("joint_states", f"message of {len(data)} bytes has no header")
             return
-        k = int(round(stamp * self.rate_hz / 1e9))
+        k = step_of_ns(stamp, self.rate_hz)
         if k < 0 or k > self.sent + 1_000_000:
             self.reject("joint_states", f"stamp of step {k} is not plausible")
             return
