@@ -5,10 +5,11 @@
 - mirror: the cell's own topology with nothing computed: the same 5 processes, topics,
   message types, QoS, fan-out (the recorder's raw subscriptions included), stamps and
   scheduling (normal, or a SCHED_FIFO loop with a niced recorder) as a lockstep run; each
-  role deserialises what the cell's node deserialises and publishes what it publishes,
-  computing nothing. It leaves out what is not per step (clock at 100 Hz, markers at 30
-  Hz, diagnostics at 2 Hz) and the plant's back-pressure, so it is an upper bound for the
-  cell.
+  role reads the fields the cell's node reads and publishes what it publishes, computing
+  nothing. Its JointStates are rclpy messages (plain rclpy, the baseline), or with
+  ``codec`` go through cdr.py as the cell's do (the cell's own transport, computing
+  nothing). It leaves out what is not per step (clock at 100 Hz, markers at 30 Hz,
+  diagnostics at 2 Hz) and the plant's back-pressure.
 """
 
 from __future__ import annotations
@@ -29,12 +30,14 @@ def _fill(names: tuple[str, ...], value: float) -> list[float]:
     return [value] * len(names)
 
 
-def _main(role: str, steps: int, priority: int) -> None:
+def _main(role: str, steps: int, priority: int, codec: bool) -> None:
     import rclpy
     from geometry_msgs.msg import PointStamped
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
+    from .core.simulation import ns_of_step, step_of_ns
+    from .nodes import cdr
     from .nodes.common import (JOINTS, LOOP_QOS, LOOP_SUB_QOS, REFERENCE_NAMES, REQUEST_NAMES,
                                joint_state, make_executor, raise_priority, read_joints,
                                stamp_for_step, stamp_from_cdr, step_of, tame_gc)
@@ -45,13 +48,27 @@ def _main(role: str, steps: int, priority: int) -> None:
     pub: Any = None
     send: Any = None
 
-    def state(k: int) -> JointState:
-        return joint_state(JOINTS, stamp_for_step(k, RATE), _fill(JOINTS, 0.1), _fill(JOINTS, 0.2),
-                           _fill(JOINTS, 0.3))
+    def js(names: tuple[str, ...], k: int, fields: str = "pve") -> Any:
+        """Step k's JointState: an rclpy message, or with ``codec`` its CDR (as the cell)."""
+        p, v, e = (_fill(names, 0.1 * (i + 1)) if f in fields else []
+                   for i, f in enumerate("pve"))
+        if codec:
+            return cdr.encode(ns_of_step(k, RATE), names, p, v, e)
+        return joint_state(names, stamp_for_step(k, RATE), p, v, e)
+
+    def subscribe(topic: str, callback: Any) -> None:
+        if codec:
+            node.create_subscription(JointState, topic, lambda data: callback(cdr.decode(data)),
+                                     LOOP_SUB_QOS, raw=True)
+        else:
+            node.create_subscription(JointState, topic, callback, LOOP_SUB_QOS)
+
+    def k_of(msg: Any) -> int:
+        return step_of_ns(msg.stamp_ns, RATE) if codec else step_of(msg.header.stamp, RATE)
 
     if role == "head":
         pub = node.create_publisher(JointState, CHAIN[0], LOOP_QOS)
-        send = lambda: pub.publish(state(st["k"]))  # noqa: E731
+        send = lambda: pub.publish(js(JOINTS, st["k"]))  # noqa: E731
         back_topic = CHAIN[2]
     elif role.startswith("relay"):
         index = int(role[-1])
@@ -67,7 +84,7 @@ def _main(role: str, steps: int, priority: int) -> None:
         point = node.create_publisher(PointStamped, "output_point", LOOP_QOS)
 
         def send() -> None:
-            pub.publish(state(st["k"]))
+            pub.publish(js(JOINTS, st["k"]))
             m = PointStamped()
             m.header.stamp = stamp_for_step(st["k"], RATE)
             point.publish(m)
@@ -77,13 +94,10 @@ def _main(role: str, steps: int, priority: int) -> None:
         ref = node.create_publisher(JointState, "reference", LOOP_QOS)
 
         def on_state(data: bytes) -> None:
-            k = int(round((stamp_from_cdr(data) or 0) * RATE / 1e9))
+            k = step_of_ns(stamp_from_cdr(data) or 0, RATE)
             for j in (k, k + 1):  # as the trajectory node: the step and the next one
                 if j > st["sent"]:
-                    ref.publish(joint_state(REFERENCE_NAMES, stamp_for_step(j, RATE),
-                                            _fill(REFERENCE_NAMES, 0.1),
-                                            _fill(REFERENCE_NAMES, 0.2),
-                                            _fill(REFERENCE_NAMES, 0.3)))
+                    ref.publish(js(REFERENCE_NAMES, j))
                     st["sent"] = j
         node.create_subscription(JointState, "joint_states", on_state, LOOP_SUB_QOS, raw=True)
     elif role == "controller":
@@ -91,29 +105,27 @@ def _main(role: str, steps: int, priority: int) -> None:
         req = node.create_publisher(JointState, "torque_request", LOOP_QOS)
         have: dict[str, set[int]] = {"ref": set(), "state": set()}
 
-        def arrived(kind: str, msg: JointState, names: tuple[str, ...], fields: tuple[str, ...]
+        def arrived(kind: str, msg: Any, names: tuple[str, ...], fields: tuple[str, ...]
                     ) -> None:
             read_joints(msg, names, fields)
-            k = step_of(msg.header.stamp, RATE)
+            k = k_of(msg)
             have[kind].add(k)
             if k in have["ref"] and k in have["state"]:
                 have["ref"].discard(k)
                 have["state"].discard(k)
-                req.publish(joint_state(REQUEST_NAMES, stamp_for_step(k, RATE),
-                                        _fill(REQUEST_NAMES, 0.1), _fill(REQUEST_NAMES, 0.2),
-                                        _fill(REQUEST_NAMES, 0.3)))
-        node.create_subscription(JointState, "reference", lambda m: arrived(
-            "ref", m, REFERENCE_NAMES, ("position", "velocity", "effort")), LOOP_SUB_QOS)
-        node.create_subscription(JointState, "joint_states", lambda m: arrived(
-            "state", m, JOINTS, ("position", "velocity")), LOOP_SUB_QOS)
+                req.publish(js(REQUEST_NAMES, k))
+        subscribe("reference", lambda m: arrived("ref", m, REFERENCE_NAMES,
+                                                 ("position", "velocity", "effort")))
+        subscribe("joint_states", lambda m: arrived("state", m, JOINTS,
+                                                    ("position", "velocity")))
     elif role == "supervisor":
         raise_priority(priority)
         cmd = node.create_publisher(JointState, "drive_command", LOOP_QOS)
 
-        def on_request(msg: JointState) -> None:
+        def on_request(msg: Any) -> None:
             read_joints(msg, REQUEST_NAMES, ("position", "velocity", "effort"))
-            cmd.publish(joint_state(JOINTS, msg.header.stamp, (), (), _fill(JOINTS, 0.1)))
-        node.create_subscription(JointState, "torque_request", on_request, LOOP_SUB_QOS)
+            cmd.publish(js(JOINTS, k_of(msg), "e"))
+        subscribe("torque_request", on_request)
     elif role == "recorder":
         if priority:
             os.nice(10)  # as the launcher does in lockstep with a FIFO loop
@@ -126,16 +138,19 @@ def _main(role: str, steps: int, priority: int) -> None:
                                ("drive_command", JointState)):
             node.create_subscription(msgtype, topic, take, LOOP_QOS, raw=True)
     if head:
-        def back(msg: JointState) -> None:
+        def back(msg: Any) -> None:
             read_joints(msg, JOINTS, ("effort",))
-            if step_of(msg.header.stamp, RATE) != st["k"]:
+            if k_of(msg) != st["k"]:
                 return
             st["k"] += 1
             if st["k"] >= steps:
                 st["done"] = True
             else:
                 send()
-        node.create_subscription(JointState, back_topic, back, LOOP_SUB_QOS)
+        if role == "plant":
+            subscribe(back_topic, back)
+        else:
+            node.create_subscription(JointState, back_topic, back, LOOP_SUB_QOS)
     ex = make_executor()
     ex.add_node(node)
     tame_gc()
@@ -166,19 +181,22 @@ def _main(role: str, steps: int, priority: int) -> None:
     rclpy.shutdown()
 
 
-def run(kind: str, steps: int, env: dict[str, str], priority: int = 0) -> dict[str, Any]:
+def run(kind: str, steps: int, env: dict[str, str], priority: int = 0, codec: bool = False
+        ) -> dict[str, Any]:
     """steps/s of the ``chain`` or the ``mirror`` baseline (its processes ended by PID);
-    ``priority``: the mirror's loop on SCHED_FIFO, as ``pmech run --realtime-priority``."""
+    ``priority``: the mirror's loop on SCHED_FIFO, as ``pmech run --realtime-priority``;
+    ``codec``: the mirror's JointStates through cdr.py, as the cell's, not rclpy messages."""
     import tempfile
     roles, head = (("relay0", "relay1"), "head") if kind == "chain" else (MIRROR_ROLES, "plant")
     with tempfile.TemporaryFile() as errors:
-        others = [subprocess.Popen([sys.executable, "-m", "pmech_ros.bench_raw", r, "0",
-                                    str(priority)], env=env,
+        extra = [str(priority), "cdr" if codec else "rclpy"]
+        others = [subprocess.Popen([sys.executable, "-m", "pmech_ros.bench_raw", r, "0", *extra],
+                                   env=env,
                                    stdout=subprocess.DEVNULL, stderr=errors,
                                    start_new_session=True) for r in roles]
         try:
             out = subprocess.run([sys.executable, "-m", "pmech_ros.bench_raw", head, str(steps),
-                                  str(priority)],
+                                  *extra],
                                  env=env, capture_output=True, text=True, timeout=120)
             if out.returncode != 0 or any(p.poll() is not None for p in others):
                 errors.seek(0)
@@ -197,4 +215,4 @@ def run(kind: str, steps: int, env: dict[str, str], priority: int = 0) -> dict[s
 
 
 if __name__ == "__main__":
-    _main(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]))
+    _main(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "cdr")

@@ -47,29 +47,33 @@ def bench_cell() -> list[str]:
     lines += [f"- SCHED_FIFO: {'permitted' if fifo else 'not permitted (rows run normally)'}",
               "- bare raw chain, 3 JointState hops, 3 processes, normal scheduling: "
               f"{chain:.0f} steps/s", "",
-              "| lockstep, 5 processes | raw mirror steps/s (best; runs) | cell steps/s "
-              "(best; runs) | cell / mirror | CPU s per node (best cell run, 3000 steps) |",
-              "|---|---|---|---|---|"]
+              "| lockstep, 5 processes | mirror, rclpy messages | mirror, cdr.py codec | "
+              "cell | cell / rclpy mirror | cell / codec mirror | CPU s per node (best cell "
+              "run, 3000 steps) |",
+              "|---|---|---|---|---|---|---|"]
     for label, priority in (("normal scheduling (default)", 0),
                             ("--realtime-priority 50", 50)):
-        mirrors, cells, best = [], [], None
+        plain, codec, cells, best = [], [], [], None
         for _ in range(3):  # interleaved, best of 3 each: the machine's noise is +-10 %
-            mirrors.append(bench_raw.run("mirror", 3000, env, priority)["steps_per_s"])
+            plain.append(bench_raw.run("mirror", 3000, env, priority)["steps_per_s"])
+            codec.append(bench_raw.run("mirror", 3000, env, priority, codec=True)["steps_per_s"])
             cell = run_cell(env, "--duration", "3.0", "--realtime-priority", str(priority))
             cells.append(cell["cell"]["plant"]["steps_per_s"])
             if cells[-1] == max(cells):
                 best = cell
-        m, c = max(mirrors), max(cells)
+        m, mc, c = max(plain), max(codec), max(cells)
         assert best is not None
         cpu = ", ".join(f"{k.removesuffix('_node')} {v:.2f}"
                         for k, v in best["cell"]["cpu_s"].items())
-        lines.append(f"| {label} | {m:.0f} ({_runs(mirrors)}) | {c:.0f} ({_runs(cells)}) | "
-                     f"{c / m:.2f} | {cpu} |")
+        lines.append(f"| {label} | {m:.0f} ({_runs(plain)}) | {mc:.0f} ({_runs(codec)}) | "
+                     f"{c:.0f} ({_runs(cells)}) | {c / m:.2f} | {c / mc:.2f} | {cpu} |")
     single = run_cell(env, "--duration", "3.0", "--single-process")
     lines += ["",
               "targets: cell / mirror >= 0.8 and >= 1000 steps/s (a lockstep run at least as "
-              "fast as real time at 1 kHz). The mirror is the cell's topology computing nothing "
-              "(`bench_raw.py`), with the same scheduling.",
+              "fast as real time at 1 kHz). A mirror is the cell's topology computing nothing "
+              "(`bench_raw.py`), with the same scheduling: with rclpy messages (the plain "
+              "rclpy baseline), or with the cell's own JointState codec (what is left is the "
+              "cell's computation and its per-step extras).",
               f"- cell lockstep, single process: "
               f"{single['cell']['plant']['steps_per_s']:.0f} steps/s",
               "",

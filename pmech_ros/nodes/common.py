@@ -26,6 +26,8 @@ from sensor_msgs.msg import JointState
 
 from ..core import params as P
 from ..core.simulation import ns_of_step, step_of_ns
+from . import cdr
+from .cdr import JointStateData
 from .fifo_guard import DROPPED, FifoGuard
 
 # Control-loop topics: reliable (lockstep must lose nothing). Publishers keep the last 1000
@@ -105,7 +107,24 @@ def joint_state(names: Sequence[str], stamp: Time, position: Iterable[float] = (
     return msg
 
 
-def read_joints(msg: JointState, names: Sequence[str], fields: Sequence[str]
+def take_joints(data: bytes) -> JointStateData:
+    """A JointState taken raw (see cdr.py); BadMessage if it does not deserialise."""
+    try:
+        msg = cdr.decode(data)
+    except ValueError as e:
+        raise BadMessage(f"malformed JointState ({len(data)} bytes): {e}") from None
+    if msg is not None:
+        return msg
+    from rclpy.serialization import deserialize_message
+    try:
+        m = deserialize_message(data, JointState)  # another encoding: rclpy reads it
+    except Exception as e:  # rclpy raises several kinds on bad bytes
+        raise BadMessage(f"malformed JointState ({len(data)} bytes): {e}") from None
+    return JointStateData(ns_of(m.header.stamp), m.header.frame_id, list(m.name),
+                          tuple(m.position), tuple(m.velocity), tuple(m.effort))
+
+
+def read_joints(msg: JointState | JointStateData, names: Sequence[str], fields: Sequence[str]
                 ) -> dict[str, list[float]]:
     """Fields of a JointState mapped by joint name (reordering is fine); raise BadMessage on
     missing or unknown names, wrong array lengths, or non-finite values."""
@@ -210,6 +229,19 @@ class PmechNode(Node):
 
     def on_params(self, params: dict[str, Any]) -> None:
         """Apply validated run-time parameter changes (nodes override)."""
+
+    def subscribe_joints(self, topic: str, callback: Callable[[JointStateData], None],
+                         qos: QoSProfile | None = None) -> Any:
+        """A JointState subscription taken raw and decoded by cdr.py (half rclpy's cost); a
+        message that does not deserialise is rejected and counted, like any bad one."""
+        def take(data: bytes) -> None:
+            try:
+                msg = take_joints(data)
+            except BadMessage as e:
+                self.reject(topic, str(e))
+                return
+            callback(msg)
+        return self.create_subscription(JointState, topic, take, qos or LOOP_SUB_QOS, raw=True)
 
     def reject(self, topic: str, reason: str) -> None:
         """Count a rejected message and log it, at most once a second per topic."""

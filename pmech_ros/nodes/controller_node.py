@@ -20,10 +20,12 @@ from sensor_msgs.msg import JointState
 
 from ..core.control import Controller, Reference, measured_from_joints
 from ..core.kinematics import UnreachableError
-from .common import (ERROR, JOINTS, LOOP_QOS, LOOP_SUB_QOS, MAX_AHEAD_STEPS, OK,
-                     REFERENCE_NAMES, REQUEST_NAMES, WARN, BadMessage, PmechNode, joint_state,
-                     peer_gone, read_joints, run_node, stale_after, stamp_for_step,
-                     step_of)
+from ..core.simulation import ns_of_step, step_of_ns
+from . import cdr
+from .cdr import JointStateData
+from .common import (ERROR, JOINTS, LOOP_QOS, MAX_AHEAD_STEPS, OK, REFERENCE_NAMES,
+                     REQUEST_NAMES, WARN, BadMessage, PmechNode, peer_gone, read_joints,
+                     run_node, stale_after)
 
 MAX_PENDING = 200  # bounded buffers: a flood or a stuck peer cannot grow memory
 
@@ -37,7 +39,7 @@ class ControllerNode(PmechNode):
         self.states: dict[int, Any] = {}
         self.previous_x: tuple[float, float] | None = None
         self.last_k = -1
-        self.last_msg: JointState | None = None
+        self.last_msg: bytes | None = None
         self.missing_reference = 0
         self.holding: Reference | None = None
         self.last_ref: Reference | None = None
@@ -45,22 +47,21 @@ class ControllerNode(PmechNode):
         self.last_ref_wall = self.last_state_wall = None
         self.state_wait: dict[int, float] = {}
         self.pub = self.create_publisher(JointState, "torque_request", LOOP_QOS)
-        self.ref_topic = self.create_subscription(JointState, "reference", self.on_reference,
-                                                  LOOP_SUB_QOS).topic_name
-        self.create_subscription(JointState, "joint_states", self.on_state, LOOP_SUB_QOS)
+        self.ref_topic = self.subscribe_joints("reference", self.on_reference).topic_name
+        self.subscribe_joints("joint_states", self.on_state)
         self.create_timer(0.5, self.diagnose)
         self.create_timer(0.005, self.watchdog)
 
     def on_params(self, params: dict[str, Any]) -> None:
         self.core = type(self.core)(params)  # new gains; the controller holds no other state
 
-    def on_reference(self, msg: JointState) -> None:
+    def on_reference(self, msg: JointStateData) -> None:
         try:
             f = read_joints(msg, REFERENCE_NAMES, ("position", "velocity", "effort"))
         except BadMessage as e:
             self.reject("reference", str(e))
             return
-        k = step_of(msg.header.stamp, self.rate_hz)
+        k = step_of_ns(msg.stamp_ns, self.rate_hz)
         if k <= self.last_k and not self.realtime:
             return  # an old or repeated reference: that step is done
         if self.last_k >= 0 and k > self.last_k + MAX_AHEAD_STEPS:
@@ -88,13 +89,13 @@ class ControllerNode(PmechNode):
         self._trim(self.refs)
         self.try_step(k)
 
-    def on_state(self, msg: JointState) -> None:
+    def on_state(self, msg: JointStateData) -> None:
         try:
             f = read_joints(msg, JOINTS, ("position", "velocity"))
         except BadMessage as e:
             self.reject("joint_states", str(e))
             return
-        k = step_of(msg.header.stamp, self.rate_hz)
+        k = step_of_ns(msg.stamp_ns, self.rate_hz)
         self.last_state_wall = time.monotonic()
         if self.last_k >= 0 and k > self.last_k + MAX_AHEAD_STEPS:
             self.reject("joint_states", f"stamp of step {k} is far ahead of step {self.last_k}")
@@ -164,13 +165,11 @@ class ControllerNode(PmechNode):
         req = self.core.step(ref, meas)
         # position/velocity: the measurement the request was computed for (the supervisor
         # needs it and then listens to nothing else); frame_id names an exactly singular set
-        self.last_msg = joint_state(REQUEST_NAMES, stamp_for_step(k, self.rate_hz),
-                                    (*meas.q, *meas.phi, *meas.x),
-                                    (*meas.q_dot, *meas.phi_dot, *meas.x_dot),
-                                    (*req.main, *req.aux, *req.task_force))
-        self.last_msg.header.frame_id = ",".join(
-            n for n, ok in (("main_singular", req.main_valid), ("aux_singular", req.aux_valid))
-            if not ok)
+        self.last_msg = cdr.encode(
+            ns_of_step(k, self.rate_hz), REQUEST_NAMES, (*meas.q, *meas.phi, *meas.x),
+            (*meas.q_dot, *meas.phi_dot, *meas.x_dot), (*req.main, *req.aux, *req.task_force),
+            frame_id=",".join(n for n, ok in (("main_singular", req.main_valid),
+                                              ("aux_singular", req.aux_valid)) if not ok))
         self.pub.publish(self.last_msg)
         self.last_k = k
         for old in [r for r in self.refs if r < k]:

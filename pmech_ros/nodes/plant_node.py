@@ -26,8 +26,11 @@ from ..core import simulation as sim
 from ..core import trajectory as traj
 from ..core.plant import Plant, initial_state
 from ..core.scalar import Model
-from .common import (JOB_QOS, LOOP_SUB_QOS, ERROR, JOINTS, LOOP_QOS, OK, VIEW_QOS, BadMessage, PmechNode,
-                     joint_state, read_joints, run_node, stamp_for_step, step_of)
+from ..core.simulation import ns_of_step, step_of_ns
+from . import cdr
+from .cdr import JointStateData
+from .common import (JOB_QOS, ERROR, JOINTS, LOOP_QOS, OK, VIEW_QOS, BadMessage, PmechNode,
+                     read_joints, run_node, stamp_for_step)
 
 FRAME = "pmech_base"
 # Lockstep back-pressure: the recorder takes loop messages from the publishers' history
@@ -127,7 +130,7 @@ class PlantNode(PmechNode):
         self.clock_pub = self.create_publisher(Clock, clock_topic, LOOP_QOS)
         self.point_pub = self.create_publisher(PointStamped, "output_point", LOOP_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, "markers", VIEW_QOS)
-        self.create_subscription(JointState, "drive_command", self.on_command, LOOP_SUB_QOS)
+        self.subscribe_joints("drive_command", self.on_command)
         self.recorder_ready = not bool(self.get_parameter("wait_for_recorder").value)
         self.create_subscription(Bool, "recorder/ready", self.on_recorder_ready, JOB_QOS)
         self.recorded_k = -1  # recorder/progress: newest step recorded on every loop topic
@@ -151,8 +154,9 @@ class PlantNode(PmechNode):
     def publish_state(self) -> None:
         js = self.core.sample()
         stamp = stamp_for_step(self.k, self.rate_hz)
-        self.pub.publish(joint_state(JOINTS, stamp, (*js.q, *js.phi), (*js.q_dot, *js.phi_dot),
-                                     (*js.effort_main, *js.effort_aux)))
+        self.pub.publish(cdr.encode(ns_of_step(self.k, self.rate_hz), JOINTS, (*js.q, *js.phi),
+                                    (*js.q_dot, *js.phi_dot),
+                                    (*js.effort_main, *js.effort_aux)))
         self.point_pub.publish(PointStamped(header=self.pub_header(stamp),
                                             point=Point(x=js.x[0], y=js.x[1], z=0.0)))
         if self.k % self.clock_every == 0:
@@ -230,13 +234,13 @@ class PlantNode(PmechNode):
             self.heartbeats += 1
             self.publish_state()  # a lost message or a peer not up yet: say it again
 
-    def on_command(self, msg: JointState) -> None:
+    def on_command(self, msg: JointStateData) -> None:
         try:
             f = read_joints(msg, JOINTS, ("effort",))
         except BadMessage as e:
             self.reject("drive_command", str(e))
             return
-        k = step_of(msg.header.stamp, self.rate_hz)
+        k = step_of_ns(msg.stamp_ns, self.rate_hz)
         if self.realtime:
             sent = self.sent_times.pop(k, None)
             if sent is None:

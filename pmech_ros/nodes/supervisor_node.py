@@ -26,11 +26,12 @@ from std_msgs.msg import Empty
 
 from ..core.control import Measured, Requests
 from ..core.supervisor import AUX, FAULT, Command, Supervisor
-from ..core.simulation import step_of_ns
+from ..core.simulation import ns_of_step, step_of_ns
+from . import cdr
+from .cdr import JointStateData
 from .common import (ERROR, JOB_QOS, JOINTS, LOOP_QOS, LOOP_SUB_QOS, MAX_AHEAD_STEPS, OK,
-                     REQUEST_NAMES, WARN, BadMessage, PmechNode, joint_state, read_joints,
-                     peer_gone, run_node, stale_after, stamp_for_step, stamp_from_cdr,
-                     step_of)
+                     REQUEST_NAMES, WARN, BadMessage, PmechNode, read_joints, peer_gone,
+                     run_node, stale_after, stamp_for_step, stamp_from_cdr)
 
 
 class SupervisorNode(PmechNode):
@@ -40,7 +41,7 @@ class SupervisorNode(PmechNode):
         self.model = self.core.model
         self.position = (0.0, 0.0)
         self.last_k = -1
-        self.last_msgs: tuple[JointState, DiagnosticArray | None] | None = None
+        self.last_msgs: tuple[bytes, DiagnosticArray | None] | None = None
         self.last_state_key: tuple[str, float] | None = None
         self.last_cmd: Command | None = None
         self.step_times: list[float] = []
@@ -53,8 +54,7 @@ class SupervisorNode(PmechNode):
         self.state_sub: Any = None  # joint_states, from the first FAULT on
         self.pub = self.create_publisher(JointState, "drive_command", LOOP_QOS)
         self.state_pub = self.create_publisher(DiagnosticArray, "supervisor/state", LOOP_QOS)
-        self.request_topic = self.create_subscription(
-            JointState, "torque_request", self.on_request, LOOP_SUB_QOS).topic_name
+        self.request_topic = self.subscribe_joints("torque_request", self.on_request).topic_name
         self.state_topic = self.resolve_topic_name("joint_states")
         self.create_subscription(Empty, "rearm", self.on_rearm, JOB_QOS)
         self.create_timer(0.005, self.watchdog)
@@ -113,21 +113,21 @@ class SupervisorNode(PmechNode):
         self.last_state_wall = time.monotonic()
         if self.fault is not None:
             k = step_of_ns(stamp, self.rate_hz)
-            self.pub.publish(joint_state(JOINTS, stamp_for_step(k, self.rate_hz), (), (),
-                                         (0.0, 0.0, 0.0, 0.0)))
+            self.pub.publish(cdr.encode(ns_of_step(k, self.rate_hz), JOINTS, (), (),
+                                        (0.0, 0.0, 0.0, 0.0)))
             if self.last_state_key != (FAULT, 0.0):
                 self.last_state_key = (FAULT, 0.0)
                 self.state_pub.publish(self.state_msg(stamp_for_step(k, self.rate_hz), FAULT, 0.0,
                                                       0.0, 0.0))
 
     # -- the loop --------------------------------------------------------------------------
-    def on_request(self, msg: JointState) -> None:
+    def on_request(self, msg: JointStateData) -> None:
         try:
             f = read_joints(msg, REQUEST_NAMES, ("position", "velocity", "effort"))
         except BadMessage as e:
             self.reject("torque_request", str(e))
             return
-        k = step_of(msg.header.stamp, self.rate_hz)
+        k = step_of_ns(msg.stamp_ns, self.rate_hz)
         if k == self.last_k and self.last_msgs is not None and self.fault is None:
             out, state = self.last_msgs  # a repeat (start-up heartbeat): same answer
             self.pub.publish(out)
@@ -145,7 +145,7 @@ class SupervisorNode(PmechNode):
             self.last_k = k
             return  # FAULT: zero torque goes out per joint state until re-armed
         e, p, v = f["effort"], f["position"], f["velocity"]
-        flags = msg.header.frame_id.split(",")
+        flags = msg.frame_id.split(",")
         req = Requests(k * self.dt, (e[0], e[1]), (e[2], e[3]), (e[4], e[5]),
                        "main_singular" not in flags, "aux_singular" not in flags)
         meas = Measured(k * self.dt, (p[0], p[1]), (v[0], v[1]), (p[2], p[3]), (v[2], v[3]),
@@ -162,9 +162,9 @@ class SupervisorNode(PmechNode):
             self.rearm_scale = min(1.0, self.rearm_scale + self.core.max_step / size)
             torques = tuple(self.rearm_scale * x for x in torques)
         self.position = meas.x
-        stamp = stamp_for_step(k, self.rate_hz)
-        out = joint_state(JOINTS, stamp, (), (), torques)
+        out = cdr.encode(ns_of_step(k, self.rate_hz), JOINTS, (), (), torques)
         self.pub.publish(out)
+        stamp = stamp_for_step(k, self.rate_hz)
         state = None
         key = (cmd.authority, cmd.blend)
         if key != self.last_state_key:

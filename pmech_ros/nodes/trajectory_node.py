@@ -20,9 +20,10 @@ from std_msgs.msg import String
 from ..core import trajectory as traj
 from ..core.kinematics import Geometry
 from ..core.scalar import Model
-from ..core.simulation import step_of_ns
-from .common import (LOOP_SUB_QOS, JOB_QOS, LOOP_QOS, REFERENCE_NAMES, PmechNode, joint_state, run_node,
-                     stamp_for_step, stamp_from_cdr)
+from ..core.simulation import ns_of_step, step_of_ns
+from . import cdr
+from .common import (LOOP_SUB_QOS, JOB_QOS, LOOP_QOS, REFERENCE_NAMES, PmechNode, run_node,
+                     stamp_from_cdr)
 
 
 class Shifted:
@@ -66,8 +67,8 @@ class TrajectoryNode(PmechNode):
 
     def publish_step(self, k: int) -> None:
         ref = traj.reference(self.model, self.law, k * self.dt)
-        self.pub.publish(joint_state(
-            REFERENCE_NAMES, stamp_for_step(k, self.rate_hz),
+        self.pub.publish(cdr.encode(
+            ns_of_step(k, self.rate_hz), REFERENCE_NAMES,
             (*ref.q, *ref.phi, *ref.x), (*ref.q_dot, *ref.phi_dot, *ref.x_dot),
             (*ref.q_ddot, *ref.phi_ddot, *ref.x_ddot)))  # effort carries the acceleration
         self.sent = max(self.sent, k)

@@ -1,0 +1,120 @@
+"""sensor_msgs/JointState in CDR (XCDR1, little endian), the bytes rmw_fastrtps puts on the
+wire, without rclpy's message objects. The loop's hops use it: building a JointState and
+having rclpy convert it for publish costs ~13 us here, these ~5 us; taking one and converting
+it ~12 us, these ~6 us, and a 1 kHz lockstep step has four of each on its critical path.
+Any other publisher's message still reads: what this does not decode (big endian, XCDR2)
+it leaves to rclpy (``decode`` returns None). tests/test_cdr.py checks both directions
+against rclpy's own serialisation. No rclpy import.
+
+Layout (alignment counted from the end of the 4-byte encapsulation header): header.stamp
+(int32 sec, uint32 nanosec), header.frame_id (uint32 length with the NUL, bytes, NUL), name
+(uint32 count, then each string as above, 4-aligned), then position, velocity, effort (each
+a uint32 count, then 8-aligned float64s).
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from typing import NamedTuple
+
+_LE = b"\x00\x01\x00\x00"  # CDR_LE encapsulation, options 0
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+MAX_JOINTS = 1000  # a count beyond this is a corrupt message, not a robot
+
+
+class JointStateData(NamedTuple):
+    """A JointState's fields (the attributes read_joints uses), the stamp in ns."""
+    stamp_ns: int
+    frame_id: str
+    name: list[str]
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+    effort: tuple[float, ...]
+
+
+def _pad(out: bytearray, n: int) -> None:
+    out += b"\x00" * (-(len(out) - 4) % n)
+
+
+def _string(out: bytearray, text: str) -> None:
+    _pad(out, 4)
+    raw = text.encode()
+    out += _U32.pack(len(raw) + 1)
+    out += raw
+    out += b"\x00"
+
+
+def encode(stamp_ns: int, names: Sequence[str], position: Sequence[float] = (),
+           velocity: Sequence[float] = (), effort: Sequence[float] = (),
+           frame_id: str = "") -> bytes:
+    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+    out = bytearray(_LE)
+    out += _STAMP.pack(sec, nanosec)
+    _string(out, frame_id)
+    _pad(out, 4)
+    out += _U32.pack(len(names))
+    for n in names:
+        _string(out, n)
+    for values in (position, velocity, effort):
+        _pad(out, 4)
+        out += _U32.pack(len(values))
+        if values:
+            _pad(out, 8)
+            out += struct.pack(f"<{len(values)}d", *values)
+    return bytes(out)
+
+
+def decode(data: bytes) -> JointStateData | None:
+    """The JointState in ``data``; None if it is not little-endian XCDR1 (let rclpy read it).
+    Raises ValueError if it is, but is malformed (truncated, bad lengths, bad UTF-8)."""
+    if data[:2] != b"\x00\x01":
+        return None
+    if len(data) < 12:
+        raise ValueError("truncated")
+    pos = 12
+    end = len(data)
+
+    def u32() -> int:
+        nonlocal pos
+        pos += -(pos - 4) % 4
+        if pos + 4 > end:
+            raise ValueError("truncated")
+        (v,) = _U32.unpack_from(data, pos)
+        pos += 4
+        return v
+
+    def string() -> str:
+        nonlocal pos
+        n = u32()
+        if n == 0 or pos + n > end or data[pos + n - 1] != 0:
+            raise ValueError("bad string")
+        s = data[pos:pos + n - 1].decode()
+        pos += n
+        return s
+
+    def doubles() -> tuple[float, ...]:
+        nonlocal pos
+        n = u32()
+        if not n:
+            return ()
+        pos += -(pos - 4) % 8
+        if n > MAX_JOINTS or pos + 8 * n > end:
+            raise ValueError(f"array of {n} values does not fit")
+        v = struct.unpack_from(f"<{n}d", data, pos)
+        pos += 8 * n
+        return v
+
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    try:
+        frame_id = string()
+        count = u32()
+        if count > MAX_JOINTS:
+            raise ValueError(f"{count} joint names")
+        names = [string() for _ in range(count)]
+        position, velocity, effort = doubles(), doubles(), doubles()
+    except UnicodeDecodeError as e:
+        raise ValueError(f"bad UTF-8 ({e})") from None
+    return JointStateData(sec * 1_000_000_000 + nanosec, frame_id, names, position, velocity,
+                          effort)

@@ -1,0 +1,67 @@
+"""The loop's JointState codec against rclpy's own serialisation, both directions, on random
+messages (odd string lengths, empty and unequal arrays: every alignment case), and its
+behaviour on bytes that are not a little-endian JointState."""
+
+import math
+import random
+
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+
+from pmech_ros.nodes import cdr
+from pmech_ros.nodes.common import BadMessage, joint_state, ns_of, stamp_of, take_joints
+
+
+def random_case(rng):
+    names = ["".join(rng.choice("abqxyz_12é") for _ in range(rng.randint(0, 7)))
+             for _ in range(rng.randint(0, 7))]
+    arrays = [[rng.choice([rng.uniform(-1e3, 1e3), 0.0, -0.0, 1e-300, math.pi])
+               for _ in range(rng.randint(0, 7))] for _ in range(3)]
+    frame_id = "".join(rng.choice("ab,_") for _ in range(rng.randint(0, 9)))
+    stamp_ns = rng.randint(0, 2**31 * 10**9 - 1)
+    return stamp_ns, names, arrays, frame_id
+
+
+def test_encode_reads_back_through_rclpy():
+    rng = random.Random(7)
+    for _ in range(1500):
+        stamp_ns, names, arrays, frame_id = random_case(rng)
+        m = deserialize_message(cdr.encode(stamp_ns, names, *arrays, frame_id=frame_id),
+                                JointState)
+        assert ns_of(m.header.stamp) == stamp_ns and m.header.frame_id == frame_id
+        assert list(m.name) == names
+        assert [list(m.position), list(m.velocity), list(m.effort)] == arrays
+
+
+def test_decode_reads_what_rclpy_serialises():
+    rng = random.Random(11)
+    for _ in range(1500):
+        stamp_ns, names, arrays, frame_id = random_case(rng)
+        msg = joint_state(names, stamp_of(stamp_ns), *arrays)
+        msg.header.frame_id = frame_id
+        d = cdr.decode(serialize_message(msg))
+        assert d == (stamp_ns, frame_id, names, *map(tuple, arrays))
+
+
+def test_truncated_or_corrupt_bytes_are_rejected_not_misread():
+    data = cdr.encode(123, ["q1", "q2", "phi1"], [0.1, 0.2, 0.3], [1.0, 2.0, 3.0], [])
+    for n in range(len(data)):  # every cut short of the whole message
+        if n >= 2:
+            with pytest.raises(ValueError):
+                cdr.decode(data[:n])
+        else:
+            assert cdr.decode(data[:n]) is None  # no encapsulation id: not ours
+    with pytest.raises(BadMessage, match="malformed"):
+        take_joints(data[:30])
+    huge = bytearray(data)
+    huge[20:24] = (10**6).to_bytes(4, "little")  # the name count
+    with pytest.raises(BadMessage, match="malformed"):
+        take_joints(bytes(huge))
+
+
+def test_other_encodings_are_left_to_rclpy():
+    assert cdr.decode(b"\x00\x00\x00\x00" + bytes(40)) is None  # big endian: not ours
+    m = joint_state(["q1"], stamp_of(5_000_000_007), [1.5], [], [])
+    d = take_joints(serialize_message(m))
+    assert d.stamp_ns == 5_000_000_007 and d.name == ["q1"] and d.position == (1.5,)
