@@ -243,6 +243,17 @@ class PmechNode(Node):
             callback(msg)
         return self.create_subscription(JointState, topic, take, qos or LOOP_SUB_QOS, raw=True)
 
+    def too_far_ahead(self, k: int, last_k: int, last_wall: float | None) -> bool:
+        """A stamp more than MAX_AHEAD_STEPS past ``last_k`` is bogus, except in realtime for
+        the steps the wall clock has moved since ``last_wall`` (when ``last_k`` was taken):
+        a node that stalled for over a second must take the present, not reject it for ever."""
+        if last_k < 0:
+            return False
+        allowed = MAX_AHEAD_STEPS
+        if self.params["simulation.timing"] == "realtime" and last_wall is not None:
+            allowed += int((time.monotonic() - last_wall) * self.rate_hz)
+        return k > last_k + allowed
+
     def reject(self, topic: str, reason: str) -> None:
         """Count a rejected message and log it, at most once a second per topic."""
         self.rejected[topic] = self.rejected.get(topic, 0) + 1

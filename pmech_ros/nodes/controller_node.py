@@ -23,7 +23,7 @@ from ..core.kinematics import UnreachableError
 from ..core.simulation import ns_of_step, step_of_ns
 from . import cdr
 from .cdr import JointStateData
-from .common import (ERROR, JOINTS, LOOP_QOS, MAX_AHEAD_STEPS, OK, REFERENCE_NAMES,
+from .common import (ERROR, JOINTS, LOOP_QOS, OK, REFERENCE_NAMES,
                      REQUEST_NAMES, WARN, BadMessage, PmechNode, peer_gone, read_joints,
                      run_node, stale_after)
 
@@ -39,6 +39,7 @@ class ControllerNode(PmechNode):
         self.states: dict[int, Any] = {}
         self.previous_x: tuple[float, float] | None = None
         self.last_k = -1
+        self.last_step_wall: float | None = None  # when last_k was computed
         self.last_msg: bytes | None = None
         self.missing_reference = 0
         self.holding: Reference | None = None
@@ -64,7 +65,7 @@ class ControllerNode(PmechNode):
         k = step_of_ns(msg.stamp_ns, self.rate_hz)
         if k <= self.last_k and not self.realtime:
             return  # an old or repeated reference: that step is done
-        if self.last_k >= 0 and k > self.last_k + MAX_AHEAD_STEPS:
+        if self.too_far_ahead(k, self.last_k, self.last_step_wall):
             self.reject("reference", f"stamp of step {k} is far ahead of step {self.last_k}")
             return
         p, v, a = f["position"], f["velocity"], f["effort"]
@@ -97,7 +98,7 @@ class ControllerNode(PmechNode):
             return
         k = step_of_ns(msg.stamp_ns, self.rate_hz)
         self.last_state_wall = time.monotonic()
-        if self.last_k >= 0 and k > self.last_k + MAX_AHEAD_STEPS:
+        if self.too_far_ahead(k, self.last_k, self.last_step_wall):
             self.reject("joint_states", f"stamp of step {k} is far ahead of step {self.last_k}")
             return
         if k == self.last_k and self.last_msg is not None:
@@ -171,7 +172,7 @@ class ControllerNode(PmechNode):
             frame_id=",".join(n for n, ok in (("main_singular", req.main_valid),
                                               ("aux_singular", req.aux_valid)) if not ok))
         self.pub.publish(self.last_msg)
-        self.last_k = k
+        self.last_k, self.last_step_wall = k, time.monotonic()
         for old in [r for r in self.refs if r < k]:
             del self.refs[old]
 

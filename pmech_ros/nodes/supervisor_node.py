@@ -29,7 +29,7 @@ from ..core.supervisor import AUX, FAULT, Command, Supervisor
 from ..core.simulation import ns_of_step, step_of_ns
 from . import cdr
 from .cdr import JointStateData
-from .common import (ERROR, JOB_QOS, JOINTS, LOOP_QOS, LOOP_SUB_QOS, MAX_AHEAD_STEPS, OK,
+from .common import (ERROR, JOB_QOS, JOINTS, LOOP_QOS, LOOP_SUB_QOS, OK,
                      REQUEST_NAMES, WARN, BadMessage, PmechNode, read_joints, peer_gone,
                      run_node, stale_after, stamp_for_step, stamp_from_cdr)
 
@@ -137,7 +137,7 @@ class SupervisorNode(PmechNode):
         if k < self.last_k:
             self.reject("torque_request", f"stamp of step {k} is older than step {self.last_k}")
             return
-        if self.last_k >= 0 and k > self.last_k + MAX_AHEAD_STEPS:
+        if self.too_far_ahead(k, self.last_k, self.last_request_wall):
             self.reject("torque_request", f"stamp of step {k} is far ahead of step {self.last_k}")
             return
         self.last_request_wall = time.monotonic()

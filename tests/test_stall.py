@@ -1,0 +1,61 @@
+"""A loop node that stalls for longer than MAX_AHEAD_STEPS (a second at 1 kHz) must take the
+present when it wakes, in realtime; in lockstep a stamp that far ahead is still rejected.
+The controller is built in this process and fed messages directly (no spinning, no peers)."""
+
+import os
+import time
+
+import pytest
+import rclpy
+
+from pmech_ros.core import trajectory as traj
+from pmech_ros.core.scalar import Model
+from pmech_ros.core.simulation import ns_of_step
+from pmech_ros.nodes.cdr import JointStateData
+from pmech_ros.nodes.common import JOINTS, MAX_AHEAD_STEPS, REFERENCE_NAMES
+from tests.conftest import PAPER
+from tests.rosutil import new_domain
+
+
+@pytest.fixture(params=["realtime", "lockstep"])
+def controller(request):
+    from pmech_ros.nodes.controller_node import ControllerNode
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=new_domain())
+    node = ControllerNode(context=context, use_global_arguments=False, cli_args=[
+        "--ros-args", "--params-file", str(PAPER), "-p",
+        f"simulation.timing:={request.param}"])
+    yield request.param, node
+    node.destroy_node()
+    rclpy.shutdown(context=context)
+
+
+def feed(node, k):
+    """Step k's reference and a joint state on it (as if tracking exactly)."""
+    model = Model(node.params)
+    law = traj.from_params(node.params)
+    r = traj.reference(model, law, k * node.dt)
+    stamp = ns_of_step(k, node.rate_hz)
+    node.on_reference(JointStateData(stamp, "", list(REFERENCE_NAMES), (*r.q, *r.phi, *r.x),
+                                     (*r.q_dot, *r.phi_dot, *r.x_dot),
+                                     (*r.q_ddot, *r.phi_ddot, *r.x_ddot)))
+    node.on_state(JointStateData(stamp, "", list(JOINTS), (*r.q, *r.phi),
+                                 (*r.q_dot, *r.phi_dot), ()))
+
+
+def test_a_stalled_controller_takes_the_present_in_realtime_only(controller):
+    timing, node = controller
+    for k in range(3):
+        feed(node, k)
+    assert node.last_k == 2 and not node.rejected
+    node.last_step_wall = time.monotonic() - 3.0  # as if it had been stalled for 3 s
+    jump = 2 + MAX_AHEAD_STEPS + 1500
+    feed(node, jump)
+    if timing == "realtime":
+        assert node.last_k == jump and not node.rejected  # 3000 steps of wall time passed
+        feed(node, jump + 1)
+        assert node.last_k == jump + 1
+    else:
+        assert node.last_k == 2  # lockstep: nobody moves while a node stalls, so it is bogus
+        assert node.rejected.get("joint_states", 0) >= 1
