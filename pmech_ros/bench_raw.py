@@ -40,7 +40,7 @@ def _main(role: str, steps: int, priority: int, codec: bool) -> None:
     from .nodes import cdr
     from .nodes.common import (JOINTS, LOOP_QOS, LOOP_SUB_QOS, REFERENCE_NAMES, REQUEST_NAMES,
                                joint_state, make_executor, raise_priority, read_joints,
-                               stamp_for_step, stamp_from_cdr, step_of, tame_gc)
+                               stamp_for_step, step_of, tame_gc)
     rclpy.init()
     node = Node(f"raw_{role}")
     st: dict[str, Any] = {"k": 0, "done": False, "sent": -1}
@@ -94,7 +94,7 @@ def _main(role: str, steps: int, priority: int, codec: bool) -> None:
         ref = node.create_publisher(JointState, "reference", LOOP_QOS)
 
         def on_state(data: bytes) -> None:
-            k = step_of_ns(stamp_from_cdr(data) or 0, RATE)
+            k = step_of_ns(cdr.stamp_ns(data) or 0, RATE)
             for j in (k, k + 1):  # as the trajectory node: the step and the next one
                 if j > st["sent"]:
                     ref.publish(js(REFERENCE_NAMES, j))

@@ -4,7 +4,8 @@ having rclpy convert it for publish costs ~13 us here, these ~5 us; taking one a
 it ~12 us, these ~6 us, and a 1 kHz lockstep step has four of each on its critical path.
 Any other publisher's message still reads: what this does not decode (big endian, XCDR2)
 it leaves to rclpy (``decode`` returns None). tests/test_cdr.py checks both directions
-against rclpy's own serialisation. No rclpy import.
+against rclpy's own serialisation. ``stamp_ns`` reads just the stamp of any stamped
+message. No rclpy import.
 
 Layout (alignment counted from the end of the 4-byte encapsulation header): header.stamp
 (int32 sec, uint32 nanosec), header.frame_id (uint32 length with the NUL, bytes, NUL), name
@@ -32,6 +33,19 @@ class JointStateData(NamedTuple):
     position: tuple[float, ...]
     velocity: tuple[float, ...]
     effort: tuple[float, ...]
+
+
+def stamp_ns(data: bytes) -> int | None:
+    """header.stamp (ns) of any serialized stamped message (the recorder's progress, the
+    trajectory's pacing): CDR encapsulation (4 bytes), then int32 sec, uint32 nanosec
+    (little or big endian per the encapsulation id); None if it has none."""
+    if len(data) < 12 or data[0] != 0:
+        return None
+    order = "<" if data[1] & 1 else ">"
+    sec, nanosec = struct.unpack_from(order + "iI", data, 4)
+    if nanosec >= 1_000_000_000:
+        return None
+    return sec * 1_000_000_000 + nanosec
 
 
 def _pad(out: bytearray, n: int) -> None:

@@ -10,7 +10,6 @@ import gc
 import math
 import os
 import signal
-import struct
 import sys
 import time
 from typing import Any
@@ -74,18 +73,6 @@ def stamp_of(ns: int) -> Time:
 
 def ns_of(stamp: Time) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
-def stamp_from_cdr(data: bytes) -> int | None:
-    """header.stamp (ns) of a serialized stamped message: CDR encapsulation (4 bytes), then
-    int32 sec, uint32 nanosec (little or big endian per the encapsulation id)."""
-    if len(data) < 12 or data[0] != 0:
-        return None
-    order = "<" if data[1] & 1 else ">"
-    sec, nanosec = struct.unpack_from(order + "iI", data, 4)
-    if nanosec >= 1_000_000_000:
-        return None
-    return sec * 1_000_000_000 + nanosec
 
 
 def step_of(stamp: Time, rate_hz: float) -> int:

@@ -19,8 +19,8 @@ from std_msgs.msg import Bool, Int64
 from ..bag.writer import BagWriter, qos_dicts
 from ..contract import PER_STEP, full_name, resolved
 from ..core.simulation import step_of_ns
-from .common import (JOB_QOS, LOOP_QOS, VIEW_QOS, PmechNode, message_class, run_node,
-                     stamp_from_cdr)
+from . import cdr
+from .common import JOB_QOS, LOOP_QOS, VIEW_QOS, PmechNode, message_class, run_node
 
 # the recorder asks loop publishers for their transient-local history
 QOS = {"loop": LOOP_QOS, "view": VIEW_QOS, "job": JOB_QOS}
@@ -87,7 +87,7 @@ class RecorderNode(PmechNode):
     def _callback(self, name: str, msgtype: str, per_step: bool) -> Any:
         def on_message(data: bytes) -> None:
             if per_step:
-                stamp = stamp_from_cdr(data)
+                stamp = cdr.stamp_ns(data)
                 if stamp is not None:
                     self._advance(name, step_of_ns(stamp, self.rate_hz))
             if name not in self.bag.topics:

@@ -31,7 +31,7 @@ from . import cdr
 from .cdr import JointStateData
 from .common import (ERROR, JOB_QOS, JOINTS, LOOP_QOS, LOOP_SUB_QOS, OK,
                      REQUEST_NAMES, WARN, BadMessage, PmechNode, read_joints, peer_gone,
-                     run_node, stale_after, stamp_for_step, stamp_from_cdr)
+                     run_node, stale_after, stamp_for_step)
 
 
 class SupervisorNode(PmechNode):
@@ -106,7 +106,7 @@ class SupervisorNode(PmechNode):
         self.rearm_scale = 0.0
 
     def on_state(self, data: bytes) -> None:
-        stamp = stamp_from_cdr(data)
+        stamp = cdr.stamp_ns(data)
         if stamp is None:
             self.reject("joint_states", f"message of {len(data)} bytes has no header")
             return

@@ -22,8 +22,7 @@ from ..core.kinematics import Geometry
 from ..core.scalar import Model
 from ..core.simulation import ns_of_step, step_of_ns
 from . import cdr
-from .common import (LOOP_SUB_QOS, JOB_QOS, LOOP_QOS, REFERENCE_NAMES, PmechNode, run_node,
-                     stamp_from_cdr)
+from .common import (LOOP_SUB_QOS, JOB_QOS, LOOP_QOS, REFERENCE_NAMES, PmechNode, run_node)
 
 
 class Shifted:
@@ -74,7 +73,7 @@ class TrajectoryNode(PmechNode):
         self.sent = max(self.sent, k)
 
     def on_state(self, data: bytes) -> None:
-        stamp = stamp_from_cdr(data)
+        stamp = cdr.stamp_ns(data)
         if stamp is None:
             self.reject("joint_states", f"message of {len(data)} bytes has no header")
             return
