@@ -73,8 +73,7 @@ class SupervisorNode(PmechNode):
             # the controller may be gone: the plant's states, stamps only (raw), each get a
             # zero command. Subscribed from the first FAULT on (kept after a re-arm: removing
             # an entity from a spinning executor is not worth the risk); before, not at all:
-            # a delivery per step costs ~8 % of the cell's CPU, and the request carries the
-            # measurement
+            # a delivery per step costs ~60 us of CPU, and the request carries the measurement
             if self.state_sub is None:
                 self.state_sub = self.create_subscription(JointState, "joint_states",
                                                           self.on_state, LOOP_SUB_QOS, raw=True)
@@ -84,8 +83,8 @@ class SupervisorNode(PmechNode):
         now = time.monotonic()
         if self.count_publishers(self.pub.topic_name) > 1:
             self.enter_fault("a second publisher on drive_command")
-        # requests stale while the plant is alive: the controller is gone (if the states are
-        # stale too, the plant is: nothing to command, diagnostics say so)
+        # requests stale while the plant is in the graph: the controller is gone (if the
+        # plant has left too, there is nothing to command; diagnostics say so)
         plant_alive = self.count_publishers(self.state_topic) > 0
         if (self.last_request_wall is not None and self.fault is None and plant_alive
                 and peer_gone(self, self.request_topic, self.params,
