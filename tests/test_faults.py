@@ -33,14 +33,16 @@ class Probe:
         rclpy.init(context=self.context, domain_id=domain)
         self.node = Node("fault_probe", context=self.context)
         self.log = {"drive_command": [], "joint_states": [], "diag": [], "output_point": [],
-                    "torque_request": []}
+                    "torque_request": [], "request_stamps": []}
         n = self.node
         n.create_subscription(JointState, "/drive_command",
                               lambda m: self.log["drive_command"].append(self.entry(m)), 1000)
         n.create_subscription(JointState, "/joint_states",
                               lambda m: self.log["joint_states"].append(self.entry(m)), 1000)
         n.create_subscription(JointState, "/torque_request",
-                              lambda m: self.log["torque_request"].append(time.monotonic()), 1000)
+                              lambda m: (self.log["torque_request"].append(time.monotonic()),
+                                         self.log["request_stamps"].append(self.entry(m)[1])),
+                              1000)
         n.create_subscription(PointStamped, "/output_point",
                               lambda m: self.log["output_point"].append(
                                   (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9,
@@ -187,8 +189,11 @@ def test_plant_killed_controller_and_supervisor_stop_commanding(cell):
     domain, procs, probe, args = cell
     killed = sigkill(procs, "plant_node")
     time.sleep(1.5)
-    # plant time: nothing commanded after the plant's last step
-    last_state = max(st for _, st, _ in probe.log["joint_states"])
+    # plant time: nothing commanded after the plant's last step. The probe may miss the very
+    # last state (the plant died sending it), but the controller requests step k only on
+    # state k: its requests show that the plant published it
+    last_state = max([st for _, st, _ in probe.log["joint_states"]]
+                     + probe.log["request_stamps"])
     late = [st for _, st, _ in probe.log["drive_command"] if st > last_state]
     assert late == []
     assert all(t < killed + 0.1 for t in probe.log["torque_request"])
