@@ -80,6 +80,11 @@ class Probe:
             self.node.destroy_node()
         rclpy.shutdown(context=self.context)
 
+    def diag_values(self, key):
+        """Every value reported under ``key`` on /diagnostics so far."""
+        return [kv.value for m in list(self.log["diag"]) for st in m.status for kv in st.values
+                if kv.key == key]
+
     def rejected(self):
         """Largest rejected-message counter per (node, topic) seen on /diagnostics."""
         out = {}
@@ -178,9 +183,9 @@ def test_trajectory_killed_controller_holds_position(cell):
                             if p.poll() is not None}
     xs, ys = [p[1] for p in pts], [p[2] for p in pts]
     assert max(xs) - min(xs) < 1e-4 and max(ys) - min(ys) < 1e-4  # at rest, not running away
-    diag = [kv.value for m in probe.log["diag"] for st in m.status for kv in st.values
-            if kv.key == "reference"]
-    assert "holding last position" in diag
+    # diagnostics come at 2 Hz and the probe may lag: reported within a few seconds
+    assert wait_for(lambda: "holding last position" in probe.diag_values("reference"), 10), \
+        probe.diag_values("reference")[-5:]
     torques = [e for t, _, e in probe.log["drive_command"] if t > killed]
     assert max(abs(x) for e in torques for x in e) <= LIMIT
 
@@ -197,9 +202,8 @@ def test_plant_killed_controller_and_supervisor_stop_commanding(cell):
     late = [st for _, st, _ in probe.log["drive_command"] if st > last_state]
     assert late == []
     assert all(t < killed + 0.1 for t in probe.log["torque_request"])
-    plant_reports = [kv.value for m in probe.log["diag"] for st in m.status for kv in st.values
-                     if kv.key == "plant"]
-    assert any("stale" in v for v in plant_reports)
+    assert wait_for(lambda: any("stale" in v for v in probe.diag_values("plant")), 10), \
+        probe.diag_values("plant")[-5:]
 
 
 def test_supervisor_killed_plant_goes_torque_free(cell):
@@ -231,8 +235,10 @@ def test_second_publisher_on_drive_command_faults_instead_of_mixing(cell):
     assert applied, {n: (p.poll(), stop(p)[-1500:]) for n, p in procs.items()
                      if p.poll() is not None}
     assert all(zero(e) for e in applied), applied[-3:]
-    states = [st.message for m in probe.log["diag"] for st in m.status]
-    assert any("publishers on drive_command" in s or "second publisher" in s for s in states)
+    def said():
+        return [st.message for m in list(probe.log["diag"]) for st in m.status]
+    assert wait_for(lambda: any("publishers on drive_command" in s or "second publisher" in s
+                                for s in said()), 10), said()[-5:]
 
 
 BAD = {
