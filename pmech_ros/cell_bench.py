@@ -15,17 +15,13 @@ from pathlib import Path
 from typing import Any
 
 from . import bench_raw
+from .nodes.fifo_guard import fifo_allowed
 
 
 def _runs(values: list[float]) -> str:
     return ", ".join(f"{v:.0f}" for v in values)
 
 
-def _fifo_allowed() -> bool:
-    """Can this process's children get SCHED_FIFO (as the loop nodes ask)?"""
-    probe = subprocess.run([sys.executable, "-c", "import os; os.sched_setscheduler(0, "
-                            "os.SCHED_FIFO, os.sched_param(1))"], capture_output=True)
-    return probe.returncode == 0
 
 def run_cell(env: dict[str, str], *args: str, timeout: float = 600) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as d:
@@ -43,7 +39,7 @@ def bench_cell() -> list[str]:
     env.setdefault("ROS_DOMAIN_ID", "91")
     lines = ["## cell (real rclpy over Fast DDS, loopback)"]
     chain = bench_raw.run("chain", 3000, env)["steps_per_s"]
-    fifo = _fifo_allowed()
+    fifo = fifo_allowed()
     lines += [f"- SCHED_FIFO: {'permitted' if fifo else 'not permitted (rows run normally)'}",
               "- bare raw chain, 3 JointState hops, 3 processes, normal scheduling: "
               f"{chain:.0f} steps/s", "",

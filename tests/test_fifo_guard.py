@@ -10,6 +10,7 @@ import sys
 
 import pytest
 
+from pmech_ros.nodes.fifo_guard import fifo_allowed
 from tests.conftest import ROOT
 
 CASE = r"""
@@ -39,15 +40,6 @@ for t in threads:
 print(json.dumps({"reason": guard.demoted, "after_s": demoted_at[0] if demoted_at else None,
                   "still_fifo": still_fifo}))
 """
-
-
-def fifo_allowed():
-    try:
-        out = subprocess.run([sys.executable, "-c", "import os; os.sched_setscheduler("
-                              "0, os.SCHED_FIFO, os.sched_param(1))"], capture_output=True)
-    except OSError:
-        return False
-    return out.returncode == 0
 
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "sched_setscheduler") or not fifo_allowed(),

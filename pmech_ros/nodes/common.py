@@ -27,7 +27,7 @@ from ..core import params as P
 from ..core.simulation import ns_of_step, step_of_ns
 from . import cdr
 from .cdr import JointStateData
-from .fifo_guard import DROPPED, FifoGuard
+from .fifo_guard import DROPPED, FifoGuard, thread_ids
 
 # Control-loop topics: reliable (lockstep must lose nothing). Publishers keep the last 1000
 # samples and offer them transient-local: the recorder is not in the loop, so under load it
@@ -307,8 +307,8 @@ def raise_priority(priority: int, on_demote: Callable[[str], None] | None = None
 
     Measured here, 1 kHz realtime, 5 processes on 2 cores, 3 s runs: p99 latency 10-90 ms ->
     0.9-1.1 ms; but see README (Scheduling) for why realtime runs do not default to it.
-    A FifoGuard then watches the process: FIFO threads that keep every core busy drop it
-    back to normal scheduling (``on_demote`` says why).
+    A FifoGuard then watches the process: if its normal-priority canary starves (FIFO threads
+    keep every core), the process goes back to normal scheduling (``on_demote`` says why).
     """
     if _GUARD and _GUARD[0].demoted:
         return f"dropped earlier: {_GUARD[0].demoted}"
@@ -317,8 +317,8 @@ def raise_priority(priority: int, on_demote: Callable[[str], None] | None = None
     if not hasattr(os, "sched_setscheduler"):
         return "no SCHED_FIFO on this platform"
     try:
-        for tid in os.listdir("/proc/self/task"):
-            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+        for tid in thread_ids("self"):
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
     except OSError as e:
         return e.strerror or str(e)
     _PROCESS_PRIORITY[0] = priority

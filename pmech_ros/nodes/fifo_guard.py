@@ -24,7 +24,20 @@ from collections.abc import Callable
 DROPPED = "dropped, back to normal scheduling"
 
 
-def _tids(pid: int | str) -> list[int]:
+def fifo_allowed() -> bool:
+    """Can a child process of this one get SCHED_FIFO (as the loop nodes ask)?"""
+    import subprocess
+    import sys
+    try:
+        probe = subprocess.run([sys.executable, "-c", "import os; os.sched_setscheduler(0, "
+                                "os.SCHED_FIFO, os.sched_param(1))"], capture_output=True)
+    except OSError:
+        return False
+    return probe.returncode == 0
+
+
+def thread_ids(pid: int | str) -> list[int]:
+    """The threads of process ``pid`` ("self": this one); [] once it has ended."""
     try:
         return [int(t) for t in os.listdir(f"/proc/{pid}/task")]
     except OSError:
@@ -36,7 +49,7 @@ def thread_cpu_s(pids: list[int | str], labels: dict[int | str, str] | None = No
     """tid -> ("label/thread name", user + system CPU seconds) of every thread of ``pids``."""
     tick = os.sysconf("SC_CLK_TCK")
     out: dict[int, tuple[str, float]] = {}
-    for pid, tid in ((p, t) for p in pids for t in _tids(p)):
+    for pid, tid in ((p, t) for p in pids for t in thread_ids(p)):
         try:
             with open(f"/proc/{tid}/stat") as f:
                 stat = f.read()
@@ -58,7 +71,7 @@ def is_fifo(tid: int) -> bool:
 
 def demote_all(pids: list[int | str]) -> None:
     """Every thread of ``pids`` back on SCHED_OTHER."""
-    for tid in (t for pid in pids for t in _tids(pid)):
+    for tid in (t for pid in pids for t in thread_ids(pid)):
         try:
             os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
         except OSError:
