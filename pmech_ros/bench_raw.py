@@ -10,6 +10,9 @@
   ``codec`` go through cdr.py as the cell's do (the cell's own transport, computing
   nothing). It leaves out what is not per step (clock at 100 Hz, markers at 30 Hz,
   diagnostics at 2 Hz) and the plant's back-pressure.
+- mirror at a ``rate``: the same, but its plant steps on a wall timer as a realtime cell's
+  does and measures what the cell's plant measures (state-to-command latency, late, missed):
+  the latency the transport alone gives on this machine.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ def _fill(names: tuple[str, ...], value: float) -> list[float]:
     return [value] * len(names)
 
 
-def _main(role: str, steps: int, priority: int, codec: bool) -> None:
+def _main(role: str, steps: int, priority: int, codec: bool, rate: float = 0.0) -> None:
     import rclpy
     from geometry_msgs.msg import PointStamped
     from rclpy.node import Node
@@ -39,8 +42,8 @@ def _main(role: str, steps: int, priority: int, codec: bool) -> None:
     from .core.simulation import ns_of_step, step_of_ns
     from .nodes import cdr
     from .nodes.common import (JOINTS, LOOP_QOS, LOOP_SUB_QOS, REFERENCE_NAMES, REQUEST_NAMES,
-                               joint_state, make_executor, raise_priority, read_joints,
-                               stamp_for_step, step_of, tame_gc)
+                               joint_state, raise_priority, read_joints, spin,
+                               stamp_for_step, step_of)
     rclpy.init()
     node = Node(f"raw_{role}")
     st: dict[str, Any] = {"k": 0, "done": False, "sent": -1}
@@ -137,6 +140,9 @@ def _main(role: str, steps: int, priority: int, codec: bool) -> None:
                                ("reference", JointState), ("torque_request", JointState),
                                ("drive_command", JointState)):
             node.create_subscription(msgtype, topic, take, LOOP_QOS, raw=True)
+    if role == "plant" and rate:
+        _realtime_head(node, st, pub, send, subscribe, k_of, steps, rate)
+        return
     if head:
         def back(msg: Any) -> None:
             read_joints(msg, JOINTS, ("effort",))
@@ -151,58 +157,138 @@ def _main(role: str, steps: int, priority: int, codec: bool) -> None:
             subscribe(back_topic, back)
         else:
             node.create_subscription(JointState, back_topic, back, LOOP_SUB_QOS)
-    ex = make_executor()
-    ex.add_node(node)
-    tame_gc()
     if not head:
-        try:
-            while rclpy.ok():
-                ex.spin_once(timeout_sec=0.1)
-        except (KeyboardInterrupt, Exception):
-            pass
+        spin([node])  # as the cell's nodes spin, until SIGINT
         return
     # joint_states subscribers: the chain's relay; the cell's trajectory, controller, recorder
     want = 1 if role == "head" else 3
-    while pub.get_subscription_count() < want or node.count_publishers(back_topic) < 1:
-        ex.spin_once(timeout_sec=0.05)
-    time.sleep(1.0)  # let the others finish matching each other
-    t0 = time.perf_counter()
-    send()
-    last = (0, time.monotonic())
-    while not st["done"]:
-        ex.spin_once(timeout_sec=0.1)
-        if st["k"] != last[0]:
-            last = (st["k"], time.monotonic())
-        elif time.monotonic() - last[1] > 0.2:  # lost before everyone had matched: again
-            last = (st["k"], time.monotonic())
+    when_matched = _start_when_matched(node, pub, want, back_topic)
+    t: dict[str, float] = {}
+
+    def watch() -> None:
+        if "t0" not in t:
+            if when_matched():
+                t["t0"] = time.perf_counter()
+                st["last"] = (0, time.monotonic())
+                send()
+        elif st["k"] != st["last"][0]:
+            st["last"] = (st["k"], time.monotonic())
+        elif time.monotonic() - st["last"][1] > 0.2:  # lost before everyone had matched
+            st["last"] = (st["k"], time.monotonic())
             send()
-    dt = time.perf_counter() - t0
+    node.create_timer(0.05, watch)
+    spin([node], lambda: st["done"])
+    dt = time.perf_counter() - t["t0"]
     print(json.dumps({"steps": steps, "wall_s": dt, "steps_per_s": steps / dt}))
     rclpy.shutdown()
 
 
-def run(kind: str, steps: int, env: dict[str, str], priority: int = 0, codec: bool = False
-        ) -> dict[str, Any]:
+def _start_when_matched(node: Any, pub: Any, want: int, back_topic: str) -> Any:
+    """A check that is True once ``pub`` has ``want`` subscribers, ``back_topic`` a
+    publisher, and 1 s has passed for the others to finish matching each other."""
+    matched: dict[str, float] = {}
+
+    def check() -> bool:
+        if "at" not in matched:
+            if pub.get_subscription_count() >= want and node.count_publishers(back_topic) >= 1:
+                matched["at"] = time.monotonic()
+            return False
+        return time.monotonic() - matched["at"] >= 1.0
+    return check
+
+
+def _realtime_head(node: Any, st: dict[str, Any], pub: Any, send: Any, subscribe: Any,
+                   k_of: Any, steps: int, rate: float) -> None:
+    """The mirror's plant on a wall timer, measured as the cell's plant_node measures."""
+    import rclpy
+
+    from .nodes.common import spin
+    from .nodes.plant_node import LatencyHistogram
+    lat = LatencyHistogram()
+    sent: dict[int, float] = {}
+    counts = {"late": 0, "received": 0}
+
+    def back(msg: Any) -> None:
+        k = k_of(msg)
+        t = sent.pop(k, None)
+        if t is None:
+            return
+        lat.append(time.monotonic() - t)
+        counts["received"] += 1
+        if k != st["k"] - 1:
+            counts["late"] += 1  # the next tick came first, as plant_node counts it
+    subscribe("drive_command", back)
+    when_matched = _start_when_matched(node, pub, 3, "drive_command")
+    clock: dict[str, float] = {}
+
+    def tick() -> None:
+        if not clock:
+            if when_matched():
+                print("start", flush=True)  # run() samples the others' CPU from here
+                clock.update(cpu0=time.process_time(), t0=time.monotonic())
+            return
+        if st["k"] >= steps:
+            clock.setdefault("end", time.monotonic())
+            return
+        sent[st["k"]] = time.monotonic()
+        send()
+        sent.pop(st["k"] - 1000, None)
+        st["k"] += 1
+    node.create_timer(1.0 / rate, tick)
+    # the last commands arrive within the 0.1 s drain
+    spin([node], lambda: st["k"] >= steps, drain_s=0.1)
+    q = lat.quantile_ms
+    print(json.dumps({"steps": steps, "wall_s": clock.get("end", time.monotonic()) - clock["t0"],
+                      "head_cpu_s": time.process_time() - clock["cpu0"],
+                      "latency_ms": {"p50": q(0.5), "p99": q(0.99), "max": lat.max_ms()},
+                      "late_fraction": counts["late"] / steps,
+                      "missed_fraction": (steps - counts["received"]) / steps}))
+    rclpy.shutdown()
+
+
+def _cpu_s(pid: int) -> float:
+    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def run(kind: str, steps: int, env: dict[str, str], priority: int = 0, codec: bool = False,
+        rate: float = 0.0) -> dict[str, Any]:
     """steps/s of the ``chain`` or the ``mirror`` baseline (its processes ended by PID);
     ``priority``: the mirror's loop on SCHED_FIFO, as ``pmech run --realtime-priority``;
-    ``codec``: the mirror's JointStates through cdr.py, as the cell's, not rclpy messages."""
+    ``codec``: the mirror's JointStates through cdr.py, as the cell's, not rclpy messages;
+    ``rate``: the mirror in realtime at that rate (latency, late, missed, CPU % of all its
+    processes) instead of lockstep."""
     import tempfile
     roles, head = (("relay0", "relay1"), "head") if kind == "chain" else (MIRROR_ROLES, "plant")
     with tempfile.TemporaryFile() as errors:
-        extra = [str(priority), "cdr" if codec else "rclpy"]
+        extra = [str(priority), "cdr" if codec else "rclpy", str(rate)]
         others = [subprocess.Popen([sys.executable, "-m", "pmech_ros.bench_raw", r, "0", *extra],
                                    env=env,
                                    stdout=subprocess.DEVNULL, stderr=errors,
                                    start_new_session=True) for r in roles]
         try:
-            out = subprocess.run([sys.executable, "-m", "pmech_ros.bench_raw", head, str(steps),
-                                  *extra],
-                                 env=env, capture_output=True, text=True, timeout=120)
-            if out.returncode != 0 or any(p.poll() is not None for p in others):
+            with subprocess.Popen([sys.executable, "-m", "pmech_ros.bench_raw", head,
+                                   str(steps), *extra], env=env, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True) as proc:
+                assert proc.stdout is not None
+                lines, others_cpu = [], 0.0
+                for line in proc.stdout:  # the realtime head says "start" as its loop starts
+                    lines.append(line)
+                    if line.strip() == "start":
+                        others_cpu = -sum(_cpu_s(p.pid) for p in others)
+                    elif rate and line.startswith("{"):
+                        others_cpu += sum(_cpu_s(p.pid) for p in others)
+                stderr = proc.stderr.read() if proc.stderr else ""
+                proc.wait(120)
+            if proc.returncode != 0 or any(p.poll() is not None for p in others):
                 errors.seek(0)
-                raise RuntimeError(f"raw {kind} failed: {out.stderr[-2000:]}"
+                raise RuntimeError(f"raw {kind} failed: {stderr[-2000:]}"
                                    f"{errors.read()[-2000:].decode(errors='replace')}")
-            return json.loads(out.stdout.strip().splitlines()[-1])
+            result: dict[str, Any] = json.loads(lines[-1])
+            if rate:
+                cpu = result["head_cpu_s"] + others_cpu
+                result["cpu_percent"] = 100.0 * cpu / result["wall_s"]
+            return result
         finally:
             for p in others:
                 p.send_signal(2)
@@ -215,4 +301,5 @@ def run(kind: str, steps: int, env: dict[str, str], priority: int = 0, codec: bo
 
 
 if __name__ == "__main__":
-    _main(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "cdr")
+    _main(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "cdr",
+          float(sys.argv[5]))

@@ -22,7 +22,6 @@ def _runs(values: list[float]) -> str:
     return ", ".join(f"{v:.0f}" for v in values)
 
 
-
 def run_cell(env: dict[str, str], *args: str, timeout: float = 600) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as d:
         r = subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
@@ -31,6 +30,12 @@ def run_cell(env: dict[str, str], *args: str, timeout: float = 600) -> dict[str,
         if r.returncode != 0:
             raise RuntimeError(r.stderr)
         return json.loads((Path(d) / "summary.json").read_text())
+
+
+def _latency_row(rate: str, label: str, r: dict[str, Any], cpu: float) -> str:
+    lat = r["latency_ms"]
+    return (f"| {rate} | {label} | {lat['p50']:.2f} | {lat['p99']:.2f} | {lat['max']:.2f} | "
+            f"{r['late_fraction']:.3f} | {r['missed_fraction']:.3f} | {cpu:.0f} |")
 
 
 def bench_cell() -> list[str]:
@@ -79,18 +84,23 @@ def bench_cell() -> list[str]:
     for rate in (500, 1000):
         for label, extra in (("5", []), ("5, FIFO 50", ["--realtime-priority", "50"]),
                              ("1", ["--single-process"])):
+            if label != "1":  # the transport alone, same run, same scheduling
+                priority = 50 if "FIFO" in label else 0
+                m = bench_raw.run("mirror", int(rate * 3), env, priority, codec=True,
+                                  rate=rate)
+                lines.append(_latency_row(f"{rate} Hz", f"{label}: mirror (codec)", m,
+                                          m["cpu_percent"]))
             r = run_cell(env, "--mode", "realtime", "--rate", str(rate), "--duration", "3.0",
                          *extra)
-            pl = r["cell"]["plant"]
-            lat = pl["latency_ms"]
             cpu = 100.0 * sum(r["cell"]["cpu_s"].values()) / max(r["cell"]["wall_s"], 1e-9)
-            lines.append(f"| {rate} Hz | {label} | {lat['p50']:.2f} | {lat['p99']:.2f} | "
-                         f"{lat['max']:.2f} | {pl['late_fraction']:.3f} | "
-                         f"{pl['missed_fraction']:.3f} | {cpu:.0f} |")
+            lines.append(_latency_row(f"{rate} Hz", f"{label}: cell", r["cell"]["plant"], cpu))
     lines.append("")
     lines.append("latency: plant publishes the state of step k -> receives the command for k. "
                  "late: applied one period late (zero-order hold); missed: never arrived. "
-                 "CPU %: all processes of the run over its wall time (200 % = both cores).")
+                 "mirror: the cell's 5 processes and topics computing nothing, its plant on "
+                 "the same wall timer (what the transport and the machine allow). "
+                 "CPU %: all processes over the run's wall time (200 % = both cores; the "
+                 "cell's includes its start-up, the mirror's only its loop).")
     return lines
 
 

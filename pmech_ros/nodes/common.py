@@ -21,6 +21,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
 from sensor_msgs.msg import JointState
 
 from ..core import params as P
@@ -349,10 +350,16 @@ def spin(nodes: Sequence[Node], done: Callable[[], bool] | None = None,
     for n in nodes:
         executor.add_node(n)
     stop = {"at": None}
+    # Spin in C++ for up to 50 ms at a time, not one spin_once per event: at 1 kHz with ~10
+    # events a step, the Python loop around spin_once (rclpy.ok(), done()) was 15 % of a
+    # single-process cell's CPU. A signal completes ``wake``, so Ctrl-C still acts at once.
+    wake = Future()
 
     def on_signal(signum: int, frame: Any) -> None:
         if stop["at"] is None:
             stop["at"] = time.monotonic()
+        if not wake.done():
+            wake.set_result(True)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     tame_gc()
@@ -360,9 +367,12 @@ def spin(nodes: Sequence[Node], done: Callable[[], bool] | None = None,
         while rclpy.ok():
             if stop["at"] is None and done is not None and done():
                 stop["at"] = time.monotonic()
-            if stop["at"] is not None and time.monotonic() - stop["at"] >= drain_s:
-                break
-            executor.spin_once(timeout_sec=0.05)
+            if stop["at"] is not None:
+                if time.monotonic() - stop["at"] >= drain_s:
+                    break
+                executor.spin_once(timeout_sec=0.01)  # draining: wake is done already
+                continue
+            executor.spin_until_future_complete(wake, timeout_sec=0.05)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
