@@ -75,6 +75,9 @@ def loop_priority(args: argparse.Namespace, lockstep: bool) -> int:
     return chosen
 
 
+RECORDER_BELOW_LOOP = 10  # realtime FIFO: the recorder's priority under the loop's
+
+
 def node_specific(name: str, out: Path, lockstep: bool, priority: int = 0) -> list[str]:
     fifo = ["-p", f"realtime_priority:={max(priority - 5, 1) if priority else 0}"] \
         if name == "trajectory_node" else ["-p", f"realtime_priority:={priority}"]
@@ -85,9 +88,16 @@ def node_specific(name: str, out: Path, lockstep: bool, priority: int = 0) -> li
                 f"stats_file:={out / 'plant_stats.json'}", *fifo]
     if name == "recorder_node":
         # lockstep with a FIFO loop: the recorder yields the cores to the loop (the plant's
-        # back-pressure keeps it from falling behind); realtime: it must keep up, not niced
-        nice = ["-p", "nice:=10"] if lockstep and priority else []
-        return ["-p", f"output:={out / 'bag'}", *nice]
+        # back-pressure keeps it from falling behind). Realtime: it must keep up, so it goes
+        # on FIFO too, below the loop. On normal scheduling under a FIFO loop it starved:
+        # 150 s soaks recorded 3 % (UDP) and 53 % (SHM) of the steps, and a 50 ms stall
+        # faulted the loop within 30-60 s (the kernel's fair server lends starved normal
+        # tasks 50 ms a second); on FIFO 40: every step recorded, no stall.
+        if not priority:
+            return ["-p", f"output:={out / 'bag'}"]
+        own = ["-p", "nice:=10"] if lockstep else \
+            ["-p", f"realtime_priority:={max(priority - RECORDER_BELOW_LOOP, 1)}"]
+        return ["-p", f"output:={out / 'bag'}", *own]
     return fifo
 
 
