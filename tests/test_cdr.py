@@ -34,6 +34,24 @@ def test_encode_reads_back_through_rclpy():
         assert [list(m.position), list(m.velocity), list(m.effort)] == arrays
 
 
+def test_point_reads_back_through_rclpy():
+    """For every frame_id length mod 8 (the point's alignment): rclpy reads the fields back,
+    and the length is rclpy's own (its padding bytes are not zeroed, so not byte equal)."""
+    from geometry_msgs.msg import Point, PointStamped
+    from std_msgs.msg import Header
+    rng = random.Random(3)
+    for n in range(17):
+        frame_id = "".join(rng.choice("ab_é") for _ in range(n))
+        stamp_ns = rng.randint(0, 2**31 * 10**9 - 1)
+        x, y, z = (rng.uniform(-1, 1) for _ in range(3))
+        data = cdr.encode_point(stamp_ns, frame_id, x, y, z)
+        m = deserialize_message(data, PointStamped)
+        assert ns_of(m.header.stamp) == stamp_ns and m.header.frame_id == frame_id
+        assert (m.point.x, m.point.y, m.point.z) == (x, y, z)
+        theirs = PointStamped(header=Header(frame_id=frame_id), point=Point(x=x, y=y, z=z))
+        assert len(serialize_message(theirs)) == len(data)
+
+
 def test_decode_reads_what_rclpy_serialises():
     rng = random.Random(11)
     for _ in range(1500):

@@ -1,4 +1,4 @@
-"""sensor_msgs/JointState in CDR (XCDR1, little endian), the bytes rmw_fastrtps puts on the
+"""sensor_msgs/JointState (and the plant's geometry_msgs/PointStamped) in CDR (XCDR1, little endian), the bytes rmw_fastrtps puts on the
 wire, without rclpy's message objects. The loop's hops use it: building a JointState and
 having rclpy convert it for publish costs ~13 us here, these ~5 us; taking one and converting
 it ~12 us, these ~6 us, and a 1 kHz lockstep step has four of each on its critical path.
@@ -22,6 +22,7 @@ from typing import NamedTuple
 _LE = b"\x00\x01\x00\x00"  # CDR_LE encapsulation, options 0
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
+_POINT = struct.Struct("<3d")
 MAX_JOINTS = 1000  # a count beyond this is a corrupt message, not a robot
 
 
@@ -77,6 +78,19 @@ def encode(stamp_ns: int, names: Sequence[str], position: Sequence[float] = (),
         if values:
             _pad(out, 8)
             out += struct.pack(f"<{len(values)}d", *values)
+    return bytes(out)
+
+
+def encode_point(stamp_ns: int, frame_id: str, x: float, y: float, z: float = 0.0) -> bytes:
+    """geometry_msgs/PointStamped: the header as JointState's, then point (3 float64,
+    8-aligned). The plant publishes one a step; as an rclpy message object it cost twice
+    the raw JointState publish (a single-process profile), on the loop's one thread."""
+    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+    out = bytearray(_LE)
+    out += _STAMP.pack(sec, nanosec)
+    _string(out, frame_id)
+    _pad(out, 8)
+    out += _POINT.pack(x, y, z)
     return bytes(out)
 
 

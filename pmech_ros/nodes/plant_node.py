@@ -154,11 +154,10 @@ class PlantNode(PmechNode):
     def publish_state(self) -> None:
         js = self.core.sample()
         stamp = stamp_for_step(self.k, self.rate_hz)
-        self.pub.publish(cdr.encode(ns_of_step(self.k, self.rate_hz), JOINTS, (*js.q, *js.phi),
-                                    (*js.q_dot, *js.phi_dot),
+        t_ns = ns_of_step(self.k, self.rate_hz)
+        self.pub.publish(cdr.encode(t_ns, JOINTS, (*js.q, *js.phi), (*js.q_dot, *js.phi_dot),
                                     (*js.effort_main, *js.effort_aux)))
-        self.point_pub.publish(PointStamped(header=self.pub_header(stamp),
-                                            point=Point(x=js.x[0], y=js.x[1], z=0.0)))
+        self.point_pub.publish(cdr.encode_point(t_ns, FRAME, float(js.x[0]), float(js.x[1])))
         if self.k % self.clock_every == 0:
             self.clock_pub.publish(Clock(clock=stamp))
         if self.k % self.marker_every == 0 and not self.realtime:
@@ -167,9 +166,6 @@ class PlantNode(PmechNode):
         if self.realtime:
             self.sent_times[self.k] = self.sent_at
             self.sent_times.pop(self.k - 1000, None)
-
-    def pub_header(self, stamp: Any) -> Any:
-        return Header(stamp=stamp, frame_id=FRAME)
 
     def markers(self, js: Any, stamp: Any) -> MarkerArray:
         return linkage_markers(self.geom, js.q, js.x, stamp)
