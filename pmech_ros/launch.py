@@ -64,9 +64,10 @@ def ros_args(args: argparse.Namespace, params: dict[str, Any]) -> list[str]:
 
 def loop_priority(args: argparse.Namespace, lockstep: bool) -> int:
     """SCHED_FIFO priority for the loop nodes: 0 (normal scheduling) unless asked. FIFO makes
-    the loop fast (lockstep 1190-1260 steps/s, realtime 1 kHz p99 0.9 ms) but on 2 cores it
-    starves the recorder: a 600 s realtime soak with it got stuck with two FIFO threads
-    spinning, and two lockstep cells at once lost a supervisor/state sample. Opt-in."""
+    the loop fast (lockstep ~1430 steps/s, realtime 1 kHz p99 0.9 ms) but on 2 cores the
+    cell holds both at ~90 %, and the kernel's fair server then stalls every FIFO task for up
+    to 50 ms a second to run the starved normal ones: 600 s soaks faulted after 112-459 s.
+    Opt-in (README, Scheduling)."""
     chosen = getattr(args, "realtime_priority", None)
     if chosen is None:
         return 0

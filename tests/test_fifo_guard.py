@@ -66,3 +66,23 @@ def test_fifo_threads_leaving_a_core_free_are_left_alone():
     got = run_case(CORES - 1)
     assert got["reason"] is None, got
     assert got["still_fifo"] and all(got["still_fifo"]), got
+
+
+def test_the_launcher_never_leaves_the_recorder_on_normal_scheduling_under_a_fifo_loop(tmp_path):
+    """Realtime with a FIFO loop: the recorder on FIFO below the loop (on normal scheduling it
+    starved and the kernel's fair server stalled the loop); lockstep: niced, the plant's
+    back-pressure paces it; no FIFO asked: nothing set."""
+    from pmech_ros.launch import RECORDER_BELOW_LOOP, node_specific
+
+    def args(name, lockstep, priority):
+        a = node_specific(name, tmp_path, lockstep, priority)
+        return {v.split(":=")[0]: v.split(":=")[1] for v in a[1::2]}
+
+    assert args("recorder_node", False, 50)["realtime_priority"] == str(50 - RECORDER_BELOW_LOOP)
+    assert "nice" not in args("recorder_node", False, 50)
+    assert args("recorder_node", True, 50)["nice"] == "10"
+    assert "realtime_priority" not in args("recorder_node", True, 50)
+    assert set(args("recorder_node", False, 0)) == {"output"}
+    assert args("recorder_node", False, 5)["realtime_priority"] == "1"  # never 0 (= normal)
+    assert args("controller_node", False, 50)["realtime_priority"] == "50"
+    assert args("trajectory_node", False, 50)["realtime_priority"] == "45"
