@@ -151,6 +151,7 @@ def _main(role: str, steps: int, priority: int, codec: bool, rate: float = 0.0) 
             st["k"] += 1
             if st["k"] >= steps:
                 st["done"] = True
+                st["end"] = time.perf_counter()  # spin() sees done up to 50 ms later
             else:
                 send()
         if role == "plant":
@@ -178,7 +179,7 @@ def _main(role: str, steps: int, priority: int, codec: bool, rate: float = 0.0) 
             send()
     node.create_timer(0.05, watch)
     spin([node], lambda: st["done"])
-    dt = time.perf_counter() - t["t0"]
+    dt = st["end"] - t["t0"]
     print(json.dumps({"steps": steps, "wall_s": dt, "steps_per_s": steps / dt}))
     rclpy.shutdown()
 

@@ -344,3 +344,16 @@ def test_lockstep_waits_for_a_stalled_recorder_and_loses_nothing(tmp_path):
     cell = summary["cell"]
     assert cell["plant"]["recorder_waits"] >= 1  # it did wait
     assert cell["steps_recorded"] == cell["steps_expected"] == 4001
+
+
+def test_a_realtime_run_that_ends_as_planned_ends_without_a_fault(tmp_path):
+    """The loop's last step is the run's end, not a stale controller: no FAULT in the log
+    (the plant drains 0.2 s before it exits, longer than the 50 ms watchdog)."""
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
+                        str(PAPER), "--out", str(out), "--mode", "realtime", "--duration", "1.0",
+                        "--quiet"], cwd=ROOT, env=ros_env(new_domain()), capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    log = (out / "logs" / "supervisor_node.log").read_text()
+    assert "run complete" in log and "FAULT" not in log, log

@@ -24,6 +24,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Empty
 
+from ..core import simulation as sim
+from ..core import trajectory as traj
 from ..core.control import Measured, Requests
 from ..core.supervisor import AUX, FAULT, Command, Supervisor
 from ..core.simulation import ns_of_step, step_of_ns
@@ -50,6 +52,10 @@ class SupervisorNode(PmechNode):
         self.rearm_scale = 1.0  # after a re-arm, torque returns ramped
         self.faults: list[dict[str, Any]] = []
         self.last_request_wall: float | None = None
+        # the run's last step, as the plant counts it: requests that end there end the run,
+        # they are not stale (the plant drains 0.2 s before it exits, beyond the watchdog)
+        self.final_step, _ = sim.steps_for(self.params, traj.from_params(self.params))
+        self.run_complete = False
         self.last_state_wall: float | None = None
         self.state_sub: Any = None  # joint_states, from the first FAULT on
         self.pub = self.create_publisher(JointState, "drive_command", LOOP_QOS)
@@ -83,6 +89,13 @@ class SupervisorNode(PmechNode):
         now = time.monotonic()
         if self.count_publishers(self.pub.topic_name) > 1:
             self.enter_fault("a second publisher on drive_command")
+        if self.run_complete:
+            return
+        if self.fault is None and self.last_k >= self.final_step - 1:
+            self.run_complete = True
+            self.get_logger().info(f"run complete at step {self.last_k}: requests end with "
+                                   "the run (simulation.duration_s), not a fault")
+            return
         # requests stale while the plant is in the graph: the controller is gone (if the
         # plant has left too, there is nothing to command; diagnostics say so)
         plant_alive = self.count_publishers(self.state_topic) > 0
