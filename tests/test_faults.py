@@ -181,8 +181,14 @@ def test_trajectory_killed_controller_holds_position(cell):
     pts = [(st, x, y) for st, x, y in probe.log["output_point"] if st > settled]
     assert len(pts) > 100, {n: (p.poll(), stop(p)[-1500:]) for n, p in procs.items()
                             if p.poll() is not None}
+    # a FAULT (requests stale: a stalled loop) would make the drives torque-free and the
+    # mechanism coast; that is not the hold under test, so say it apart (CI saw a drift once)
+    faults = sorted({st.message for m in list(probe.log["diag"]) for st in m.status
+                     if st.message.startswith("FAULT")})
+    assert not faults, faults
     xs, ys = [p[1] for p in pts], [p[2] for p in pts]
-    assert max(xs) - min(xs) < 1e-4 and max(ys) - min(ys) < 1e-4  # at rest, not running away
+    assert max(xs) - min(xs) < 1e-4 and max(ys) - min(ys) < 1e-4, (  # at rest, not running away
+        probe.diag_values("reference")[-3:], probe.diag_values("authority")[-3:])
     # diagnostics come at 2 Hz and the probe may lag: reported within a few seconds
     assert wait_for(lambda: "holding last position" in probe.diag_values("reference"), 10), \
         probe.diag_values("reference")[-5:]
