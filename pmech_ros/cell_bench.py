@@ -180,7 +180,10 @@ def bench_soak(duration: float) -> list[str]:
         lines += [f"- {label}: latency p50 {pl['latency_ms']['p50']:.2f} ms, p99 "
                   f"{pl['latency_ms']['p99']:.2f} ms, max {pl['latency_ms']['max']:.2f} ms; late "
                   f"{pl['late_fraction']:.3f}, missed {pl['missed_fraction']:.4f}; steps "
-                  f"{pl['steps']}, recorded {c['steps_recorded']} of {c['steps_expected']}",
+                  f"{pl['steps']}, recorded {c['steps_recorded']} of {c['steps_expected']}; "
+                  f"supervisor FAULTs {len(c.get('supervisor_faults', []))}"
+                  + "".join(f" ({f['t_s']:.0f} s: {f['reason']})"
+                            for f in c.get("supervisor_faults", [])[:3]),
                   "  - RSS MB start -> end: " + ", ".join(
                       f"{k} {v[0]:.0f} -> {v[1]:.0f}" for k, v in rss.items())
                   + (f"; largest growth {max(growth.values()):.1f} MB" if growth else "")]

@@ -301,7 +301,7 @@ def cmd_run(args: argparse.Namespace) -> None:
     if dropped:
         print(f"pmech run: warning: SCHED_FIFO dropped (normal threads starved) in "
               f"{', '.join(dropped)}; see the logs", file=sys.stderr)
-    from .bag.reader import series_from_bag
+    from .bag.reader import faults_from_bag, series_from_bag
     series, counts = series_from_bag(out / "bag", params, args.namespace)
     if len(series) == 0:
         raise UsageError(f"the bag {out / 'bag'} holds no complete step ({counts})")
@@ -310,7 +310,13 @@ def cmd_run(args: argparse.Namespace) -> None:
                        "rss_mb": rss,
                        "steps_recorded": len(series), "steps_expected": n_steps + 1,
                        "namespace": args.namespace or "/", "timing": params["simulation.timing"],
-                       "cpu_s": cpu, "fifo_dropped": dropped}
+                       "cpu_s": cpu, "fifo_dropped": dropped,
+                       "supervisor_faults": faults_from_bag(out / "bag", args.namespace)}
+    faults = summary["cell"]["supervisor_faults"]
+    if faults:
+        print(f"pmech run: warning: the supervisor went to FAULT {len(faults)} time(s) (drives "
+              f"torque-free), first {faults[0]['t_s']:.2f} s in: {faults[0]['reason']}",
+              file=sys.stderr)
     stats = out / "plant_stats.json"
     if stats.exists():
         summary["cell"]["plant"] = json.loads(stats.read_text())

@@ -247,3 +247,48 @@ def test_replayed_joint_states_drive_the_markers():
     assert [round(p.x, 6) for p in links.points][0] == -0.4  # D
     a = links.points[2]  # the output point: on the paper law's line x = 0
     assert abs(a.x) < 1e-6 and 0.0 <= a.y <= 0.7 + 1e-6
+
+
+def test_supervisor_faults_are_read_from_the_recorded_diagnostics(tmp_path):
+    """Each FAULT once (its 2 Hz repeats are one FAULT until a re-arm ends it), other nodes'
+    and other namespaces' statuses ignored."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rclpy.serialization import serialize_message
+
+    from pmech_ros.bag.reader import faults_from_bag
+    from pmech_ros.bag.writer import BagWriter
+    w = BagWriter(tmp_path / "b")
+    w.add_topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
+    sequence = [("pmech: /supervisor_node", "handover"),
+                ("pmech: /supervisor_node", "FAULT: torque requests stale for 60 ms"),
+                ("pmech: /plant_node", "running"),
+                ("pmech: /supervisor_node", "FAULT: torque requests stale for 60 ms"),
+                ("pmech: /cell_b/supervisor_node", "FAULT: other cell"),
+                ("pmech: /supervisor_node", "handover"),
+                ("pmech: /supervisor_node", "FAULT: a second publisher on drive_command")]
+    for i, (name, message) in enumerate(sequence):
+        msg = DiagnosticArray(status=[DiagnosticStatus(name=name, message=message)])
+        w.write("/diagnostics", serialize_message(msg), 10**9 + i * 500_000_000)
+    w.close()
+    faults = faults_from_bag(tmp_path / "b")
+    assert [f["reason"] for f in faults] == ["FAULT: torque requests stale for 60 ms",
+                                             "FAULT: a second publisher on drive_command"]
+    assert [f["t_s"] for f in faults] == [0.5, 3.0]
+    assert [f["reason"] for f in faults_from_bag(tmp_path / "b", "cell_b")] == ["FAULT: other cell"]
+
+
+def test_recorder_frontier_waits_for_repairs_but_passes_gaps_beyond_the_history():
+    from pmech_ros.nodes.recorder_node import Frontier
+    f = Frontier(history=10)
+    for k in (0, 1, 3, 4, 1, 2):  # 2 late (a repair), 1 repeated: in order at the end
+        f.add(k)
+    assert (f.k, f.beyond, f.skipped) == (4, set(), 0)
+    for k in range(6, 15):  # 5 missing, within the history: it may still come
+        f.add(k)
+    assert f.k == 4 and len(f.beyond) == 9
+    f.add(15)  # 5 is now more than the history behind: its publisher no longer has it
+    assert (f.k, f.beyond, f.skipped) == (15, set(), 1)
+    for k in range(17, 10_000):  # a step that never comes: what waits stays bounded
+        f.add(k)
+        assert len(f.beyond) <= 10
+    assert f.k == 9_999 and f.skipped == 2

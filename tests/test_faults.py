@@ -363,3 +363,5 @@ def test_a_realtime_run_that_ends_as_planned_ends_without_a_fault(tmp_path):
     assert r.returncode == 0, r.stderr
     log = (out / "logs" / "supervisor_node.log").read_text()
     assert "run complete" in log and "FAULT" not in log, log
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["cell"]["supervisor_faults"] == []

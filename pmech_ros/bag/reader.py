@@ -81,6 +81,26 @@ def iter_messages(bag: str | Path, topics: set[str] | None = None
             yield topic, t, deserialize_message(data, classes[msgtype])
 
 
+def faults_from_bag(bag: str | Path, namespace: str = "") -> list[dict[str, Any]]:
+    """Each FAULT the supervisor reported on /diagnostics: when (s of log time after the first
+    diagnostics message, about the run's start) and why; the 2 Hz repeats of one FAULT count
+    once, until a status without FAULT (a re-arm) ends it."""
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    name = f"pmech: {ns}/supervisor_node"
+    out: list[dict[str, Any]] = []
+    t0, in_fault = None, False
+    for _, t, msg in iter_messages(bag, {"/diagnostics"}):
+        t0 = t if t0 is None else t0
+        for st in msg.status:
+            if st.name != name:
+                continue
+            faulted = st.message.startswith("FAULT")
+            if faulted and not in_fault:
+                out.append({"t_s": (t - t0) / 1e9, "reason": st.message})
+            in_fault = faulted
+    return out
+
+
 def _k(stamp: Any, rate: float) -> int:
     return step_of_ns(stamp.sec * 1_000_000_000 + stamp.nanosec, rate)
 

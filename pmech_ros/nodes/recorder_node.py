@@ -26,6 +26,35 @@ from .common import JOB_QOS, LOOP_QOS, VIEW_QOS, PmechNode, message_class, run_n
 QOS = {"loop": LOOP_QOS, "view": VIEW_QOS, "job": JOB_QOS}
 
 
+class Frontier:
+    """Of one per-step topic: the newest step k with every step up to k recorded, and the
+    steps beyond it that came out of order (a repair of a lost sample comes later).
+
+    A step more than ``history`` behind the newest one can no longer come: its publisher
+    keeps only its last ``history`` samples. So the frontier passes such a gap (a realtime
+    command that was never sent), and at most ``history`` steps wait: a 600 s realtime soak
+    with 120 missed commands grew the recorder by 80 MB before this. Lockstep never has such
+    a gap: the plant stays within half the history of the recorder's progress."""
+
+    def __init__(self, history: int = LOOP_QOS.depth):
+        self.k = -1
+        self.history = history
+        self.beyond: set[int] = set()
+        self.skipped = 0
+
+    def add(self, k: int) -> None:
+        if k <= self.k or k in self.beyond:
+            return  # a repeat (heartbeat)
+        self.beyond.add(k)
+        if k - self.k > self.history:
+            first = min(self.beyond)
+            self.skipped += first - self.k - 1
+            self.k = first - 1
+        while self.k + 1 in self.beyond:
+            self.k += 1
+            self.beyond.discard(self.k)
+
+
 class RecorderNode(PmechNode):
     def __init__(self, own_process: bool = False, **kw: Any):
         super().__init__("recorder_node", extra=(
@@ -43,10 +72,7 @@ class RecorderNode(PmechNode):
         self.topics = {n: i for n, i in resolved(self.get_namespace()).items()
                        if i.get("recorded", True)}
         per_step = {full_name(self.get_namespace(), t) for t in PER_STEP}
-        # per per-step topic: every step up to the frontier is recorded; steps beyond it
-        # that arrived out of order (a repair of a lost sample comes later) wait in a set
-        self.frontier: dict[str, int] = {name: -1 for name in per_step}
-        self.beyond: dict[str, set[int]] = {name: set() for name in per_step}
+        self.frontier = {name: Frontier() for name in per_step}
         for name, info in self.topics.items():
             msgtype = message_class(info["type"])
             self.create_subscription(msgtype, name, self._callback(name, info["type"],
@@ -73,23 +99,15 @@ class RecorderNode(PmechNode):
     def publish_progress(self) -> None:
         """The newest loop step k such that every per-step topic has been recorded for every
         step up to k (-1: none)."""
-        self.progress_pub.publish(Int64(data=min(self.frontier.values(), default=-1)))
-
-    def _advance(self, name: str, k: int) -> None:
-        if k <= self.frontier[name]:
-            return  # a repeat (heartbeat)
-        beyond = self.beyond[name]
-        beyond.add(k)
-        while self.frontier[name] + 1 in beyond:
-            self.frontier[name] += 1
-            beyond.discard(self.frontier[name])
+        self.progress_pub.publish(Int64(data=min((f.k for f in self.frontier.values()),
+                                                 default=-1)))
 
     def _callback(self, name: str, msgtype: str, per_step: bool) -> Any:
         def on_message(data: bytes) -> None:
             if per_step:
                 stamp = cdr.stamp_ns(data)
                 if stamp is not None:
-                    self._advance(name, step_of_ns(stamp, self.rate_hz))
+                    self.frontier[name].add(step_of_ns(stamp, self.rate_hz))
             if name not in self.bag.topics:
                 infos = self.get_publishers_info_by_topic(name)
                 self.bag.add_topic(name, msgtype, qos_dicts([i.qos_profile for i in infos]),
