@@ -1,7 +1,8 @@
-"""sensor_msgs/JointState (and the plant's geometry_msgs/PointStamped) in CDR (XCDR1, little endian), the bytes rmw_fastrtps puts on the
-wire, without rclpy's message objects. The loop's hops use it: building a JointState and
-having rclpy convert it for publish costs ~13 us here, these ~5 us; taking one and converting
-it ~12 us, these ~6 us, and a 1 kHz lockstep step has four of each on its critical path.
+"""sensor_msgs/JointState (and the plant's geometry_msgs/PointStamped) in CDR (XCDR1, little
+endian), the bytes rmw_fastrtps puts on the wire, without rclpy's message objects. The
+loop's hops use it: building a JointState and having rclpy convert it for publish costs
+~13 us here, these ~5 us; taking one and converting it ~12 us, these ~6 us, and a 1 kHz
+lockstep step has four of each on its critical path.
 Any other publisher's message still reads: what this does not decode (big endian, XCDR2)
 it leaves to rclpy (``decode`` returns None). tests/test_cdr.py checks both directions
 against rclpy's own serialisation. ``stamp_ns`` reads just the stamp of any stamped

@@ -120,6 +120,10 @@ class RecorderNode(PmechNode):
         # the run's parameters travel with the bag: plots and summaries need rate and geometry
         self.bag.close({"pmech_params": json.dumps(self.params)})
         self.get_logger().info(f"bag closed: {self.received} messages in {self.bag.directory}")
+        for name, f in self.frontier.items():
+            if f.skipped:
+                self.get_logger().warn(f"{name}: {f.skipped} steps never arrived (not sent, "
+                                       "e.g. a command missed in realtime)")
 
 
 def main() -> int:

@@ -89,12 +89,12 @@ class SupervisorNode(PmechNode):
         now = time.monotonic()
         if self.count_publishers(self.pub.topic_name) > 1:
             self.enter_fault("a second publisher on drive_command")
-        if self.run_complete:
-            return
-        if self.fault is None and self.last_k >= self.final_step - 1:
-            self.run_complete = True
-            self.get_logger().info(f"run complete at step {self.last_k}: requests end with "
-                                   "the run (simulation.duration_s), not a fault")
+        # not latched: a drive driver that goes on past the run's end is watched again
+        if self.fault is None and self.final_step - 1 <= self.last_k <= self.final_step:
+            if not self.run_complete:
+                self.run_complete = True
+                self.get_logger().info(f"run complete at step {self.last_k}: requests end "
+                                       "with the run (simulation.duration_s), not a fault")
             return
         # requests stale while the plant is in the graph: the controller is gone (if the
         # plant has left too, there is nothing to command; diagnostics say so)
