@@ -82,10 +82,11 @@ def bench_cell() -> list[str]:
               "CPU % |",
               "|---|---|---|---|---|---|---|---|"]
     for rate in (500, 1000):
-        for label, extra in (("5", []), ("5, FIFO 50", ["--realtime-priority", "50"]),
-                             ("1", ["--single-process"])):
-            if label != "1":  # the transport alone, same run, same scheduling
-                priority = 50 if "FIFO" in label else 0
+        for label, priority, single in (("5", 0, False), ("5, FIFO 50", 50, False),
+                                        ("1", 0, True)):
+            extra = ["--single-process"] if single else \
+                ["--realtime-priority", str(priority)] if priority else []
+            if not single:  # the transport alone, same run, same scheduling
                 m = bench_raw.run("mirror", int(rate * 3), env, priority, codec=True,
                                   rate=rate)
                 lines.append(_latency_row(f"{rate} Hz", f"{label}: mirror (codec)", m,
