@@ -35,9 +35,11 @@ def _fill(names: tuple[str, ...], value: float) -> list[float]:
 
 def _main(role: str, steps: int, priority: int, codec: bool, rate: float = 0.0) -> None:
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from geometry_msgs.msg import PointStamped
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
+    from std_msgs.msg import Header
 
     from .core.simulation import ns_of_step, step_of_ns
     from .nodes import cdr
@@ -124,10 +126,22 @@ def _main(role: str, steps: int, priority: int, codec: bool, rate: float = 0.0) 
     elif role == "supervisor":
         raise_priority(priority)
         cmd = node.create_publisher(JointState, "drive_command", LOOP_QOS)
+        state = node.create_publisher(DiagnosticArray, "supervisor/state", LOOP_QOS)
 
         def on_request(msg: Any) -> None:
             read_joints(msg, REQUEST_NAMES, ("position", "velocity", "effort"))
-            cmd.publish(js(JOINTS, k_of(msg), "e"))
+            k = k_of(msg)
+            cmd.publish(js(JOINTS, k, "e"))
+            values = (("blend", "0.0"), ("main_sigma", "0.5"), ("aux_sigma", "0.5"))
+            if codec:
+                state.publish(cdr.encode_status(ns_of_step(k, RATE), 0, "authority", "main",
+                                                "pmech_ros", values))
+            else:
+                status = DiagnosticStatus(level=b"\x00", name="authority", message="main",
+                                          hardware_id="pmech_ros",
+                                          values=[KeyValue(key=a, value=b) for a, b in values])
+                state.publish(DiagnosticArray(header=Header(stamp=stamp_for_step(k, RATE)),
+                                              status=[status]))
         subscribe("torque_request", on_request)
     elif role == "recorder":
         if priority:
@@ -138,7 +152,8 @@ def _main(role: str, steps: int, priority: int, codec: bool, rate: float = 0.0) 
             got[0] += 1
         for topic, msgtype in (("joint_states", JointState), ("output_point", PointStamped),
                                ("reference", JointState), ("torque_request", JointState),
-                               ("drive_command", JointState)):
+                               ("drive_command", JointState),
+                               ("supervisor/state", DiagnosticArray)):
             node.create_subscription(msgtype, topic, take, LOOP_QOS, raw=True)
     if role == "plant" and rate:
         _realtime_head(node, st, pub, send, subscribe, k_of, steps, rate)

@@ -48,7 +48,8 @@ TOPICS: dict[str, dict[str, Any]] = {
 
 # published once per loop step, stamped with the step: the recorder's progress is the newest
 # step up to which it has every step of every one of these
-PER_STEP = ("joint_states", "reference", "torque_request", "drive_command", "output_point")
+PER_STEP = ("joint_states", "reference", "torque_request", "drive_command", "output_point",
+            "supervisor/state")
 
 
 def resolved(namespace: str) -> dict[str, dict[str, Any]]:

@@ -52,6 +52,29 @@ def test_point_reads_back_through_rclpy():
         assert len(serialize_message(theirs)) == len(data)
 
 
+def test_status_reads_back_through_rclpy():
+    """Every string length mod 4 in every field: rclpy reads the DiagnosticArray back, and
+    the length is rclpy's own (its padding bytes are not zeroed, so not byte equal)."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    rng = random.Random(5)
+    for case in range(200):
+        text = ["".join(rng.choice("ab_é") for _ in range(rng.randint(0, 9))) for _ in range(3)]
+        values = [("".join(rng.choice("kx") for _ in range(rng.randint(0, 7))),
+                   repr(rng.uniform(-1, 1))) for _ in range(case % 4)]
+        stamp_ns = rng.randint(0, 2**31 * 10**9 - 1)
+        level = case % 4
+        data = cdr.encode_status(stamp_ns, level, *text, values)
+        m = deserialize_message(data, DiagnosticArray)
+        assert ns_of(m.header.stamp) == stamp_ns and m.header.frame_id == ""
+        (st,) = m.status
+        assert (st.level, st.name, st.message, st.hardware_id) == (bytes([level]), *text)
+        assert [(v.key, v.value) for v in st.values] == values
+        theirs = DiagnosticArray(header=m.header, status=[DiagnosticStatus(
+            level=bytes([level]), name=text[0], message=text[1], hardware_id=text[2],
+            values=[KeyValue(key=k, value=v) for k, v in values])])
+        assert len(serialize_message(theirs)) == len(data)
+
+
 def test_decode_reads_what_rclpy_serialises():
     rng = random.Random(11)
     for _ in range(1500):

@@ -58,7 +58,7 @@ def test_bag_is_readable_by_rosbags_anyreader(lockstep_run):
     with AnyReader([lockstep_run / "bag"], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
         counts = {c.topic: c.msgcount for c in r.connections}
         assert counts["/joint_states"] >= steps and counts["/drive_command"] >= steps
-        assert counts["/reference"] >= steps and 4 <= counts["/supervisor/state"] < 100
+        assert counts["/reference"] >= steps and counts["/supervisor/state"] >= steps
         assert counts["/clock"] == pytest.approx(steps / 10, abs=2)  # 100 Hz of sim time
         assert "/clock" in counts and "/diagnostics" in counts and "/markers" in counts
         conn = [c for c in r.connections if c.topic == "/joint_states"]

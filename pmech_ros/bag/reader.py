@@ -118,7 +118,8 @@ def series_from_bag(bag: str | Path, params: Mapping[str, Any], namespace: str =
         key = want[topic]
         k = _k(msg.header.stamp, rate)
         per[key].setdefault(k, msg)  # the first of any repeats (start-up heartbeat)
-    states = per.pop("supervisor/state")  # published on change only
+    # per step; bags recorded before (bags/paper_sample) have it on change only: newest <= k
+    states = per.pop("supervisor/state")
     steps = sorted(set.intersection(*(set(v) for v in per.values()))) if all(per.values()) \
         and states else []
     state_steps = sorted(states)

@@ -95,6 +95,28 @@ def encode_point(stamp_ns: int, frame_id: str, x: float, y: float, z: float = 0.
     return bytes(out)
 
 
+def encode_status(stamp_ns: int, level: int, name: str, message: str, hardware_id: str,
+                  values: Sequence[tuple[str, str]]) -> bytes:
+    """diagnostic_msgs/DiagnosticArray with one DiagnosticStatus: the header as JointState's
+    (empty frame_id), status count, then level (one octet), name, message, hardware_id and
+    the key/value strings. The supervisor publishes one a step."""
+    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+    out = bytearray(_LE)
+    out += _STAMP.pack(sec, nanosec)
+    _string(out, "")
+    _pad(out, 4)
+    out += _U32.pack(1)
+    out.append(level)
+    for text in (name, message, hardware_id):
+        _string(out, text)
+    _pad(out, 4)
+    out += _U32.pack(len(values))
+    for key, value in values:
+        _string(out, key)
+        _string(out, value)
+    return bytes(out)
+
+
 def decode(data: bytes) -> JointStateData | None:
     """The JointState in ``data``; None if it is not little-endian XCDR1 (let rclpy read it).
     Raises ValueError if it is, but is malformed (truncated, bad lengths, bad UTF-8)."""

@@ -2,7 +2,7 @@
 the drive commands that the plant, or the real drive driver, applies.
 
 Publishes ``drive_command`` (JointState efforts for q1, q2, phi1, phi2, already within the
-torque limits), ``supervisor/state`` on change (authority, blend, conditioning) and
+torque limits), ``supervisor/state`` every step (authority, blend, conditioning) and
 ``/diagnostics`` twice a second (authority, torque margins, det A, counters, loop timing).
 
 Safety: if torque requests go stale (``supervisor.watchdog_s`` in realtime; in lockstep when
@@ -20,7 +20,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Empty
 
@@ -33,7 +33,7 @@ from . import cdr
 from .cdr import JointStateData
 from .common import (ERROR, JOB_QOS, JOINTS, LOOP_QOS, LOOP_SUB_QOS, OK,
                      REQUEST_NAMES, WARN, BadMessage, PmechNode, read_joints, peer_gone,
-                     run_node, stale_after, stamp_for_step)
+                     run_node, stale_after)
 
 
 class SupervisorNode(PmechNode):
@@ -43,8 +43,7 @@ class SupervisorNode(PmechNode):
         self.model = self.core.model
         self.position = (0.0, 0.0)
         self.last_k = -1
-        self.last_msgs: tuple[bytes, DiagnosticArray | None] | None = None
-        self.last_state_key: tuple[str, float] | None = None
+        self.last_msgs: tuple[bytes, bytes] | None = None
         self.last_cmd: Command | None = None
         self.step_times: list[float] = []
         self.stale_s = stale_after(self.params)
@@ -127,10 +126,7 @@ class SupervisorNode(PmechNode):
             k = step_of_ns(stamp, self.rate_hz)
             self.pub.publish(cdr.encode(ns_of_step(k, self.rate_hz), JOINTS, (), (),
                                         (0.0, 0.0, 0.0, 0.0)))
-            if self.last_state_key != (FAULT, 0.0):
-                self.last_state_key = (FAULT, 0.0)
-                self.state_pub.publish(self.state_msg(stamp_for_step(k, self.rate_hz), FAULT, 0.0,
-                                                      0.0, 0.0))
+            self.state_pub.publish(self.state_msg(k, FAULT, 0.0, 0.0, 0.0))
 
     # -- the loop --------------------------------------------------------------------------
     def on_request(self, msg: JointStateData) -> None:
@@ -143,8 +139,7 @@ class SupervisorNode(PmechNode):
         if k == self.last_k and self.last_msgs is not None and self.fault is None:
             out, state = self.last_msgs  # a repeat (start-up heartbeat): same answer
             self.pub.publish(out)
-            if state is not None:
-                self.state_pub.publish(state)
+            self.state_pub.publish(state)
             return
         if k < self.last_k:
             self.reject("torque_request", f"stamp of step {k} is older than step {self.last_k}")
@@ -176,16 +171,11 @@ class SupervisorNode(PmechNode):
         self.position = meas.x
         out = cdr.encode(ns_of_step(k, self.rate_hz), JOINTS, (), (), torques)
         self.pub.publish(out)
-        stamp = stamp_for_step(k, self.rate_hz)
-        state = None
-        key = (cmd.authority, cmd.blend)
-        if key != self.last_state_key:
-            # on change only (a publish per step costs as much as the loop itself): the
-            # authority of step k is that of the newest state stamped <= k
-            state = self.state_msg(stamp, cmd.authority, cmd.blend, cmd.main_sigma,
-                                   cmd.aux_sigma)
-            self.state_pub.publish(state)
-            self.last_state_key = key
+        # every step, so the record has the authority of each step as surely as its torques
+        # (on change only, a state lost to an overflowing transport came back only at the
+        # next reliability heartbeat: seconds, after a short run had ended)
+        state = self.state_msg(k, cmd.authority, cmd.blend, cmd.main_sigma, cmd.aux_sigma)
+        self.state_pub.publish(state)
         self.last_msgs = (out, state)
         self.last_k, self.last_cmd = k, cmd
         for ev in self.core.events[n_events:]:
@@ -194,18 +184,13 @@ class SupervisorNode(PmechNode):
                                    f" -> {[round(x, 3) for x in ev.torque_after]}")
         self.step_times.append(time.perf_counter() - t0)
 
-    @staticmethod
-    def state_msg(stamp: Any, authority: str, blend: float, main_sigma: float,
-                  aux_sigma: float) -> DiagnosticArray:
-        state = DiagnosticArray()
-        state.header.stamp = stamp
+    def state_msg(self, k: int, authority: str, blend: float, main_sigma: float,
+                  aux_sigma: float) -> bytes:
         level = ERROR if authority == FAULT else (WARN if authority == AUX else OK)
-        state.status = [DiagnosticStatus(
-            level=bytes([level]), name="authority", message=authority, hardware_id="pmech_ros",
-            values=[KeyValue(key="blend", value=repr(blend)),
-                    KeyValue(key="main_sigma", value=repr(main_sigma)),
-                    KeyValue(key="aux_sigma", value=repr(aux_sigma))])]
-        return state
+        return cdr.encode_status(ns_of_step(k, self.rate_hz), level, "authority", authority,
+                                 "pmech_ros", (("blend", repr(blend)),
+                                               ("main_sigma", repr(main_sigma)),
+                                               ("aux_sigma", repr(aux_sigma))))
 
     def diagnose(self) -> None:
         cmd = self.last_cmd
