@@ -62,8 +62,11 @@ def test_record_replay_record_keeps_every_payload_in_order(recorded, tmp_path, r
     # its matching with the replayer completes)
     t1 = np.array([t for t, _ in first["/joint_states"]][20:]) / 1e9
     t2 = np.array([t for t, _ in second["/joint_states"]][20:]) / 1e9
-    span1, span2 = t1[-1] - t1[0], t2[-1] - t2[0]
-    assert span2 == pytest.approx(span1 / rate, rel=0.05, abs=0.02)
+    # robustly (a median of slopes over half the run: a receiver's burst at either end moves
+    # a first-to-last span, not this)
+    h = len(t1) // 2
+    slope = np.median((t2[h:2 * h] - t2[:h]) / (t1[h:2 * h] - t1[:h]))
+    assert slope == pytest.approx(1 / rate, rel=0.05)
     # each sample against its due time; aligned on the median offset, so one late sample
     # (a receiver's hiccup) is counted once, not as an offset of all the others. p95, not
     # p99: the log times are the second recorder's, and one 24 ms stall of that receiver

@@ -119,12 +119,33 @@ def cmd_replay(args: argparse.Namespace) -> None:
     except BagError as e:
         raise UsageError(str(e)) from None
     finally:
-        time.sleep(0.2)  # reliable delivery of the last messages before the writers go
+        unacked = _wait_for_acks(pubs, args.wait_for_all_acked)
+        if unacked:
+            node.get_logger().warn(f"not acknowledged by every subscriber within "
+                                   f"{args.wait_for_all_acked:g} ms: {', '.join(unacked)} "
+                                   "(a subscriber may be missing messages)")
         node.destroy_node()
         rclpy.shutdown()
     rate = (f" in {t_play:.3f} s ({sent / t_play:,.0f} msg/s, at most "
             f"{late[0] * 1e3:.1f} ms late)" if t_play > 0 else "")
     print(f"replayed {sent} messages on {len(pubs)} topics{rate}", file=sys.stderr)
+
+
+# A reliable sample that a busy subscriber's transport dropped is sent again only when the
+# writer's next periodic heartbeat (Fast DDS: every 3 s) draws a negative acknowledgement;
+# leaving earlier loses it for good. Hence --wait-for-all-acked, 5 s by default.
+def _wait_for_acks(pubs: dict[str, Any], wait_ms: float) -> list[str]:
+    """Topics whose reliable publisher still has unacknowledged samples after ``wait_ms``
+    (0: wait for ever; < 0: do not wait)."""
+    from rclpy.duration import Duration
+    if wait_ms < 0:
+        return []
+    end = time.monotonic() + wait_ms / 1e3
+
+    def left() -> Duration:
+        return Duration(seconds=-1) if wait_ms == 0 else \
+            Duration(seconds=max(0.0, end - time.monotonic()))
+    return [topic for topic, pub in pubs.items() if not pub.wait_for_all_acked(left())]
 
 
 def _play(args: argparse.Namespace, pubs: dict[str, Any], clock_pub: Any, stamp_of: Any,

@@ -166,6 +166,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--clock", nargs="?", type=float, const=100.0, default=None, metavar="HZ")
     sp.add_argument("--start-offset", type=float, default=0.0)
     sp.add_argument("--qos-from-bag", action="store_true")
+    sp.add_argument("--wait-for-all-acked", type=float, default=5000.0, metavar="MS",
+                    help="at the end, wait up to MS ms for every subscriber to acknowledge "
+                         "what it was sent (as ros2 bag play; 0: for ever, < 0: not at all; "
+                         "default 5000, longer than Fast DDS's 3 s repair period)")
     sp.set_defaults(func=_lazy("bag.replay", "cmd_replay"))
 
     sp = sub.add_parser("plot", help="Fig. 3 / Fig. 4 from a bag")

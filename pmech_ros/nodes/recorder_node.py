@@ -14,6 +14,7 @@ import os
 import time
 from typing import Any
 
+from rclpy.qos import HistoryPolicy, QoSProfile
 from std_msgs.msg import Bool, Int64
 
 from ..bag.writer import BagWriter, qos_dicts
@@ -22,8 +23,18 @@ from ..core.simulation import step_of_ns
 from . import cdr
 from .common import JOB_QOS, LOOP_QOS, VIEW_QOS, PmechNode, message_class, run_node
 
-# the recorder asks loop publishers for their transient-local history
-QOS = {"loop": LOOP_QOS, "view": VIEW_QOS, "job": JOB_QOS}
+
+def _keep_all(profile: QoSProfile) -> QoSProfile:
+    """The topic's reliability and durability (loop: transient local, for the publishers'
+    history), but keep all: a keep-last reader that falls behind drops the oldest samples
+    itself, reliable or not (a recorder on a loaded machine lost 129 of 601 output points of a
+    replay at 2x with a depth of 1000, and 7 of 19 markers with 10). Keep all holds them."""
+    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=profile.reliability,
+                      durability=profile.durability)
+
+
+QOS = {name: _keep_all(p) for name, p in (("loop", LOOP_QOS), ("view", VIEW_QOS),
+                                          ("job", JOB_QOS))}
 
 
 class Frontier:
