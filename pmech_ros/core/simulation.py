@@ -109,6 +109,7 @@ def simulate(params: Mapping[str, Any], progress: Callable[[int, int], None] | N
 def handover_intervals(t: Array, authority: Array) -> list[dict[str, float]]:
     """Intervals in which the auxiliary drives held authority (from the authority column)."""
     out = []
+    t = np.round(t, 9)  # k * dt: 1.003, not 1.0030000000000001, in summary.json
     on = authority == AUTHORITY_CODE[AUX]
     edges = np.flatnonzero(np.diff(on.astype(int)))
     start = 0.0 if on.size and on[0] else None
