@@ -43,7 +43,8 @@ def _main(role: str, steps: int, priority: int, codec: bool, rate: float = 0.0) 
 
     from .core.simulation import ns_of_step, step_of_ns
     from .nodes import cdr
-    from .nodes.common import (JOINTS, LOOP_QOS, LOOP_SUB_QOS, REFERENCE_NAMES, REQUEST_NAMES,
+    from .nodes.common import (JOINTS, LOOP_QOS, LOOP_SUB_QOS, LOOP_SUB_QOS_REALTIME,
+                               REFERENCE_NAMES, REQUEST_NAMES,
                                joint_state, raise_priority, read_joints, spin,
                                stamp_for_step, step_of)
     rclpy.init()
@@ -61,12 +62,14 @@ def _main(role: str, steps: int, priority: int, codec: bool, rate: float = 0.0) 
             return cdr.encode(ns_of_step(k, RATE), names, p, v, e)
         return joint_state(names, stamp_for_step(k, RATE), p, v, e)
 
+    sub_qos = LOOP_SUB_QOS_REALTIME if rate else LOOP_SUB_QOS  # as the cell's nodes
+
     def subscribe(topic: str, callback: Any) -> None:
         if codec:
             node.create_subscription(JointState, topic, lambda data: callback(cdr.decode(data)),
-                                     LOOP_SUB_QOS, raw=True)
+                                     sub_qos, raw=True)
         else:
-            node.create_subscription(JointState, topic, callback, LOOP_SUB_QOS)
+            node.create_subscription(JointState, topic, callback, sub_qos)
 
     def k_of(msg: Any) -> int:
         return step_of_ns(msg.stamp_ns, RATE) if codec else step_of(msg.header.stamp, RATE)
@@ -104,7 +107,7 @@ def _main(role: str, steps: int, priority: int, codec: bool, rate: float = 0.0) 
                 if j > st["sent"]:
                     ref.publish(js(REFERENCE_NAMES, j))
                     st["sent"] = j
-        node.create_subscription(JointState, "joint_states", on_state, LOOP_SUB_QOS, raw=True)
+        node.create_subscription(JointState, "joint_states", on_state, sub_qos, raw=True)
     elif role == "controller":
         raise_priority(priority)
         req = node.create_publisher(JointState, "torque_request", LOOP_QOS)

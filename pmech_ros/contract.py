@@ -6,8 +6,10 @@ from __future__ import annotations
 
 from typing import Any
 
-# qos: "loop" = reliable, keep last 100, volatile; "view" = reliable, keep last 10, volatile;
-# "job" = reliable, keep last 5, transient local (see nodes/common.py)
+# qos: "loop" = reliable, keep last 1000, transient local publishers; subscribers keep last
+# 100, volatile, reliable in lockstep and best effort in realtime; "view" = reliable, keep
+# last 10, volatile; "job" = reliable, keep last 5, transient local (nodes/common.py,
+# msg_docs/README.md); the recorder keeps all
 TOPICS: dict[str, dict[str, Any]] = {
     "joint_states": {"type": "sensor_msgs/msg/JointState", "qos": "loop",
                      "publishers": ["plant_node"],

@@ -230,6 +230,11 @@ def test_running_nodes_match_the_topic_contract(graph_node, tmp_path):
                 assert g[p][0][topic] == [info["type"]], (topic, p)
             for s in info["subscribers"]:
                 assert g[s][1][topic] == [info["type"]], (topic, s)
+        # lockstep loses nothing: every loop subscription reliable (realtime: test_faults)
+        for topic in ("/joint_states", "/reference", "/torque_request", "/drive_command"):
+            infos = node.get_subscriptions_info_by_topic(topic)
+            assert infos and all(i.qos_profile.reliability.name == "RELIABLE" for i in infos), \
+                [(i.node_name, i.qos_profile.reliability.name) for i in infos]
         # and nothing undocumented on the pmech topics (the recorder listens to all of them)
         for name, (pubs, subs) in g.items():
             if name == "recorder_node":

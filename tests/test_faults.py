@@ -17,6 +17,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Empty, String
 
+from pmech_ros.contract import TOPICS
 from pmech_ros.nodes.common import JOB_QOS, LOOP_QOS, joint_state, stamp_of
 from tests.conftest import PAPER, ROOT
 from tests.rosutil import new_domain, ros_env, start_node, stop, wait_for
@@ -169,6 +170,24 @@ def test_controller_killed_supervisor_goes_torque_free_and_needs_rearm(cell):
         t > armed and not zero(e) for t, _, e in probe.log["drive_command"]))[1], 10)
     print(json.dumps({"fault": "controller SIGKILL", "detection_s": detection,
                       "max_torque_after_nm": 0.0}))
+
+
+def test_realtime_loop_subscriptions_take_the_newest_not_every_sample(cell):
+    """In realtime a late command is held over (zero-order hold), so the loop subscribers are
+    best effort: a reliable one would stall every later sample behind a lost one until its
+    repair (about 100 ms measured). The publishers stay reliable for the recorder."""
+    domain, procs, probe, args = cell
+    for topic in ("/joint_states", "/reference", "/torque_request", "/drive_command"):
+        want = set(TOPICS[topic[1:]]["subscribers"])
+
+        def subs():
+            return [i for i in probe.node.get_subscriptions_info_by_topic(topic)
+                    if i.node_name in want]
+        assert wait_for(lambda: {i.node_name for i in subs()} == want, 10), (topic, subs())
+        assert all(i.qos_profile.reliability.name == "BEST_EFFORT" for i in subs()), \
+            [(i.node_name, i.qos_profile.reliability.name) for i in subs()]
+        pubs = probe.node.get_publishers_info_by_topic(topic)
+        assert pubs and all(i.qos_profile.reliability.name == "RELIABLE" for i in pubs), topic
 
 
 def test_trajectory_killed_controller_holds_position(cell):

@@ -41,6 +41,14 @@ LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 LOOP_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
+# In realtime the plant holds the last command when a step's is late, so a loop subscriber
+# wants the newest sample, not every one: best effort. A reliable one turns one sample lost in
+# transport into a stall of every later sample until the repair (in order delivery): with a
+# CPU hog on 2 cores, 3 of 6 3 s runs at 1 kHz had a max latency of 99-114 ms and up to 6 %
+# missed, best effort 20-47 ms (BENCHMARKS.md). Lockstep must lose nothing: reliable.
+LOOP_SUB_QOS_REALTIME = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                                   reliability=ReliabilityPolicy.BEST_EFFORT,
+                                   durability=DurabilityPolicy.VOLATILE)
 # Visualisation and diagnostics: a slow viewer must not slow the loop.
 VIEW_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                       reliability=ReliabilityPolicy.RELIABLE,
@@ -180,6 +188,8 @@ class PmechNode(Node):
         self.params = P.resolve(values)
         self.rate_hz = float(self.params["simulation.rate_hz"])
         self.dt = 1.0 / self.rate_hz
+        self.loop_sub_qos = (LOOP_SUB_QOS_REALTIME if self.params["simulation.timing"] ==
+                             "realtime" else LOOP_SUB_QOS)
         self.rejected: dict[str, int] = {}
         self._last_log: dict[str, float] = {}
         self.add_on_set_parameters_callback(self._on_set)
@@ -229,7 +239,8 @@ class PmechNode(Node):
                 self.reject(topic, str(e))
                 return
             callback(msg)
-        return self.create_subscription(JointState, topic, take, qos or LOOP_SUB_QOS, raw=True)
+        return self.create_subscription(JointState, topic, take, qos or self.loop_sub_qos,
+                                        raw=True)
 
     def too_far_ahead(self, k: int, last_k: int, last_wall: float | None) -> bool:
         """A stamp more than MAX_AHEAD_STEPS past ``last_k`` is bogus, except in realtime for

@@ -31,7 +31,7 @@ from ..core.supervisor import AUX, FAULT, Command, Supervisor
 from ..core.simulation import ns_of_step, step_of_ns
 from . import cdr
 from .cdr import JointStateData
-from .common import (ERROR, JOB_QOS, JOINTS, LOOP_QOS, LOOP_SUB_QOS, OK,
+from .common import (ERROR, JOB_QOS, JOINTS, LOOP_QOS, OK,
                      REQUEST_NAMES, WARN, BadMessage, PmechNode, read_joints, peer_gone,
                      run_node, stale_after)
 
@@ -81,7 +81,7 @@ class SupervisorNode(PmechNode):
             # a delivery per step costs ~60 us of CPU, and the request carries the measurement
             if self.state_sub is None:
                 self.state_sub = self.create_subscription(JointState, "joint_states",
-                                                          self.on_state, LOOP_SUB_QOS, raw=True)
+                                                          self.on_state, self.loop_sub_qos, raw=True)
             self.publish_diagnostics(ERROR, f"FAULT: {reason}", {"step": self.last_k})
 
     def watchdog(self) -> None:

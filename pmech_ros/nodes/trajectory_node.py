@@ -22,7 +22,7 @@ from ..core.kinematics import Geometry
 from ..core.scalar import Model
 from ..core.simulation import ns_of_step, step_of_ns
 from . import cdr
-from .common import (LOOP_SUB_QOS, JOB_QOS, LOOP_QOS, REFERENCE_NAMES, PmechNode, run_node)
+from .common import (JOB_QOS, LOOP_QOS, REFERENCE_NAMES, PmechNode, run_node)
 
 
 class Shifted:
@@ -54,7 +54,7 @@ class TrajectoryNode(PmechNode):
         self.pub = self.create_publisher(JointState, "reference", LOOP_QOS)
         self.status = self.create_publisher(String, "path_status", JOB_QOS)
         # raw: only the stamp is needed, read from the CDR bytes (no deserialisation)
-        self.create_subscription(JointState, "joint_states", self.on_state, LOOP_SUB_QOS, raw=True)
+        self.create_subscription(JointState, "joint_states", self.on_state, self.loop_sub_qos, raw=True)
         self.create_subscription(String, "path", self.on_path, JOB_QOS)
         self.create_timer(0.5, self.diagnose)
         self.get_logger().info(
