@@ -130,12 +130,12 @@ def _main(role: str, steps: int, priority: int, codec: bool, rate: float = 0.0) 
         raise_priority(priority)
         cmd = node.create_publisher(JointState, "drive_command", LOOP_QOS)
         state = node.create_publisher(DiagnosticArray, "supervisor/state", LOOP_QOS)
+        values = (("blend", "0.0"), ("main_sigma", "0.5"), ("aux_sigma", "0.5"))
 
         def on_request(msg: Any) -> None:
             read_joints(msg, REQUEST_NAMES, ("position", "velocity", "effort"))
             k = k_of(msg)
             cmd.publish(js(JOINTS, k, "e"))
-            values = (("blend", "0.0"), ("main_sigma", "0.5"), ("aux_sigma", "0.5"))
             if codec:
                 state.publish(cdr.encode_status(ns_of_step(k, RATE), 0, "authority", "main",
                                                 "pmech_ros", values))

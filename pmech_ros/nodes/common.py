@@ -45,7 +45,7 @@ LOOP_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 # wants the newest sample, not every one: best effort. A reliable one turns one sample lost in
 # transport into a stall of every later sample until the repair (in order delivery): with a
 # CPU hog on 2 cores, 3 of 6 3 s runs at 1 kHz had a max latency of 99-114 ms and up to 6 %
-# missed, best effort 20-47 ms (BENCHMARKS.md). Lockstep must lose nothing: reliable.
+# missed; best effort at most 54 ms in 11 (BENCHMARKS.md). Lockstep must lose nothing.
 LOOP_SUB_QOS_REALTIME = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                                    reliability=ReliabilityPolicy.BEST_EFFORT,
                                    durability=DurabilityPolicy.VOLATILE)

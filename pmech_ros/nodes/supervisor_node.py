@@ -172,8 +172,8 @@ class SupervisorNode(PmechNode):
         out = cdr.encode(ns_of_step(k, self.rate_hz), JOINTS, (), (), torques)
         self.pub.publish(out)
         # every step, so the record has the authority of each step as surely as its torques
-        # (on change only, a state lost to an overflowing transport came back only at the
-        # next reliability heartbeat: seconds, after a short run had ended)
+        # (on change only, a state lost in transport came back only at the writer's next
+        # reliability heartbeat, 3 s, after a short run had ended)
         state = self.state_msg(k, cmd.authority, cmd.blend, cmd.main_sigma, cmd.aux_sigma)
         self.state_pub.publish(state)
         self.last_msgs = (out, state)
