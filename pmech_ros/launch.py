@@ -26,6 +26,7 @@ from .cli.offline import Progress, prepare_out, print_summary, sim_params
 from .core import simulation as sim
 from .core import trajectory as traj
 from .core.kinematics import Geometry
+from .nodes import TEARDOWN_MARK
 from .nodes.fifo_guard import DROPPED, FifoGuard
 
 NODES = ("controller_node", "supervisor_node", "trajectory_node", "plant_node")
@@ -120,6 +121,7 @@ class Cell:
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self.cpu: dict[str, float] = {}
         self.rss: dict[str, tuple[float, float]] = {}
+        self.killed: list[str] = []  # did not end within the timeout after SIGINT
         common = ros_args(args, params)
         env = ros_env()
         lockstep = params["simulation.timing"] == "lockstep"
@@ -163,6 +165,7 @@ class Cell:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+                self.killed.append(n)
 
     def tail(self, name: str, lines: int = 8) -> str:
         text = (self.logs / f"{name}.log").read_text(errors="replace").splitlines()
@@ -184,9 +187,10 @@ def progress_of(log: Path) -> int:
 
 
 def run_multi(args: argparse.Namespace, params: dict[str, Any], out: Path, n_steps: int
-              ) -> tuple[dict[str, float], dict[str, tuple[float, float]], str | None]:
+              ) -> tuple[dict[str, float], dict[str, tuple[float, float]], str | None, list[str]]:
     """Run the cell as separate processes; return CPU s and RSS MB (first, last) per node,
-    and why the launcher's FifoGuard dropped SCHED_FIFO (None: it did not)."""
+    why the launcher's FifoGuard dropped SCHED_FIFO (None: it did not), and the nodes killed
+    in their ROS teardown after their work was done."""
     cell = Cell(args, params, out)
     guard = None
     if loop_priority(args, params["simulation.timing"] == "lockstep"):
@@ -225,10 +229,23 @@ def run_multi(args: argparse.Namespace, params: dict[str, Any], out: Path, n_ste
     cell.stop(["recorder_node"])
     if code != 0:
         raise RuntimeError(f"plant_node failed (exit code {code}):\n{cell.tail('plant_node')}")
-    failed = [(n, p.returncode) for n, p in cell.procs.items() if p.returncode not in (0, -2)]
+    hung = killed_in_teardown(cell.killed, cell.logs)
+    failed = [(n, p.returncode) for n, p in cell.procs.items()
+              if p.returncode not in (0, -2) and n not in hung]
     if failed:
         raise RuntimeError(f"{failed[0][0]} exited with {failed[0][1]}:\n{cell.tail(failed[0][0])}")
-    return cell.cpu, cell.rss, guard.demoted if guard else None
+    if hung:
+        print(f"pmech run: warning: {', '.join(hung)} hung in the ROS teardown after its work "
+              "was done (killed after 10 s; nothing lost, the stack is in its log)",
+              file=sys.stderr)
+    return cell.cpu, cell.rss, guard.demoted if guard else None, hung
+
+
+def killed_in_teardown(killed: list[str], logs: Path) -> list[str]:
+    """Of the nodes killed after SIGINT, those whose log says their work was done: they hung
+    destroying their DDS participant, which loses nothing (the recorder closes its bag first)."""
+    return [n for n in killed
+            if TEARDOWN_MARK in (logs / f"{n}.log").read_text(errors="replace")]
 
 
 def run_single(args: argparse.Namespace, params: dict[str, Any], out: Path) -> None:
@@ -288,13 +305,14 @@ def cmd_run(args: argparse.Namespace) -> None:
             peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
             rss = {"all nodes (peak)": (peak, peak)}
         else:
-            cpu, rss, launcher_dropped = run_multi(args, params, out, n_steps)
+            cpu, rss, launcher_dropped, hung = run_multi(args, params, out, n_steps)
     except RuntimeError as e:
         raise UsageError(f"the cell failed: {e}") from None
     wall = time.monotonic() - t0
     if args.single_process:
         from .nodes.common import fifo_dropped
         dropped = ["all nodes"] if fifo_dropped() else []
+        hung = []
     else:
         dropped = [n for n in NODES if DROPPED in (out / "logs" / f"{n}.log").read_text(
             errors="replace")] + (["launcher (all nodes)"] if launcher_dropped else [])
@@ -310,7 +328,7 @@ def cmd_run(args: argparse.Namespace) -> None:
                        "rss_mb": rss,
                        "steps_recorded": len(series), "steps_expected": n_steps + 1,
                        "namespace": args.namespace or "/", "timing": params["simulation.timing"],
-                       "cpu_s": cpu, "fifo_dropped": dropped,
+                       "cpu_s": cpu, "fifo_dropped": dropped, "killed_in_teardown": hung,
                        "supervisor_faults": faults_from_bag(out / "bag", args.namespace)}
     faults = summary["cell"]["supervisor_faults"]
     if faults:

@@ -51,6 +51,26 @@ def test_lockstep_run_equals_offline_simulation(lockstep_run, offline):
     assert len(summary["handovers"]) == 1
 
 
+def test_every_node_says_when_only_its_teardown_is_left(lockstep_run, tmp_path):
+    """The mark the launcher uses to tell a node that hung destroying its DDS participant
+    (seen twice in about 150 runs: killed after 10 s, nothing lost) from one that failed."""
+    from pmech_ros import launch
+    from pmech_ros.nodes import TEARDOWN_MARK
+    summary = json.loads((lockstep_run / "summary.json").read_text())
+    assert summary["cell"]["killed_in_teardown"] == []
+    names = ("recorder_node", "controller_node", "supervisor_node", "trajectory_node",
+             "plant_node")
+    for name in names:
+        log = (lockstep_run / "logs" / f"{name}.log").read_text()
+        assert TEARDOWN_MARK in log, name
+        if name == "recorder_node":  # its bag is closed before
+            assert log.index("bag closed") < log.index(TEARDOWN_MARK)
+    (tmp_path / "plant_node.log").write_text("[INFO] [plant_node]: progress 10/100\n")
+    (tmp_path / "controller_node.log").write_text(f"[INFO] [controller_node]: {TEARDOWN_MARK}\n")
+    assert launch.killed_in_teardown(["plant_node", "controller_node"], tmp_path) == \
+        ["controller_node"]
+
+
 def test_bag_is_readable_by_rosbags_anyreader(lockstep_run):
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore

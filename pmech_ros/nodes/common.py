@@ -6,6 +6,7 @@ Nodes only translate messages and parameters; all computation is in ``pmech_ros.
 
 from __future__ import annotations
 
+import faulthandler
 import gc
 import math
 import os
@@ -27,6 +28,7 @@ from sensor_msgs.msg import JointState
 from ..core import params as P
 from ..core.simulation import ns_of_step, step_of_ns
 from . import cdr
+from . import TEARDOWN_MARK
 from .cdr import JointStateData
 from .fifo_guard import DROPPED, FifoGuard, thread_ids
 
@@ -390,6 +392,9 @@ def spin(nodes: Sequence[Node], done: Callable[[], bool] | None = None,
         executor.shutdown()
 
 
+TEARDOWN_DUMP_S = 5.0  # the launcher waits 10 s after SIGINT before SIGKILL
+
+
 def run_node(factory: Callable[[], Node], drain_s: float = 0.0) -> int:
     """Console-script main: start one node, spin it, report a bad config as exit code 2."""
     rclpy.init(args=sys.argv)
@@ -410,6 +415,13 @@ def run_node(factory: Callable[[], Node], drain_s: float = 0.0) -> int:
         return code
     finally:
         if node is not None:
+            # Destroying the DDS participant hung now and then in a 5-process test run
+            # (rmw destroy_participant -> DomainParticipant::set_listener, holding the GIL): say
+            # that the work is done, so the launcher can tell such a hang from a failure, and
+            # have faulthandler's own thread (no GIL needed) put the stack in the log
+            node.get_logger().info(TEARDOWN_MARK)
+            faulthandler.dump_traceback_later(TEARDOWN_DUMP_S)
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+        faulthandler.cancel_dump_traceback_later()
