@@ -18,6 +18,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -241,11 +242,15 @@ def run_multi(args: argparse.Namespace, params: dict[str, Any], out: Path, n_ste
     return cell.cpu, cell.rss, guard.demoted if guard else None, hung
 
 
+def logged(names: Sequence[str], logs: Path, mark: str) -> list[str]:
+    """The nodes of ``names`` whose log holds ``mark``."""
+    return [n for n in names if mark in (logs / f"{n}.log").read_text(errors="replace")]
+
+
 def killed_in_teardown(killed: list[str], logs: Path) -> list[str]:
     """Of the nodes killed after SIGINT, those whose log says their work was done: they hung
     destroying their DDS participant, which loses nothing (the recorder closes its bag first)."""
-    return [n for n in killed
-            if TEARDOWN_MARK in (logs / f"{n}.log").read_text(errors="replace")]
+    return logged(killed, logs, TEARDOWN_MARK)
 
 
 def run_single(args: argparse.Namespace, params: dict[str, Any], out: Path) -> None:
@@ -314,8 +319,8 @@ def cmd_run(args: argparse.Namespace) -> None:
         dropped = ["all nodes"] if fifo_dropped() else []
         hung = []
     else:
-        dropped = [n for n in NODES if DROPPED in (out / "logs" / f"{n}.log").read_text(
-            errors="replace")] + (["launcher (all nodes)"] if launcher_dropped else [])
+        dropped = logged(NODES, out / "logs", DROPPED) + (
+            ["launcher (all nodes)"] if launcher_dropped else [])
     if dropped:
         print(f"pmech run: warning: SCHED_FIFO dropped (normal threads starved) in "
               f"{', '.join(dropped)}; see the logs", file=sys.stderr)

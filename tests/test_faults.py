@@ -391,7 +391,7 @@ def test_lockstep_waits_for_a_stalled_recorder_and_loses_nothing(tmp_path):
     assert proc.returncode == 0, err
     summary = json.loads((out / "summary.json").read_text())
     cell = summary["cell"]
-    assert cell["plant"]["recorder_waits"] >= 1  # it did wait
+    assert cell["plant"]["recorder_waits"] >= 1, (cell, log.read_text()[-1500:])  # it did wait
     assert cell["steps_recorded"] == cell["steps_expected"] == 4001
 
 

@@ -62,13 +62,19 @@ def _string(out: bytearray, text: str) -> None:
     out += b"\x00"
 
 
-def encode(stamp_ns: int, names: Sequence[str], position: Sequence[float] = (),
-           velocity: Sequence[float] = (), effort: Sequence[float] = (),
-           frame_id: str = "") -> bytes:
+def _header(stamp_ns: int, frame_id: str) -> bytearray:
+    """Encapsulation, then std_msgs/Header: stamp (int32 sec, uint32 nanosec), frame_id."""
     sec, nanosec = divmod(stamp_ns, 1_000_000_000)
     out = bytearray(_LE)
     out += _STAMP.pack(sec, nanosec)
     _string(out, frame_id)
+    return out
+
+
+def encode(stamp_ns: int, names: Sequence[str], position: Sequence[float] = (),
+           velocity: Sequence[float] = (), effort: Sequence[float] = (),
+           frame_id: str = "") -> bytes:
+    out = _header(stamp_ns, frame_id)
     _pad(out, 4)
     out += _U32.pack(len(names))
     for n in names:
@@ -86,10 +92,7 @@ def encode_point(stamp_ns: int, frame_id: str, x: float, y: float, z: float = 0.
     """geometry_msgs/PointStamped: the header as JointState's, then point (3 float64,
     8-aligned). The plant publishes one a step; as an rclpy message object it cost twice
     the raw JointState publish (a single-process profile), on the loop's one thread."""
-    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
-    out = bytearray(_LE)
-    out += _STAMP.pack(sec, nanosec)
-    _string(out, frame_id)
+    out = _header(stamp_ns, frame_id)
     _pad(out, 8)
     out += _POINT.pack(x, y, z)
     return bytes(out)
@@ -100,10 +103,7 @@ def encode_status(stamp_ns: int, level: int, name: str, message: str, hardware_i
     """diagnostic_msgs/DiagnosticArray with one DiagnosticStatus: the header as JointState's
     (empty frame_id), status count, then level (one octet), name, message, hardware_id and
     the key/value strings. The supervisor publishes one a step."""
-    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
-    out = bytearray(_LE)
-    out += _STAMP.pack(sec, nanosec)
-    _string(out, "")
+    out = _header(stamp_ns, "")
     _pad(out, 4)
     out += _U32.pack(1)
     out.append(level)

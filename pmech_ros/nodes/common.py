@@ -27,8 +27,7 @@ from sensor_msgs.msg import JointState
 
 from ..core import params as P
 from ..core.simulation import ns_of_step, step_of_ns
-from . import cdr
-from . import TEARDOWN_MARK
+from . import TEARDOWN_MARK, cdr
 from .cdr import JointStateData
 from .fifo_guard import DROPPED, FifoGuard, thread_ids
 
