@@ -174,7 +174,7 @@ def test_sample_bag_is_small_and_is_the_paper_scenario():
     size = sum(f.stat().st_size for f in SAMPLE.iterdir())
     assert size < 2_000_000
     from pmech_ros.bag.reader import series_from_bag
-    from pmech_ros.bag.tools import bag_params
+    from pmech_ros.bag.reader import bag_params
     params = bag_params(SAMPLE)
     series, _ = series_from_bag(SAMPLE, params)
     summary = sim.summarize(params, series, [])

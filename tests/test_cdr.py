@@ -9,8 +9,9 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
-from pmech_ros.nodes import cdr
-from pmech_ros.nodes.common import BadMessage, joint_state, ns_of, stamp_of, take_joints
+from pmech_ros.interfaces import cdr
+from pmech_ros.interfaces.layouts import BadMessage
+from pmech_ros.nodes.common import joint_state, ns_of, stamp_of, take_joints
 
 
 def random_case(rng):

@@ -8,7 +8,7 @@ import rclpy
 import yaml
 from rclpy.node import Node
 
-from pmech_ros.contract import TOPICS, resolved
+from pmech_ros.interfaces.contract import TOPICS, as_yaml, resolved
 from pmech_ros.core import params as P
 from pmech_ros.core import simulation as sim
 from tests.conftest import PAPER, ROOT
@@ -54,7 +54,7 @@ def test_lockstep_run_equals_offline_simulation(lockstep_run, offline):
 def test_every_node_says_when_only_its_teardown_is_left(lockstep_run, tmp_path):
     """The mark the launcher uses to tell a node that hung destroying its DDS participant
     (seen twice in about 150 runs: killed after 10 s, nothing lost) from one that failed."""
-    from pmech_ros import launch
+    from pmech_ros.cli import run as launch
     from pmech_ros.nodes import TEARDOWN_MARK
     summary = json.loads((lockstep_run / "summary.json").read_text())
     assert summary["cell"]["killed_in_teardown"] == []
@@ -204,7 +204,7 @@ def test_params_file_and_overrides_reach_the_node(graph_node):
     ("control.working_mode:=sideways", ["control.working_mode", "out-out"], True),
     # (rcl itself drops a -p value whose type differs from the params file's, so no file here)
     ("supervisor.torque_limit_nm:=fast", ["supervisor.torque_limit_nm", "number"], False),
-    ("realtime_priority:=120", ["realtime_priority", "0 to 98"], True),
+    ("realtime_priority:=120", ["realtime_priority", "<= 98"], True),
 ])
 def test_bad_parameter_stops_the_node_at_start_naming_it(override, words, with_file):
     files = ["--params-file", str(PAPER)] if with_file else []
@@ -241,15 +241,15 @@ def test_running_nodes_match_the_topic_contract(graph_node, tmp_path):
         def complete():
             g = graph()
             return g is not None and all(
-                topic in g[p][0] for topic, info in want.items() for p in info["publishers"])
+                topic in g[p][0] for topic, info in want.items() for p in info.publishers)
 
         assert spin_until(node, complete, 30), graph()
         g = graph()
         for topic, info in want.items():
-            for p in info["publishers"]:
-                assert g[p][0][topic] == [info["type"]], (topic, p)
-            for s in info["subscribers"]:
-                assert g[s][1][topic] == [info["type"]], (topic, s)
+            for p in info.publishers:
+                assert g[p][0][topic] == [info.type], (topic, p)
+            for s in info.subscribers:
+                assert g[s][1][topic] == [info.type], (topic, s)
         # lockstep loses nothing: every loop subscription reliable (realtime: test_faults)
         for topic in ("/joint_states", "/reference", "/torque_request", "/drive_command"):
             infos = node.get_subscriptions_info_by_topic(topic)
@@ -258,15 +258,15 @@ def test_running_nodes_match_the_topic_contract(graph_node, tmp_path):
         # and nothing undocumented on the pmech topics (the recorder listens to all of them)
         for name, (pubs, subs) in g.items():
             if name == "recorder_node":
-                assert set(subs) == {t for t, i in want.items() if i.get("recorded", True)}
+                assert set(subs) == {t for t, i in want.items() if i.recorded}
                 continue
             for topic in list(pubs) + list(subs):
                 if topic.startswith("/rosout") or topic.startswith("/parameter_events"):
                     continue
                 assert topic in want, (name, topic)
                 role = "publishers" if topic in pubs else "subscribers"
-                assert name in want[topic][role] or name in want[topic]["publishers"] + \
-                    want[topic]["subscribers"], (name, topic)
+                assert name in getattr(want[topic], role) or name in \
+                    want[topic].publishers + want[topic].subscribers, (name, topic)
     finally:
         for p in procs:
             stop(p)
@@ -274,7 +274,7 @@ def test_running_nodes_match_the_topic_contract(graph_node, tmp_path):
 
 def test_msg_docs_yaml_is_the_contract():
     doc = yaml.safe_load((ROOT / "msg_docs" / "topics.yaml").read_text())
-    assert doc["topics"] == TOPICS
+    assert doc["topics"] == as_yaml()
     text = (ROOT / "msg_docs" / "README.md").read_text()
     for topic in TOPICS:
         assert f"`{topic}`" in text

@@ -17,8 +17,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Empty, String
 
-from pmech_ros.contract import TOPICS
-from pmech_ros.nodes.common import JOB_QOS, LOOP_QOS, joint_state, stamp_of
+from pmech_ros.interfaces.contract import TOPICS
+from pmech_ros.nodes.common import joint_state, stamp_of
+from pmech_ros.nodes.qos import JOB_QOS, LOOP_QOS
 from tests.conftest import PAPER, ROOT
 from tests.rosutil import new_domain, ros_env, start_node, stop, wait_for
 
@@ -178,7 +179,7 @@ def test_realtime_loop_subscriptions_take_the_newest_not_every_sample(cell):
     repair (about 100 ms measured). The publishers stay reliable for the recorder."""
     domain, procs, probe, args = cell
     for topic in ("/joint_states", "/reference", "/torque_request", "/drive_command"):
-        want = set(TOPICS[topic[1:]]["subscribers"])
+        want = set(TOPICS[topic[1:]].subscribers)
 
         def subs():
             return [i for i in probe.node.get_subscriptions_info_by_topic(topic)

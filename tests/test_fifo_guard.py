@@ -10,12 +10,12 @@ import sys
 
 import pytest
 
-from pmech_ros.nodes.fifo_guard import fifo_allowed
+from pmech_ros.rt.fifo_guard import fifo_allowed
 from tests.conftest import ROOT
 
 CASE = r"""
 import hashlib, json, os, sys, threading, time
-from pmech_ros.nodes.fifo_guard import FifoGuard, is_fifo
+from pmech_ros.rt.fifo_guard import FifoGuard, is_fifo
 n = int(sys.argv[1])
 guard = FifoGuard(lambda reason: None, window_s=0.25, starved_s=0.1, windows=2)
 t0 = time.monotonic()
@@ -72,7 +72,7 @@ def test_the_launcher_never_leaves_the_recorder_on_normal_scheduling_under_a_fif
     """Realtime with a FIFO loop: the recorder on FIFO below the loop (on normal scheduling it
     starved and the kernel's fair server stalled the loop); lockstep: niced, the plant's
     back-pressure paces it; no FIFO asked: nothing set."""
-    from pmech_ros.launch import RECORDER_BELOW_LOOP, node_specific
+    from pmech_ros.cli.run import RECORDER_BELOW_LOOP, node_specific
 
     def args(name, lockstep, priority):
         a = node_specific(name, tmp_path, lockstep, priority)

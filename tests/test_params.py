@@ -8,12 +8,12 @@ from tests.conftest import PAPER
 
 def test_paper_config_loads_with_paper_values(paper_params):
     p = paper_params
-    assert p["geometry.base_left"] == [-0.4, 0.0]
-    assert p["geometry.base_right"] == [0.4, 0.0]
-    assert p["geometry.l1_left"] == p["geometry.l2_right"] == 0.5
-    assert p["dynamics.mass"] == 7.0
-    assert math.isclose(p["control.zeta"], math.sqrt(2) / 2)
-    assert p["control.settling_time_s"] == 0.05
+    assert p.geometry.base_left == (-0.4, 0.0)
+    assert p.geometry.base_right == (0.4, 0.0)
+    assert p.geometry.l1_left == p.geometry.l2_right == 0.5
+    assert p.dynamics.mass == 7.0
+    assert math.isclose(p.control.zeta, math.sqrt(2) / 2)
+    assert p.control.settling_time_s == 0.05
 
 
 def write(tmp_path, body):
@@ -62,23 +62,24 @@ def test_node_section_overlays_wildcard(tmp_path):
     f = tmp_path / "n.yaml"
     f.write_text("/**:\n  ros__parameters:\n    dynamics:\n      mass: 5.0\n"
                  "plant_node:\n  ros__parameters:\n    dynamics:\n      mass: 6.0\n")
-    assert P.load_file(f)["dynamics.mass"] == 5.0
-    assert P.load_file(f, node="plant_node")["dynamics.mass"] == 6.0
+    assert P.load_file(f).dynamics.mass == 5.0
+    assert P.load_file(f, node="plant_node").dynamics.mass == 6.0
 
 
 def test_every_spec_default_is_valid():
-    assert P.resolve({}) == {s.name: P.check_value(s, s.default) for s in P.SPECS}
+    assert P.resolve({}).flat() == {s.name: P.check_value(s, s.default) for s in P.SPECS}
+    assert P.resolve({}) == P.Params()  # the typed defaults are the declared ones
     assert PAPER.exists()
 
 
 def test_joint_names_are_mapped_by_name_and_bad_arrays_refused():
     from sensor_msgs.msg import JointState
 
-    from pmech_ros.nodes.common import BadMessage, read_joints
+    from pmech_ros.interfaces.layouts import BadMessage, read_joints
     m = JointState(name=["phi2", "q1", "phi1", "q2"], position=[4.0, 1.0, 3.0, 2.0],
                    velocity=[40.0, 10.0, 30.0, 20.0])
     f = read_joints(m, ("q1", "q2", "phi1", "phi2"), ("position", "velocity"))
-    assert f["position"] == [1.0, 2.0, 3.0, 4.0] and f["velocity"] == [10.0, 20.0, 30.0, 40.0]
+    assert f["position"] == (1.0, 2.0, 3.0, 4.0) and f["velocity"] == (10.0, 20.0, 30.0, 40.0)
     for bad, words in (
             (JointState(name=["q1", "q1", "phi1", "phi2"], position=[0.0] * 4), "duplicate"),
             (JointState(name=["q1", "q2", "phi1", "phi2"], position=[0.0] * 3), "3 values"),

@@ -10,9 +10,8 @@ import rclpy
 
 from pmech_ros.core import trajectory as traj
 from pmech_ros.core.scalar import Model
-from pmech_ros.core.simulation import ns_of_step
-from pmech_ros.nodes.cdr import JointStateData
-from pmech_ros.nodes.common import JOINTS, MAX_AHEAD_STEPS, REFERENCE_NAMES
+from pmech_ros.interfaces.layouts import JointStates, ReferenceSample, decode_joint_state
+from pmech_ros.nodes.common import MAX_AHEAD_STEPS
 from tests.conftest import PAPER
 from tests.rosutil import new_domain
 
@@ -36,12 +35,9 @@ def feed(node, k):
     model = Model(node.params)
     law = traj.from_params(node.params)
     r = traj.reference(model, law, k * node.dt)
-    stamp = ns_of_step(k, node.rate_hz)
-    node.on_reference(JointStateData(stamp, "", list(REFERENCE_NAMES), (*r.q, *r.phi, *r.x),
-                                     (*r.q_dot, *r.phi_dot, *r.x_dot),
-                                     (*r.q_ddot, *r.phi_ddot, *r.x_ddot)))
-    node.on_state(JointStateData(stamp, "", list(JOINTS), (*r.q, *r.phi),
-                                 (*r.q_dot, *r.phi_dot), ()))
+    rate = node.rate_hz
+    node.on_reference(decode_joint_state(ReferenceSample(k, r).encode(rate)))
+    node.on_state(decode_joint_state(JointStates(k, r.q, r.q_dot, r.phi, r.phi_dot).encode(rate)))
 
 
 def test_a_stalled_controller_takes_the_present_in_realtime_only(controller):

@@ -8,16 +8,26 @@ summary.json.
 from __future__ import annotations
 
 import bisect
+import json
+import math
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
-from collections.abc import Iterator, Mapping
 
 import numpy as np
 import yaml
 from mcap.reader import make_reader
 
+from ..core import params as P
+from ..core.params import Params
 from ..core.scalar import Model
-from ..core.simulation import AUTHORITY_CODE, step_of_ns
+from ..core.simulation import AUTHORITY_CODE
+from ..interfaces import cdr
+from ..interfaces.cdr import JointStateData
+from ..interfaces.contract import PER_STEP, namespace_prefix
+from ..interfaces.layouts import (BadMessage, DriveCommand, JointStates, ReferenceSample,
+                                  SupervisorState, TorqueRequest, decode_joint_state)
+from ..interfaces.stamps import step_of_ns
 
 
 class BagError(ValueError):
@@ -65,33 +75,33 @@ def iter_raw(bag: str | Path, topics: set[str] | None = None
                 raise BagError(f"{f}: unreadable ({type(e).__name__}: {e})") from None
 
 
-def _msg_class(msgtype: str) -> Any:
-    from ..nodes.common import message_class
-    return message_class(msgtype)
-
-
-def iter_messages(bag: str | Path, topics: set[str] | None = None
-                  ) -> Iterator[tuple[str, int, Any]]:
-    from rclpy.serialization import deserialize_message
-    classes: dict[str, Any] = {}
-    for topic, msgtype, t, data in iter_raw(bag, topics):
-        if msgtype not in classes:
-            classes[msgtype] = _msg_class(msgtype)
-        if classes[msgtype] is not None:
-            yield topic, t, deserialize_message(data, classes[msgtype])
+def bag_params(bag: str | Path) -> Params:
+    """The run's parameters stored by the recorder (defaults for a foreign bag)."""
+    for f in mcap_files(bag):
+        with open(f, "rb") as fh:
+            try:
+                for m in make_reader(fh).iter_metadata():
+                    if m.name == "pmech" and "pmech_params" in m.metadata:
+                        return P.resolve(json.loads(m.metadata["pmech_params"]))
+            except Exception:  # noqa: BLE001 - no summary (a cut file): use the defaults
+                pass
+    return P.resolve({})
 
 
 def faults_from_bag(bag: str | Path, namespace: str = "") -> list[dict[str, Any]]:
     """Each FAULT the supervisor reported on /diagnostics: when (s of log time after the first
     diagnostics message, about the run's start) and why; the 2 Hz repeats of one FAULT count
     once, until a status without FAULT (a re-arm) ends it."""
-    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
-    name = f"pmech: {ns}/supervisor_node"
+    name = f"pmech: {namespace_prefix(namespace)}/supervisor_node"
     out: list[dict[str, Any]] = []
     t0, in_fault = None, False
-    for _, t, msg in iter_messages(bag, {"/diagnostics"}):
+    for _, _, t, data in iter_raw(bag, {"/diagnostics"}):
         t0 = t if t0 is None else t0
-        for st in msg.status:
+        try:
+            _, statuses = cdr.decode_status(data)
+        except ValueError as e:
+            raise BagError(f"{bag}: unreadable /diagnostics message ({e})") from None
+        for st in statuses:
             if st.name != name:
                 continue
             faulted = st.message.startswith("FAULT")
@@ -101,45 +111,52 @@ def faults_from_bag(bag: str | Path, namespace: str = "") -> list[dict[str, Any]
     return out
 
 
-def _k(stamp: Any, rate: float) -> int:
-    return step_of_ns(stamp.sec * 1_000_000_000 + stamp.nanosec, rate)
-
-
-def series_from_bag(bag: str | Path, params: Mapping[str, Any], namespace: str = ""
+def series_from_bag(bag: str | Path, params: Params, namespace: str = ""
                     ) -> tuple[np.ndarray, dict[str, int]]:
     """The run's rows (``simulation.COLUMNS``) and per-topic counts of distinct steps."""
-    rate = float(params["simulation.rate_hz"])
-    dt = 1.0 / rate  # t = k * dt exactly as the loop computes it
-    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
-    want = {f"{ns}/{t}": t for t in ("reference", "joint_states", "output_point",
-                                      "torque_request", "drive_command", "supervisor/state")}
-    per: dict[str, dict[int, Any]] = {t: {} for t in want.values()}
-    for topic, _, msg in iter_messages(bag, set(want)):
-        key = want[topic]
-        k = _k(msg.header.stamp, rate)
-        per[key].setdefault(k, msg)  # the first of any repeats (start-up heartbeat)
+    rate = float(params.simulation.rate_hz)
+    dt = params.dt  # t = k * dt exactly as the loop computes it
+    ns = namespace_prefix(namespace)
+    want = {f"{ns}/{t}": t for t in PER_STEP}
+    raw: dict[str, dict[int, bytes]] = {t: {} for t in want.values()}
+    for topic, _, _, data in iter_raw(bag, set(want)):
+        stamp = cdr.stamp_ns(data)
+        if stamp is None:
+            raise BagError(f"{bag}: a {topic} message without a header stamp")
+        # the first of any repeats (start-up heartbeat)
+        raw[want[topic]].setdefault(step_of_ns(stamp, rate), data)
     # per step; bags recorded before (bags/paper_sample) have it on change only: newest <= k
-    states = per.pop("supervisor/state")
-    steps = sorted(set.intersection(*(set(v) for v in per.values()))) if all(per.values()) \
+    states = raw.pop("supervisor/state")
+    steps = sorted(set.intersection(*(set(v) for v in raw.values()))) if all(raw.values()) \
         and states else []
     state_steps = sorted(states)
     model = Model(params)
     rows = []
-    for k in steps:
-        ref, js, pt = per["reference"][k], per["joint_states"][k], per["output_point"][k]
-        req, cmd = per["torque_request"][k], per["drive_command"][k]
-        i = bisect.bisect_right(state_steps, k) - 1
-        if i < 0:
-            continue  # no authority known yet for this step
-        st = states[state_steps[i]]
-        x, y = pt.point.x, pt.point.y
-        status = st.status[0]
-        blend = float(next(v.value for v in status.values if v.key == "blend"))
-        r = list(ref.position)
-        rows.append([k * dt, r[4], r[5], x, y, r[0], r[1], js.position[0], js.position[1],
-                     r[2], r[3], js.position[2], js.position[3], *req.effort[:4], *cmd.effort[:4],
-                     AUTHORITY_CODE[status.message], blend, model.det_a(x, y),
-                     model.det_a_aux(x, y), float(np.hypot(x - r[4], y - r[5]))])
-    counts = {t: len(v) for t, v in per.items()}
+    try:
+        for k in steps:
+            i = bisect.bisect_right(state_steps, k) - 1
+            if i < 0:
+                continue  # no authority known yet for this step
+            ref = ReferenceSample.decode(_joints(raw["reference"][k]), rate).ref
+            js = JointStates.decode(_joints(raw["joint_states"][k]), rate)
+            pt = cdr.decode_point(raw["output_point"][k])
+            req = TorqueRequest.decode(_joints(raw["torque_request"][k]), rate).requests
+            cmd = DriveCommand.decode(_joints(raw["drive_command"][k]), rate)
+            st = SupervisorState.decode(states[state_steps[i]], rate)
+            x, y = pt.x, pt.y
+            rows.append([k * dt, *ref.x, x, y, *ref.q, *js.q, *ref.phi, *js.phi, *req.main,
+                         *req.aux, *cmd.main, *cmd.aux, AUTHORITY_CODE[st.authority], st.blend,
+                         model.det_a(x, y), model.det_a_aux(x, y),
+                         math.hypot(x - ref.x[0], y - ref.x[1])])
+    except (BadMessage, ValueError, KeyError) as e:
+        raise BagError(f"{bag}: a loop message does not follow msg_docs/ ({e})") from None
+    counts = {t: len(v) for t, v in raw.items()}
     counts["supervisor/state"] = len(states)
     return np.array(rows), counts
+
+
+def _joints(data: bytes) -> JointStateData:
+    try:
+        return decode_joint_state(data)
+    except BadMessage as e:
+        raise BagError(str(e)) from None

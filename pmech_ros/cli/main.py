@@ -6,8 +6,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from typing import Any
 from collections.abc import Callable
+from typing import Any
 
 from ..core import params as P
 from .common import UsageError, load_config
@@ -27,7 +27,7 @@ def cmd_ik(args: argparse.Namespace) -> None:
     from ..core import kinematics as kin
     p = load_config(args.config, args.set)
     geom = kin.Geometry.from_params(p)
-    mode = args.mode or p["control.working_mode"]
+    mode = args.mode or p.control.working_mode
     q = kin.ik(geom, args.point, mode)
     da, db = float(kin.det_a(geom, q, args.point)), float(kin.det_b(geom, q, args.point))
     data = {"point": list(args.point), "mode": mode, "q": q.tolist(), "det_a": da, "det_b": db,
@@ -55,7 +55,7 @@ def cmd_accuracy(args: argparse.Namespace) -> None:
     from ..core import kinematics as kin
     p = load_config(args.config, args.set)
     geom = kin.Geometry.from_params(p)
-    mode = args.mode or p["control.working_mode"]
+    mode = args.mode or p.control.working_mode
     r = acc.analyse(geom, mode, args.point, args.tolerance, samples=args.samples)
     lines = [f"point ({args.point[0]:g}, {args.point[1]:g}) m, mode {mode}, "
              f"tolerance {args.tolerance:g} on every parameter (m, rad)",
@@ -155,7 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--plot", action="store_true")
     sp.add_argument("--force", action="store_true")
     sp.add_argument("--quiet", action="store_true")
-    sp.set_defaults(func=_lazy("launch", "cmd_run"))
+    sp.set_defaults(func=_lazy("cli.run", "cmd_run"))
 
     sp = sub.add_parser("replay", help="publish a recorded bag")
     sp.add_argument("bag")
@@ -170,37 +170,37 @@ def build_parser() -> argparse.ArgumentParser:
                     help="at the end, wait up to MS ms for every subscriber to acknowledge "
                          "what it was sent (as ros2 bag play; 0: for ever, < 0: not at all; "
                          "default 5000, longer than Fast DDS's 3 s repair period)")
-    sp.set_defaults(func=_lazy("bag.replay", "cmd_replay"))
+    sp.set_defaults(func=_lazy("cli.bag_tools", "cmd_replay"))
 
     sp = sub.add_parser("plot", help="Fig. 3 / Fig. 4 from a bag")
     sp.add_argument("bag")
     sp.add_argument("-o", "--output", required=True)
     sp.add_argument("--force", action="store_true")
     sp.add_argument("--json", action="store_true", help="also print the panels' axis ranges")
-    sp.set_defaults(func=_lazy("bag.tools", "cmd_plot"))
+    sp.set_defaults(func=_lazy("cli.bag_tools", "cmd_plot"))
 
     sp = sub.add_parser("bag", help="bag tools: info, recover, export")
     bsub = sp.add_subparsers(dest="bag_command", required=True)
     b = bsub.add_parser("info")
     b.add_argument("bag")
-    b.set_defaults(func=_lazy("bag.tools", "cmd_info"))
+    b.set_defaults(func=_lazy("cli.bag_tools", "cmd_info"))
     b = bsub.add_parser("recover")
     b.add_argument("bag")
     b.add_argument("-o", "--output")
     b.add_argument("--force", action="store_true")
-    b.set_defaults(func=_lazy("bag.tools", "cmd_recover"))
+    b.set_defaults(func=_lazy("cli.bag_tools", "cmd_recover"))
     b = bsub.add_parser("export")
     b.add_argument("bag")
     b.add_argument("--csv", required=True, metavar="DIR")
     b.add_argument("--force", action="store_true")
-    b.set_defaults(func=_lazy("bag.tools", "cmd_export"))
+    b.set_defaults(func=_lazy("cli.bag_tools", "cmd_export"))
 
     sp = sub.add_parser("bench", help="benchmarks that print figures")
     sp.add_argument("what", choices=("kinematics", "simulate", "cell", "bag", "soak", "all"))
     sp.add_argument("--out", help="write a markdown report")
     sp.add_argument("--duration", type=float, default=600.0, help="soak length, s")
     sp.add_argument("--points", type=int, default=1_000_000)
-    sp.set_defaults(func=_lazy("cli.bench", "cmd_bench"))
+    sp.set_defaults(func=_lazy("bench.micro", "cmd_bench"))
     return ap
 
 

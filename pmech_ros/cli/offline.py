@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-
 from ..core import simulation as sim
+from ..core.params import Params
 from .common import UsageError, load_config
 
 
@@ -42,7 +42,7 @@ class Progress:
             sys.stderr.flush()
 
 
-def sim_params(args: argparse.Namespace) -> dict[str, Any]:
+def sim_params(args: argparse.Namespace) -> Params:
     p = load_config(args.config, args.set)
     changes: dict[str, Any] = {}
     if getattr(args, "strategy", None):

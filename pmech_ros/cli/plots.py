@@ -3,9 +3,9 @@ det A, with the authority bands shaded; and workspace maps. Headless (Agg)."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
-from collections.abc import Mapping
 
 import matplotlib
 
@@ -94,7 +94,7 @@ def run_figures(series: np.ndarray, summary: Mapping[str, Any], out: Path) -> li
 def workspace_maps(p: Mapping[str, Any], out: Path, grid: int = 300, tolerance: float = 1e-4
                    ) -> list[Path]:
     geom = kin.Geometry.from_params(p)
-    mode = p["control.working_mode"]
+    mode = p.control.working_mode
     reach = float(max(geom.l1 + geom.l2))
     lo = geom.bases.min(0) - reach
     hi = geom.bases.max(0) + reach
@@ -111,7 +111,7 @@ def workspace_maps(p: Mapping[str, Any], out: Path, grid: int = 300, tolerance: 
                 acc.worst_case_map(geom, mode, pts, tolerance) * 1e6),
         }
     law = traj.from_params(p)
-    duration = law.duration or float(p["simulation.duration_s"])
+    duration = law.duration or float(p.simulation.duration_s)
     path = law.sample(np.linspace(0.0, duration, 500))[0]
     fig, axes = plt.subplots(2, 3, figsize=(15, 9))
     for ax, (name, z) in zip(axes.ravel(), maps.items()):

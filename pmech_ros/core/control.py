@@ -14,13 +14,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from typing import Any
-from collections.abc import Mapping
 
 import numpy as np
 
 from . import dynamics as dyn
 from . import kinematics as kin
 from .kinematics import Array, Geometry
+from .params import Params
 from .scalar import Model
 
 
@@ -126,10 +126,10 @@ class Controller:
     ``dynamics.main_torque`` / ``aux_torque`` / ``required_task_force``.
     """
 
-    def __init__(self, params: Mapping[str, Any]):
+    def __init__(self, params: Params):
         self.model = Model(params)
-        self.task_law = params["control.main_law"] == "task"
-        self.gamma0, self.gamma1 = gains(params["control.zeta"], params["control.settling_time_s"])
+        self.task_law = params.control.main_law == "task"
+        self.gamma0, self.gamma1 = gains(params.control.zeta, params.control.settling_time_s)
 
     def step(self, ref: Reference, meas: Measured) -> Requests:
         g0, g1 = self.gamma0, self.gamma1

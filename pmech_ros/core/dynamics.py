@@ -24,14 +24,13 @@ inertia resists like the mass does), see ``aux_torque``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
-from collections.abc import Mapping
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from . import kinematics as kin
 from .kinematics import Array, Geometry, inv2
+from .params import Params
 
 
 @dataclass(frozen=True)
@@ -44,11 +43,11 @@ class Inertia:
     friction: Array
 
     @classmethod
-    def from_params(cls, p: Mapping[str, Any]) -> Inertia:
-        return cls(mass=float(p["dynamics.mass"]),
-                   rotor_inertia=np.array(p["dynamics.rotor_inertia"], dtype=float),
-                   gravity=np.array(p["dynamics.gravity"], dtype=float),
-                   friction=np.array(p["dynamics.viscous_friction"], dtype=float))
+    def from_params(cls, p: Params) -> Inertia:
+        return cls(mass=float(p.dynamics.mass),
+                   rotor_inertia=np.array(p.dynamics.rotor_inertia, dtype=float),
+                   gravity=np.array(p.dynamics.gravity, dtype=float),
+                   friction=np.array(p.dynamics.viscous_friction, dtype=float))
 
 
 @dataclass(frozen=True)

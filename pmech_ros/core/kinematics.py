@@ -33,13 +33,11 @@ Every function is vectorised: points (..., 2), angles (..., 2).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
-from collections.abc import Mapping
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .params import MODES
+from .params import MODES, Params
 
 Array = NDArray[np.float64]
 
@@ -67,13 +65,13 @@ class Geometry:
     laser_mirror: Array  # (2,): F
 
     @classmethod
-    def from_params(cls, p: Mapping[str, Any]) -> Geometry:
+    def from_params(cls, p: Params) -> Geometry:
         return cls(
-            bases=np.array([p["geometry.base_left"], p["geometry.base_right"]], dtype=float),
-            l1=np.array([p["geometry.l1_left"], p["geometry.l1_right"]], dtype=float),
-            l2=np.array([p["geometry.l2_left"], p["geometry.l2_right"]], dtype=float),
-            q_offset=np.array(p["geometry.q_offset"], dtype=float),
-            laser_mirror=np.array(p["geometry.laser_mirror"], dtype=float),
+            bases=np.array([p.geometry.base_left, p.geometry.base_right], dtype=float),
+            l1=np.array([p.geometry.l1_left, p.geometry.l1_right], dtype=float),
+            l2=np.array([p.geometry.l2_left, p.geometry.l2_right], dtype=float),
+            q_offset=np.array(p.geometry.q_offset, dtype=float),
+            laser_mirror=np.array(p.geometry.laser_mirror, dtype=float),
         )
 
 

@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import difflib
 import math
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Any
 from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, TypeVar
 
 import yaml
 
@@ -45,89 +45,223 @@ class Spec:
 MODES = ("out-out", "in-in", "out-in", "in-out")
 STRATEGIES = ("handover", "main_only", "redundant")
 
-SPECS: tuple[Spec, ...] = (
-    # geometry (paper Fig. 1: D left base, C right base; L1 proximal, L2 distal)
-    Spec("geometry.base_left", "float_array", [-0.4, 0.0], "m", "drive point D (x, y)", size=2),
-    Spec("geometry.base_right", "float_array", [0.4, 0.0], "m", "drive point C (x, y)", size=2),
-    Spec("geometry.l1_left", "float", 0.5, "m", "proximal link DB (paper L1)", positive=True),
-    Spec("geometry.l2_left", "float", 0.5, "m", "distal link BA (paper L2)", positive=True),
-    Spec("geometry.l1_right", "float", 0.5, "m", "proximal link CE (paper L1)", positive=True),
-    Spec("geometry.l2_right", "float", 0.5, "m", "distal link EA (paper L2)", positive=True),
-    Spec("geometry.q_offset", "float_array", [0.0, 0.0], "rad",
-         "drive zero offsets: true q = encoder q + offset", size=2, low=-math.pi, high=math.pi),
-    Spec("geometry.laser_mirror", "float_array", [0.0, -0.3], "m",
-         "fixed mirror point F of the laser chain AF (x, y)", size=2),
+
+def _spec(kind: str, default: Any, unit: str, description: str, **kw: Any) -> Any:
+    """A typed parameter field: its default, and its Spec (less the name) as metadata."""
+    return field(default=default, metadata={"spec": (kind, default, unit, description, kw)})
+
+
+# -- the one declaration: sections of typed, frozen fields (paper Fig. 1: D left base, C right
+# base; L1 proximal, L2 distal) ----------------------------------------------------------------
+
+@dataclass(frozen=True)
+class GeometryParams:
+    """``geometry.*``"""
+
+    base_left: tuple[float, float] = _spec("float_array", (-0.4, 0.0), "m", "drive point D (x, y)", size=2)
+    base_right: tuple[float, float] = _spec("float_array", (0.4, 0.0), "m", "drive point C (x, y)", size=2)
+    l1_left: float = _spec("float", 0.5, "m", "proximal link DB (paper L1)", positive=True)
+    l2_left: float = _spec("float", 0.5, "m", "distal link BA (paper L2)", positive=True)
+    l1_right: float = _spec("float", 0.5, "m", "proximal link CE (paper L1)", positive=True)
+    l2_right: float = _spec("float", 0.5, "m", "distal link EA (paper L2)", positive=True)
+    q_offset: tuple[float, float] = _spec("float_array", (0.0, 0.0), "rad",
+        "drive zero offsets: true q = encoder q + offset", size=2, low=-math.pi, high=math.pi)
+    laser_mirror: tuple[float, float] = _spec("float_array", (0.0, -0.3), "m",
+        "fixed mirror point F of the laser chain AF (x, y)", size=2)
+
+
+@dataclass(frozen=True)
+class DynamicsParams:
+    """``dynamics.*``"""
+
     # dynamics (paper eq. 2)
-    Spec("dynamics.mass", "float", 7.0, "kg", "output link mass m at A", positive=True),
-    Spec("dynamics.rotor_inertia", "float_array", [0.01, 0.01], "kg m^2",
-         "J of each proximal link + rotor about its drive axis (paper gives none)", size=2,
-         low=0.0, high=100.0),
-    Spec("dynamics.gravity", "float_array", [0.0, 0.0], "m/s^2",
-         "gravity in the mechanism plane (0 for a horizontal table)", size=2, low=-100, high=100),
-    Spec("dynamics.viscous_friction", "float_array", [0.0, 0.0], "N m s/rad",
-         "viscous friction at each main drive", size=2, low=0.0, high=1000.0),
+    mass: float = _spec("float", 7.0, "kg", "output link mass m at A", positive=True)
+    rotor_inertia: tuple[float, float] = _spec("float_array", (0.01, 0.01), "kg m^2",
+        "J of each proximal link + rotor about its drive axis (paper gives none)", size=2,
+        low=0.0, high=100.0)
+    gravity: tuple[float, float] = _spec("float_array", (0.0, 0.0), "m/s^2",
+        "gravity in the mechanism plane (0 for a horizontal table)", size=2, low=-100, high=100)
+    viscous_friction: tuple[float, float] = _spec("float_array", (0.0, 0.0), "N m s/rad",
+        "viscous friction at each main drive", size=2, low=0.0, high=1000.0)
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """``control.*``"""
+
     # control (paper eq. 1, 5)
-    Spec("control.working_mode", "str", "out-out", "", "IK branch, left arm first", choices=MODES),
-    Spec("control.main_law", "str", "joint", "",
-         "main-drive CT: 'joint' (paper eq. 5, error in q) or 'task' (error in x, y, mapped "
-         "by K_q^-T; needed with singularity-consistent timing)", choices=("joint", "task")),
-    Spec("control.zeta", "float", math.sqrt(2) / 2, "", "damping of the error dynamics",
-         low=0.05, high=5.0, runtime=True),
-    Spec("control.settling_time_s", "float", 0.05, "s", "transient time t = 3 tau / zeta",
-         low=1e-3, high=10.0, runtime=True),
+    working_mode: str = _spec("str", "out-out", "", "IK branch, left arm first", choices=MODES)
+    main_law: str = _spec("str", "joint", "",
+        "main-drive CT: 'joint' (paper eq. 5, error in q) or 'task' (error in x, y, mapped "
+        "by K_q^-T; needed with singularity-consistent timing)", choices=("joint", "task"))
+    zeta: float = _spec("float", math.sqrt(2) / 2, "", "damping of the error dynamics",
+        low=0.05, high=5.0, runtime=True)
+    settling_time_s: float = _spec("float", 0.05, "s", "transient time t = 3 tau / zeta",
+        low=1e-3, high=10.0, runtime=True)
+
+
+@dataclass(frozen=True)
+class SupervisorParams:
+    """``supervisor.*``"""
+
     # drive supervisor (paper §3, handover to the elbow drives B, E)
-    Spec("supervisor.strategy", "str", "handover", "", "drive allocation strategy",
-         choices=STRATEGIES),
-    Spec("supervisor.torque_limit_nm", "float", 60.0, "N m",
-         "main drive torque limit (saturation)", positive=True, high=1e4),
-    Spec("supervisor.aux_torque_limit_nm", "float", 20.0, "N m",
-         "auxiliary drive torque limit (saturation)", positive=True, high=1e4),
-    Spec("supervisor.handover_torque_nm", "float", 30.0, "N m",
-         "requested |M| above which authority passes to the auxiliary drives", positive=True, runtime=True),
-    Spec("supervisor.return_torque_nm", "float", 15.0, "N m",
-         "requested |M| below which authority returns to the main drives", positive=True, runtime=True),
-    Spec("supervisor.min_dwell_s", "float", 0.02, "s", "minimum time between authority changes",
-         low=0.0, high=10.0, runtime=True),
-    Spec("supervisor.ramp_s", "float", 0.005, "s", "bumpless transfer blend time",
-         low=0.0, high=1.0, runtime=True),
-    Spec("supervisor.max_switch_step_nm", "float", 10.0, "N m",
-         "largest torque change per step caused by a switch", positive=True, runtime=True),
-    Spec("supervisor.aux_min_sigma", "float", 0.05, "",
-         "no handover when the auxiliary Jacobian's sigma_min/sigma_max is below this",
-         low=0.0, high=1.0, runtime=True),
-    Spec("supervisor.main_min_sigma", "float", 0.2, "",
-         "no return to the main drives while their sigma_min/sigma_max is below this",
-         low=0.0, high=1.0, runtime=True),
-    Spec("supervisor.redundant_weights", "float_array", [1.0, 1.0], "",
-         "weights of main and auxiliary torques in the redundant allocation", size=2,
-         low=1e-6, high=1e6, runtime=True),
+    strategy: str = _spec("str", "handover", "", "drive allocation strategy",
+        choices=STRATEGIES)
+    torque_limit_nm: float = _spec("float", 60.0, "N m",
+        "main drive torque limit (saturation)", positive=True, high=1e4)
+    aux_torque_limit_nm: float = _spec("float", 20.0, "N m",
+        "auxiliary drive torque limit (saturation)", positive=True, high=1e4)
+    handover_torque_nm: float = _spec("float", 30.0, "N m",
+        "requested |M| above which authority passes to the auxiliary drives", positive=True, runtime=True)
+    return_torque_nm: float = _spec("float", 15.0, "N m",
+        "requested |M| below which authority returns to the main drives", positive=True, runtime=True)
+    min_dwell_s: float = _spec("float", 0.02, "s", "minimum time between authority changes",
+        low=0.0, high=10.0, runtime=True)
+    ramp_s: float = _spec("float", 0.005, "s", "bumpless transfer blend time",
+        low=0.0, high=1.0, runtime=True)
+    max_switch_step_nm: float = _spec("float", 10.0, "N m",
+        "largest torque change per step caused by a switch", positive=True, runtime=True)
+    aux_min_sigma: float = _spec("float", 0.05, "",
+        "no handover when the auxiliary Jacobian's sigma_min/sigma_max is below this",
+        low=0.0, high=1.0, runtime=True)
+    main_min_sigma: float = _spec("float", 0.2, "",
+        "no return to the main drives while their sigma_min/sigma_max is below this",
+        low=0.0, high=1.0, runtime=True)
+    redundant_weights: tuple[float, float] = _spec("float_array", (1.0, 1.0), "",
+        "weights of main and auxiliary torques in the redundant allocation", size=2,
+        low=1e-6, high=1e6, runtime=True)
     # 50 loop periods at 1 kHz: above the worst state->command latency measured for the
     # 5-process cell on 2 cores (16 ms), so load never trips it; a dead peer is seen in 50 ms
-    Spec("supervisor.watchdog_s", "float", 0.05, "s",
-         "torque request older than this: safe state", positive=True, high=10.0),
+    watchdog_s: float = _spec("float", 0.05, "s",
+        "torque request older than this: safe state", positive=True, high=10.0)
+
+
+@dataclass(frozen=True)
+class TrajectoryParams:
+    """``trajectory.*``"""
+
     # trajectory (paper: x = 0, y = 0.7 sin t)
-    Spec("trajectory.kind", "str", "sine", "", "reference law", choices=("sine", "path")),
-    Spec("trajectory.center", "float_array", [0.0, 0.0], "m", "sine: centre (x, y)", size=2),
-    Spec("trajectory.amplitude", "float_array", [0.0, 0.7], "m", "sine: amplitude (x, y)",
-         size=2),
-    Spec("trajectory.omega", "float", 1.0, "rad/s", "sine: angular frequency", low=0.0,
-         high=1e3),
-    Spec("trajectory.path", "str", "", "",
-         "path: 'M x y; L x y; A cx cy angle; P x y T' (see trajectory.py)"),
-    Spec("trajectory.feed_rate", "float", 0.1, "m/s", "path: feed rate on lines and arcs",
-         positive=True, high=100.0),
-    Spec("trajectory.retime", "bool", False, "",
-         "retime so the main drives pass type-II crossings with bounded torque"),
+    kind: str = _spec("str", "sine", "", "reference law", choices=("sine", "path"))
+    center: tuple[float, float] = _spec("float_array", (0.0, 0.0), "m", "sine: centre (x, y)", size=2)
+    amplitude: tuple[float, float] = _spec("float_array", (0.0, 0.7), "m", "sine: amplitude (x, y)",
+        size=2)
+    omega: float = _spec("float", 1.0, "rad/s", "sine: angular frequency", low=0.0,
+        high=1e3)
+    path: str = _spec("str", "", "",
+        "path: 'M x y; L x y; A cx cy angle; P x y T' (see trajectory.py)")
+    feed_rate: float = _spec("float", 0.1, "m/s", "path: feed rate on lines and arcs",
+        positive=True, high=100.0)
+    retime: bool = _spec("bool", False, "",
+        "retime so the main drives pass type-II crossings with bounded torque")
+
+
+@dataclass(frozen=True)
+class SimulationParams:
+    """``simulation.*``"""
+
     # simulation / cell timing
-    Spec("simulation.rate_hz", "float", 1000.0, "Hz", "loop rate", positive=True, high=1e5),
-    Spec("simulation.duration_s", "float", math.pi, "s", "run length", positive=True,
-         high=1e6),
-    Spec("simulation.substeps", "int", 1, "", "RK4 sub-steps per loop step", low=1, high=1000),
-    Spec("simulation.initial_offset", "float_array", [0.0, 0.0], "rad",
-         "initial q error of the plant against the reference", size=2, low=-1.0, high=1.0),
-    Spec("simulation.timing", "str", "lockstep", "", "cell timing mode",
-         choices=("lockstep", "realtime")),
-)
+    rate_hz: float = _spec("float", 1000.0, "Hz", "loop rate", positive=True, high=1e5)
+    duration_s: float = _spec("float", math.pi, "s", "run length", positive=True,
+        high=1e6)
+    substeps: int = _spec("int", 1, "", "RK4 sub-steps per loop step", low=1, high=1000)
+    initial_offset: tuple[float, float] = _spec("float_array", (0.0, 0.0), "rad",
+        "initial q error of the plant against the reference", size=2, low=-1.0, high=1.0)
+    timing: str = _spec("str", "lockstep", "", "cell timing mode",
+        choices=("lockstep", "realtime"))
+
+
+@dataclass(frozen=True)
+class Params:
+    """Every cell parameter, typed and frozen: ``params.geometry.l1_left``. Built only by
+    ``resolve`` (checked); ``flat()`` gives the dotted-name map ROS and the bags use."""
+
+    geometry: GeometryParams = field(default_factory=GeometryParams)
+    dynamics: DynamicsParams = field(default_factory=DynamicsParams)
+    control: ControlParams = field(default_factory=ControlParams)
+    supervisor: SupervisorParams = field(default_factory=SupervisorParams)
+    trajectory: TrajectoryParams = field(default_factory=TrajectoryParams)
+    simulation: SimulationParams = field(default_factory=SimulationParams)
+
+    def flat(self) -> dict[str, Any]:
+        """Dotted name -> value (arrays as lists), the form of a ROS params file."""
+        out: dict[str, Any] = {}
+        for sec in fields(self):
+            for f in fields(getattr(self, sec.name)):
+                v = getattr(getattr(self, sec.name), f.name)
+                out[f"{sec.name}.{f.name}"] = list(v) if isinstance(v, tuple) else v
+        return out
+
+    @property
+    def dt(self) -> float:
+        """The loop period 1 / rate (s)."""
+        return 1.0 / self.simulation.rate_hz
+
+    @property
+    def realtime(self) -> bool:
+        return self.simulation.timing == "realtime"
+
+
+# -- node-level parameters (one node's own, not the cell's) ----------------------------------
+
+@dataclass(frozen=True)
+class NodeCommon:
+    """What every node has."""
+
+    realtime_priority: int = _spec(
+        "int", 0, "", "SCHED_FIFO priority of this node's process, 1 to 98; 0: the normal "
+        "scheduler (read at start)", low=0, high=98)
+
+
+@dataclass(frozen=True)
+class PlantNodeParams(NodeCommon):
+    start_subscribers: int = _spec("int", 0, "", "joint_states subscribers to wait for before "
+                                   "step 0", low=0, high=1000)
+    exit_when_done: bool = _spec("bool", True, "", "exit after simulation.duration_s")
+    stats_file: str = _spec("str", "", "", "write timing statistics (JSON) here at the end")
+    wait_for_recorder: bool = _spec(
+        "bool", False, "", "start only after recorder/ready; lockstep: stay within half the "
+        "loop publishers' history of recorder/progress")
+    clock_rate_hz: float = _spec("float", 100.0, "Hz", "clock publication rate in simulated "
+                                 "time (0: every step)", low=0.0, high=1e5)
+
+
+@dataclass(frozen=True)
+class RecorderNodeParams(NodeCommon):
+    output: str = _spec("str", "bag", "", "bag directory to create")
+    flush_period_s: float = _spec("float", 0.1, "s", "chunk flush period: bounds what a crash "
+                                  "can lose", positive=True, high=60.0)
+    nice: int = _spec("int", 0, "", "niceness of the recorder's own process, 0 to 19 (pmech run:"
+                      " 10 in lockstep)", low=0, high=19)
+
+
+@dataclass(frozen=True)
+class MarkersNodeParams(NodeCommon):
+    rate_hz: float = _spec("float", 30.0, "Hz", "marker arrays per second", positive=True,
+                           high=1000.0)
+
+
+NODE_PARAMS: dict[str, type[NodeCommon]] = {
+    "plant_node": PlantNodeParams, "recorder_node": RecorderNodeParams,
+    "markers_node": MarkersNodeParams}
+
+
+def _specs_of(cls: type, prefix: str = "") -> tuple[Spec, ...]:
+    out = []
+    for f in fields(cls):
+        kind, default, unit, description, kw = f.metadata["spec"]
+        out.append(Spec(f"{prefix}{f.name}", kind, list(default) if isinstance(default, tuple)
+                        else default, unit, description, **kw))
+    return tuple(out)
+
+
+SPECS: tuple[Spec, ...] = tuple(
+    s for sec in fields(Params) for s in _specs_of(sec.default_factory, f"{sec.name}."))  # type: ignore[misc]
+
+
+def node_specs(node: str) -> tuple[Spec, ...]:
+    """The node-level parameters of ``node`` (every node has ``realtime_priority``)."""
+    return _specs_of(NODE_PARAMS.get(node, NodeCommon))
+
 
 SPEC_BY_NAME: dict[str, Spec] = {s.name: s for s in SPECS}
 
@@ -194,20 +328,43 @@ def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def resolve(values: Mapping[str, Any]) -> dict[str, Any]:
-    """Defaults overlaid with ``values`` (dotted keys), every value checked; cross-key checks."""
-    unknown = sorted(set(values) - set(SPEC_BY_NAME))
+def _typed(spec: Spec, value: Any) -> Any:
+    return tuple(value) if spec.kind == "float_array" else value
+
+
+def _check_known(values: Mapping[str, Any], specs: Mapping[str, Spec], what: str) -> None:
+    unknown = sorted(set(values) - set(specs))
     if unknown:
         hints = []
         for u in unknown:
-            close = difflib.get_close_matches(u, SPEC_BY_NAME, n=1, cutoff=0.8)
+            close = difflib.get_close_matches(u, specs, n=1, cutoff=0.8)
             hints.append(f"'{u}'" + (f" (did you mean '{close[0]}'?)" if close else ""))
-        raise ConfigError(f"unknown config key {', '.join(hints)}")
+        raise ConfigError(f"unknown {what} {', '.join(hints)}")
+
+
+def resolve(values: Mapping[str, Any]) -> Params:
+    """Defaults overlaid with ``values`` (dotted keys), every value checked; cross-key checks."""
+    _check_known(values, SPEC_BY_NAME, "config key")
     out = {s.name: s.default for s in SPECS}
     for k, v in values.items():
         out[k] = check_value(SPEC_BY_NAME[k], v)
     _cross_checks(out)
-    return out
+    sections: dict[str, dict[str, Any]] = {sec.name: {} for sec in fields(Params)}
+    for name, v in out.items():
+        sec, key = name.split(".", 1)
+        sections[sec][key] = _typed(SPEC_BY_NAME[name], v)
+    return Params(**{sec.name: sec.default_factory(**sections[sec.name])  # type: ignore[misc]
+                     for sec in fields(Params)})
+
+
+N = TypeVar("N", bound=NodeCommon)
+
+
+def resolve_node(cls: type[N], values: Mapping[str, Any]) -> N:
+    """A node's own parameters, checked like the cell's (ConfigError names the key)."""
+    specs = {s.name: s for s in _specs_of(cls)}
+    _check_known(values, specs, "node parameter")
+    return cls(**{k: _typed(specs[k], check_value(specs[k], v)) for k, v in values.items()})
 
 
 def _cross_checks(p: Mapping[str, Any]) -> None:
@@ -234,8 +391,8 @@ def _cross_checks(p: Mapping[str, Any]) -> None:
             f"'supervisor.torque_limit_nm' = {p['supervisor.torque_limit_nm']}")
 
 
-def load_file(path: str | Path, node: str | None = None) -> dict[str, Any]:
-    """Read a ROS params YAML file and return the resolved parameter dict.
+def load_file(path: str | Path, node: str | None = None) -> Params:
+    """Read a ROS params YAML file and return the resolved parameters.
 
     Keys of the ``/**`` section apply to every node; keys under a node's own name are
     overlaid when ``node`` is given.
@@ -267,9 +424,8 @@ def load_file(path: str | Path, node: str | None = None) -> dict[str, Any]:
         raise ConfigError(f"{path}: {e}") from None
 
 
-def override(params: Mapping[str, Any], **changes: Any) -> dict[str, Any]:
-    """A copy of resolved ``params`` with some keys changed (dotted names), re-validated."""
-    merged = dict(params)
+def override(params: Params, **changes: Any) -> Params:
+    """A copy of ``params`` with some keys changed (dotted names), re-validated."""
+    merged = params.flat()
     merged.update(changes)
     return resolve(merged)
-

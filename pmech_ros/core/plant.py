@@ -10,13 +10,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from typing import Any
-from collections.abc import Mapping
 
 import numpy as np
 
 from . import kinematics as kin
 from .control import Vec2
 from .kinematics import Array, Geometry, UnreachableError
+from .params import Params
 from .scalar import Model
 
 
@@ -47,11 +47,11 @@ def saturate(values: Any, limit: float) -> Vec2:
 class Plant:
     """RK4 on ``scalar.Model.forward`` (checked against ``dynamics.forward`` in tests)."""
 
-    def __init__(self, params: Mapping[str, Any], x0: Any, x_dot0: Any, t0: float = 0.0):
+    def __init__(self, params: Params, x0: Any, x_dot0: Any, t0: float = 0.0):
         self.model = Model(params)
-        self.limit = float(params["supervisor.torque_limit_nm"])
-        self.aux_limit = float(params["supervisor.aux_torque_limit_nm"])
-        self.substeps = int(params["simulation.substeps"])
+        self.limit = float(params.supervisor.torque_limit_nm)
+        self.aux_limit = float(params.supervisor.aux_torque_limit_nm)
+        self.substeps = int(params.simulation.substeps)
         self.t0 = t0
         self.steps = 0  # time is t0 + steps * dt, exactly, so stamps never drift
         self.t = t0
@@ -87,11 +87,11 @@ class Plant:
                            (m.pd1, m.pd2), (x, y), (vx, vy), self.effort_main, self.effort_aux)
 
 
-def initial_state(params: Mapping[str, Any], x_ref: Array, x_dot_ref: Array) -> tuple[Array, Array]:
+def initial_state(params: Params, x_ref: Array, x_dot_ref: Array) -> tuple[Array, Array]:
     """Start on the reference, displaced by ``simulation.initial_offset`` in q."""
     geom = Geometry.from_params(params)
-    mode = str(params["control.working_mode"])
-    offset = np.asarray(params["simulation.initial_offset"], dtype=float)
+    mode = str(params.control.working_mode)
+    offset = np.asarray(params.simulation.initial_offset, dtype=float)
     if not np.any(offset):
         return np.asarray(x_ref, float), np.asarray(x_dot_ref, float)
     q0 = kin.ik(geom, x_ref, mode) + offset

@@ -9,10 +9,10 @@ against them to 1e-12. Formulas and symbols are those of ``dynamics.joint_maps``
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple
-from collections.abc import Mapping
+from typing import NamedTuple
 
 from .kinematics import UnreachableError, mode_sigma
+from .params import Params
 
 
 class Maps(NamedTuple):
@@ -55,17 +55,17 @@ def _solve2_t(a11: float, a12: float, a21: float, a22: float, b1: float, b2: flo
 class Model:
     """Geometry, inertia and working mode as plain floats."""
 
-    def __init__(self, params: Mapping[str, Any]):
-        self.dx, self.dy = (float(v) for v in params["geometry.base_left"])
-        self.cx, self.cy = (float(v) for v in params["geometry.base_right"])
-        self.l1l, self.l2l = float(params["geometry.l1_left"]), float(params["geometry.l2_left"])
-        self.l1r, self.l2r = float(params["geometry.l1_right"]), float(
-            params["geometry.l2_right"])
-        self.sl, self.sr = mode_sigma(str(params["control.working_mode"]))
-        self.m = float(params["dynamics.mass"])
-        self.j1, self.j2 = (float(v) for v in params["dynamics.rotor_inertia"])
-        self.gx, self.gy = (float(v) for v in params["dynamics.gravity"])
-        self.b1, self.b2 = (float(v) for v in params["dynamics.viscous_friction"])
+    def __init__(self, params: Params):
+        self.dx, self.dy = (float(v) for v in params.geometry.base_left)
+        self.cx, self.cy = (float(v) for v in params.geometry.base_right)
+        self.l1l, self.l2l = float(params.geometry.l1_left), float(params.geometry.l2_left)
+        self.l1r, self.l2r = float(params.geometry.l1_right), float(
+            params.geometry.l2_right)
+        self.sl, self.sr = mode_sigma(str(params.control.working_mode))
+        self.m = float(params.dynamics.mass)
+        self.j1, self.j2 = (float(v) for v in params.dynamics.rotor_inertia)
+        self.gx, self.gy = (float(v) for v in params.dynamics.gravity)
+        self.b1, self.b2 = (float(v) for v in params.dynamics.viscous_friction)
         self._memo_key: tuple[float, float] | None = None
         self._memo: tuple[float, ...] = ()
 

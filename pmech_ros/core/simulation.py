@@ -8,15 +8,15 @@ same ``summary.json`` keys.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
-from collections.abc import Callable, Mapping
 
 import numpy as np
 
 from . import trajectory as traj
-from .control import Controller, Reference, Requests, measured_from_joints
-from .control import gains
+from .control import Controller, Reference, Requests, gains, measured_from_joints
 from .kinematics import Array, Geometry
+from .params import Params
 from .plant import JointSample, Plant, initial_state
 from .scalar import Model
 from .supervisor import AUX, FAULT, MAIN, REDUNDANT, Command, Supervisor
@@ -29,36 +29,27 @@ COLUMNS = ("t", "x_ref", "y_ref", "x", "y", "q1_ref", "q2_ref", "q1", "q2", "phi
            "tracking_error")
 
 
-def steps_for(params: Mapping[str, Any], law: traj.Law) -> tuple[int, float]:
+def steps_for(params: Params, law: traj.Law) -> tuple[int, float]:
     """Number of loop steps and dt: the configured duration (or the law's own, if shorter)."""
-    rate = float(params["simulation.rate_hz"])
-    duration = float(params["simulation.duration_s"])
+    rate = float(params.simulation.rate_hz)
+    duration = float(params.simulation.duration_s)
     if law.duration is not None and law.duration > 0:
-        duration = min(duration, law.duration) if params["trajectory.kind"] == "sine" \
+        duration = min(duration, law.duration) if params.trajectory.kind == "sine" \
             else law.duration
     return int(round(duration * rate)), 1.0 / rate
-
-
-def step_of_ns(stamp_ns: int, rate_hz: float) -> int:
-    """Loop step k of a stamp: the cell stamps step k with k / rate, rounded to the ns."""
-    return int(round(stamp_ns * rate_hz / 1e9))
-
-
-def ns_of_step(k: int, rate_hz: float) -> int:
-    return int(round(k * 1e9 / rate_hz))
 
 
 class Loop:
     """The four stages as step objects, wired like the ROS cell (used offline and in tests)."""
 
-    def __init__(self, params: Mapping[str, Any]):
+    def __init__(self, params: Params):
         self.params = params
         self.geom = Geometry.from_params(params)
-        self.mode = str(params["control.working_mode"])
+        self.mode = str(params.control.working_mode)
         self.law = traj.from_params(params)
         self.n_steps, self.dt = steps_for(params, self.law)
         self.path_report = traj.check_path(self.geom, self.mode, self.law, self.n_steps * self.dt,
-                                           float(params["simulation.rate_hz"]))
+                                           float(params.simulation.rate_hz))
         self.model = Model(params)
         self.controller = Controller(params)
         self.supervisor = Supervisor(params)
@@ -86,7 +77,7 @@ def row(ref: Reference, js: JointSample, req: Requests, cmd: Command, model: Mod
             model.det_a_aux(x, y), math.hypot(x - ref.x[0], y - ref.x[1])]
 
 
-def simulate(params: Mapping[str, Any], progress: Callable[[int, int], None] | None = None
+def simulate(params: Params, progress: Callable[[int, int], None] | None = None
              ) -> tuple[dict[str, Any], Array]:
     """Run the loop; return (summary, time series with ``COLUMNS``)."""
     loop = Loop(params)
@@ -124,28 +115,28 @@ def handover_intervals(t: Array, authority: Array) -> list[dict[str, float]]:
     return out
 
 
-def summarize(params: Mapping[str, Any], series: Array, crossings: list[dict[str, Any]]
+def summarize(params: Params, series: Array, crossings: list[dict[str, Any]]
               ) -> dict[str, Any]:
     """The summary.json of a run (simulate or cell): the same keys, computed the same way."""
     c = {name: series[:, i] for i, name in enumerate(COLUMNS)}
     err = c["tracking_error"]
-    g0, g1 = gains(params["control.zeta"], params["control.settling_time_s"])
+    g0, g1 = gains(params.control.zeta, params.control.settling_time_s)
     main = np.abs(np.stack([c["m1"], c["m2"]], -1))
     aux = np.abs(np.stack([c["m1_aux"], c["m2_aux"]], -1))
     req = np.abs(np.stack([c["m1_req"], c["m2_req"]], -1))
     return {
-        "working_mode": params["control.working_mode"],
-        "strategy": params["supervisor.strategy"],
-        "rate_hz": float(params["simulation.rate_hz"]),
+        "working_mode": params.control.working_mode,
+        "strategy": params.supervisor.strategy,
+        "rate_hz": float(params.simulation.rate_hz),
         "duration_s": float(c["t"][-1]),
         "steps": int(len(c["t"]) - 1),
-        "torque_limit_nm": float(params["supervisor.torque_limit_nm"]),
-        "aux_torque_limit_nm": float(params["supervisor.aux_torque_limit_nm"]),
+        "torque_limit_nm": float(params.supervisor.torque_limit_nm),
+        "aux_torque_limit_nm": float(params.supervisor.aux_torque_limit_nm),
         "gamma0": g0,
         "gamma1": g1,
-        "rotor_inertia_kgm2": list(params["dynamics.rotor_inertia"]),
-        "retimed": bool(params["trajectory.retime"]),
-        "main_law": params["control.main_law"],
+        "rotor_inertia_kgm2": list(params.dynamics.rotor_inertia),
+        "retimed": bool(params.trajectory.retime),
+        "main_law": params.control.main_law,
         "max_tracking_error_m": float(np.max(err)),
         "rms_tracking_error_m": float(math.sqrt(np.mean(err ** 2))),
         "peak_main_torque_nm": main.max(0).tolist(),

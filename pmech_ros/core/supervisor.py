@@ -21,17 +21,18 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from typing import Any
-from collections.abc import Mapping
 
 import numpy as np
 
 from .control import Measured, Requests, Vec2
 from .kinematics import Array
+from .params import Params
 from .plant import saturate
+from .safety import GraphView, SafetyLatch, Watchdog
 from .scalar import Model
 
 MAIN, AUX, REDUNDANT = "main", "aux", "redundant"
-FAULT = "fault"  # safe state: every drive torque-free until an explicit re-arm
+FAULT = "fault"  # safe state: every drive torque-free until an explicit re-arm (safety.py)
 
 
 @dataclass(frozen=True)
@@ -74,11 +75,12 @@ def allocate(k_q: Array, k_phi: Array, task_force: Array, weights: Array) -> tup
 
 
 class Supervisor:
-    def __init__(self, params: Mapping[str, Any]):
+    def __init__(self, params: Params, final_step: int | None = None):
+        """``final_step``: the run's last loop step (requests that stop there end the run)."""
         self.model = Model(params)
-        self.strategy = str(params["supervisor.strategy"])
-        self.limit = float(params["supervisor.torque_limit_nm"])
-        self.aux_limit = float(params["supervisor.aux_torque_limit_nm"])
+        self.strategy = str(params.supervisor.strategy)
+        self.limit = float(params.supervisor.torque_limit_nm)
+        self.aux_limit = float(params.supervisor.aux_torque_limit_nm)
         self.configure(params)
         self.authority = REDUNDANT if self.strategy == "redundant" else MAIN
         self.blend = 0.0
@@ -87,17 +89,45 @@ class Supervisor:
         self.events: list[Event] = []
         self._pending: Event | None = None
         self.last_applied: tuple[float, ...] = (0.0,) * 4
+        self.latch = SafetyLatch(self.max_step)
+        self.watchdog = Watchdog(float(params.supervisor.watchdog_s), params.realtime,
+                                 final_step)
 
-    def configure(self, params: Mapping[str, Any]) -> None:
+    # -- safety (safety.py decides; this keeps the authority's side of it) -------------------
+    @property
+    def fault(self) -> str | None:
+        """Why the drives are torque-free (None: not in FAULT)."""
+        return self.latch.reason if self.latch.faulted else None
+
+    def watch(self, graph: GraphView, last_k: int, request_age_s: float | None,
+              t_wall: float) -> str | None:
+        """A watchdog tick: the reason if FAULT was entered now."""
+        why = self.watchdog.check(graph, last_k, request_age_s)
+        if why is not None and self.latch.trip(why, last_k, t_wall):
+            return why
+        return None
+
+    def rearm(self, graph: GraphView, request_age_s: float | None) -> tuple[bool, str]:
+        """Leave FAULT if requests are fresh and one commander speaks; torque then ramps."""
+        if not self.latch.faulted:
+            return False, "not in FAULT: nothing to re-arm"
+        return self.latch.rearm(self.watchdog.rearm_blockers(graph, request_age_s))
+
+    @staticmethod
+    def fault_command(t: float) -> Command:
+        """What goes to the drives in FAULT, for every joint state: zero torque."""
+        return Command(t, (0.0, 0.0), (0.0, 0.0), FAULT, 0.0, 0.0, 0.0)
+
+    def configure(self, params: Params) -> None:
         """(Re)load the thresholds that may change while running; state is kept."""
-        self.on_torque = float(params["supervisor.handover_torque_nm"])
-        self.off_torque = float(params["supervisor.return_torque_nm"])
-        self.dwell = float(params["supervisor.min_dwell_s"])
-        self.ramp = float(params["supervisor.ramp_s"])
-        self.max_step = float(params["supervisor.max_switch_step_nm"])
-        self.aux_min_sigma = float(params["supervisor.aux_min_sigma"])
-        self.main_min_sigma = float(params["supervisor.main_min_sigma"])
-        self.weights = np.array(params["supervisor.redundant_weights"], dtype=float)
+        self.on_torque = float(params.supervisor.handover_torque_nm)
+        self.off_torque = float(params.supervisor.return_torque_nm)
+        self.dwell = float(params.supervisor.min_dwell_s)
+        self.ramp = float(params.supervisor.ramp_s)
+        self.max_step = float(params.supervisor.max_switch_step_nm)
+        self.aux_min_sigma = float(params.supervisor.aux_min_sigma)
+        self.main_min_sigma = float(params.supervisor.main_min_sigma)
+        self.weights = np.array(params.supervisor.redundant_weights, dtype=float)
 
     def measures(self, meas: Measured) -> tuple[float, float]:
         """sigma_min/sigma_max of the main (A) and auxiliary (A*) constraint Jacobians."""
@@ -111,6 +141,8 @@ class Supervisor:
         self.last_switch = t
 
     def step(self, req: Requests, meas: Measured) -> Command:
+        if self.latch.faulted:
+            return self.fault_command(req.t)
         t = req.t
         dt = 0.0 if self.last_t is None else max(t - self.last_t, 0.0)
         self.last_t = t
@@ -127,6 +159,9 @@ class Supervisor:
         main = saturate(main, self.limit)
         aux = saturate(aux, self.aux_limit)
         self.last_applied = main + aux
+        if self.latch.state != "armed":  # ramping back after a re-arm (bumpless)
+            m1, m2, a1, a2 = self.latch.scale(self.last_applied)
+            main, aux = (m1, m2), (a1, a2)
         if self._pending is not None:
             self._pending.torque_after = list(self.last_applied)
             self._pending = None

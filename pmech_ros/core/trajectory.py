@@ -21,7 +21,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from typing import Any, Protocol
-from collections.abc import Mapping
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -29,6 +28,7 @@ from numpy.typing import ArrayLike
 from . import kinematics as kin
 from .control import Reference, Vec2
 from .kinematics import Array, Geometry
+from .params import Params
 from .scalar import Model
 
 
@@ -226,20 +226,20 @@ class RetimedSine:
         return self.center + a * np.sin(s), d1 * v, d1 * v * vd + d2 * v * v
 
 
-def from_params(params: Mapping[str, Any], start: ArrayLike | None = None) -> Law:
+def from_params(params: Params, start: ArrayLike | None = None) -> Law:
     """The configured reference law."""
-    if params["trajectory.kind"] == "sine":
-        law = SineLaw(tuple(params["trajectory.center"]), tuple(params["trajectory.amplitude"]),
-                      float(params["trajectory.omega"]))
-        if params["trajectory.retime"]:
+    if params.trajectory.kind == "sine":
+        law = SineLaw(tuple(params.trajectory.center), tuple(params.trajectory.amplitude),
+                      float(params.trajectory.omega))
+        if params.trajectory.retime:
             geom = Geometry.from_params(params)
-            return RetimedSine(geom, params["control.working_mode"], law,
-                               np.array(params["dynamics.gravity"]),
-                               law.omega * float(params["simulation.duration_s"]))
+            return RetimedSine(geom, params.control.working_mode, law,
+                               np.array(params.dynamics.gravity),
+                               law.omega * float(params.simulation.duration_s))
         return law
     if start is None:
-        start = params["trajectory.center"]
-    return SegmentPath.parse(params["trajectory.path"], start, params["trajectory.feed_rate"])
+        start = params.trajectory.center
+    return SegmentPath.parse(params.trajectory.path, start, params.trajectory.feed_rate)
 
 
 def reference(model: Model, law: Law, t: float) -> Reference:

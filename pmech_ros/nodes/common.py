@@ -1,5 +1,5 @@
-"""What every pmech node shares: parameters from the one schema, QoS, message packing and
-checking, rejection counters, and the spin loop (executor choice, GC, signals).
+"""What every pmech node shares: parameters from the one schema, raw JointState takes,
+rejection counters, diagnostics, and the spin loop (executor choice, GC, signals).
 
 Nodes only translate messages and parameters; all computation is in ``pmech_ros.core``.
 """
@@ -7,64 +7,33 @@ Nodes only translate messages and parameters; all computation is in ``pmech_ros.
 from __future__ import annotations
 
 import faulthandler
-import gc
 import math
 import os
 import signal
 import sys
 import time
-from typing import Any
 from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 
 from ..core import params as P
-from ..core.simulation import ns_of_step, step_of_ns
-from . import TEARDOWN_MARK, cdr
-from .cdr import JointStateData
-from .fifo_guard import DROPPED, FifoGuard, thread_ids
-
-# Control-loop topics: reliable (lockstep must lose nothing). Publishers keep the last 1000
-# samples and offer them transient-local: the recorder is not in the loop, so under load it
-# may fall behind by up to a second of a 1 kHz loop and still get everything, and it also gets
-# what was sent before discovery between the two had finished. Loop subscribers ask for
-# volatile (a late joiner of the loop wants the present) and keep 100.
-LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-LOOP_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                          reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
-# In realtime the plant holds the last command when a step's is late, so a loop subscriber
-# wants the newest sample, not every one: best effort. A reliable one turns one sample lost in
-# transport into a stall of every later sample until the repair (in order delivery): with a
-# CPU hog on 2 cores, 3 of 6 3 s runs at 1 kHz had a max latency of 99-114 ms and up to 6 %
-# missed; best effort at most 54 ms in 11 (BENCHMARKS.md). Lockstep must lose nothing.
-LOOP_SUB_QOS_REALTIME = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                                   reliability=ReliabilityPolicy.BEST_EFFORT,
-                                   durability=DurabilityPolicy.VOLATILE)
-# Visualisation and diagnostics: a slow viewer must not slow the loop.
-VIEW_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
-# Job-level topics (paths): transient local so a sequencer that starts first is not lost.
-JOB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
-                     reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-JOINTS = ("q1", "q2", "phi1", "phi2")
-REFERENCE_NAMES = ("q1", "q2", "phi1", "phi2", "x", "y")
-REQUEST_NAMES = ("q1", "q2", "phi1", "phi2", "x", "y")
-
-class BadMessage(ValueError):
-    """A message that is rejected (the reason is counted and logged, throttled)."""
+from ..core.params import Params
+from ..interfaces.cdr import JointStateData
+from ..interfaces.layouts import BadMessage, decode_joint_state
+from ..interfaces.stamps import ns_of_step, split_ns, step_of_ns
+from ..rt.env import tame_gc
+from ..rt.fifo_guard import DROPPED, FifoGuard
+from ..rt.proc import thread_ids
+from . import TEARDOWN_MARK
+from .qos import LOOP_SUB_QOS, LOOP_SUB_QOS_REALTIME, VIEW_QOS
 
 
 def message_class(msgtype: str) -> Any:
@@ -78,11 +47,12 @@ def message_class(msgtype: str) -> Any:
 
 
 def stamp_of(ns: int) -> Time:
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    sec, nanosec = split_ns(ns)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def ns_of(stamp: Time) -> int:
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 def step_of(stamp: Time, rate_hz: float) -> int:
@@ -95,6 +65,7 @@ def stamp_for_step(k: int, rate_hz: float) -> Time:
 
 def joint_state(names: Sequence[str], stamp: Time, position: Iterable[float] = (),
                 velocity: Iterable[float] = (), effort: Iterable[float] = ()) -> JointState:
+    """An rclpy JointState (the baselines and tests; the loop sends raw CDR)."""
     msg = JointState()
     msg.header.stamp = stamp
     msg.name = list(names)
@@ -105,13 +76,13 @@ def joint_state(names: Sequence[str], stamp: Time, position: Iterable[float] = (
 
 
 def take_joints(data: bytes) -> JointStateData:
-    """A JointState taken raw (see cdr.py); BadMessage if it does not deserialise."""
+    """A JointState taken raw: decoded by interfaces.cdr, or by rclpy if it is in another
+    encoding; BadMessage if it does not deserialise."""
     try:
-        msg = cdr.decode(data)
-    except ValueError as e:
-        raise BadMessage(f"malformed JointState ({len(data)} bytes): {e}") from None
-    if msg is not None:
-        return msg
+        return decode_joint_state(data)
+    except BadMessage:
+        if data[:2] == b"\x00\x01":
+            raise  # little-endian XCDR1 but malformed
     from rclpy.serialization import deserialize_message
     try:
         m = deserialize_message(data, JointState)  # another encoding: rclpy reads it
@@ -121,43 +92,14 @@ def take_joints(data: bytes) -> JointStateData:
                           tuple(m.position), tuple(m.velocity), tuple(m.effort))
 
 
-def read_joints(msg: JointState | JointStateData, names: Sequence[str], fields: Sequence[str]
-                ) -> dict[str, list[float]]:
-    """Fields of a JointState mapped by joint name (reordering is fine); raise BadMessage on
-    missing or unknown names, wrong array lengths, or non-finite values."""
-    got = list(msg.name)
-    if not got:
-        raise BadMessage("empty message (no joint names)")
-    if len(set(got)) != len(got):
-        raise BadMessage(f"duplicate joint names {got}")
-    unknown = [n for n in got if n not in names]
-    if unknown:
-        raise BadMessage(f"unknown joint names {unknown}")
-    missing = [n for n in names if n not in got]
-    if missing:
-        raise BadMessage(f"missing joint names {missing}")
-    index = [got.index(n) for n in names]
-    out: dict[str, list[float]] = {}
-    for field in fields:
-        values = getattr(msg, field)
-        if len(values) != len(got):
-            raise BadMessage(f"{field} has {len(values)} values for {len(got)} names")
-        picked = [float(values[i]) for i in index]
-        if not all(math.isfinite(v) for v in picked):
-            raise BadMessage(f"non-finite {field} {picked}")
-        out[field] = picked
-    return out
-
-
 def descriptor(spec: P.Spec) -> ParameterDescriptor:
     unit = f" [{spec.unit}]" if spec.unit else ""
     extra = f" one of {', '.join(spec.choices)}" if spec.choices else ""
     # dynamic typing: a YAML "7" for a float must reach our checker (which accepts it), not
     # be refused by rcl; the type is enforced by P.check_value with the key in the message
-    d = ParameterDescriptor(name=spec.name, dynamic_typing=True,
-                            description=f"({spec.kind}) {spec.description}{unit}{extra}",
-                            read_only=not spec.runtime)
-    return d
+    return ParameterDescriptor(name=spec.name, dynamic_typing=True,
+                               description=f"({spec.kind}) {spec.description}{unit}{extra}",
+                               read_only=not spec.runtime)
 
 
 class PmechNode(Node):
@@ -168,50 +110,41 @@ class PmechNode(Node):
     ``runtime`` ones may, and are re-validated first (then ``on_params`` applies them).
     """
 
-    def __init__(self, name: str, extra: Sequence[tuple[str, Any, str]] = (), **kw: Any):
+    def __init__(self, name: str, **kw: Any):
         super().__init__(name, **kw)
         for spec in P.SPECS:
             self.declare_parameter(spec.name, spec.default, descriptor(spec))
-        extra = (*extra, ("realtime_priority", 0,
-                          "SCHED_FIFO priority of this node's process, 1 to 98; 0: the normal "
-                          "scheduler (read at start)"))
-        for pname, default, text in extra:
-            self.declare_parameter(pname, default, ParameterDescriptor(
-                description=text, read_only=pname == "realtime_priority"))
-        priority = self.int_parameter("realtime_priority", 0, 98)
+        own = P.NODE_PARAMS.get(name, P.NodeCommon)
+        for spec in P.node_specs(name):
+            self.declare_parameter(spec.name, spec.default, descriptor(spec))
+        self.node_params = P.resolve_node(own, {s.name: self._value(s.name)
+                                                for s in P.node_specs(name)})
+        priority = self.node_params.realtime_priority
         if priority:
             why = raise_priority(priority, lambda reason: self.get_logger().error(
                 f"realtime_priority {priority} {DROPPED}: {reason}"))
             if why:
                 self.get_logger().warn(f"realtime_priority {priority} not applied ({why}): "
                                        "normal scheduling, expect more latency under load")
-        values = {s.name: self._value(s.name) for s in P.SPECS}
-        self.params = P.resolve(values)
-        self.rate_hz = float(self.params["simulation.rate_hz"])
-        self.dt = 1.0 / self.rate_hz
-        self.loop_sub_qos = (LOOP_SUB_QOS_REALTIME if self.params["simulation.timing"] ==
-                             "realtime" else LOOP_SUB_QOS)
+        self.params = P.resolve({s.name: self._value(s.name) for s in P.SPECS})
+        self.rate_hz = float(self.params.simulation.rate_hz)
+        self.dt = self.params.dt
+        self.realtime = self.params.realtime
+        self.loop_sub_qos = LOOP_SUB_QOS_REALTIME if self.realtime else LOOP_SUB_QOS
         self.rejected: dict[str, int] = {}
         self._last_log: dict[str, float] = {}
         self.add_on_set_parameters_callback(self._on_set)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", VIEW_QOS)
-
-    def int_parameter(self, name: str, low: int, high: int) -> int:
-        """A node-level integer parameter, or ConfigError naming it."""
-        value = self.get_parameter(name).value
-        if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
-            raise P.ConfigError(f"{name}: {value!r} is not an integer {low} to {high}")
-        return value
 
     def _value(self, name: str) -> Any:
         v = self.get_parameter(name).value
         return list(v) if isinstance(v, (list, tuple)) or hasattr(v, "tolist") else v
 
     def _on_set(self, changes: list[Any]) -> SetParametersResult:
-        merged = dict(self.params)
+        merged = self.params.flat()
         for p in changes:
             if p.name not in P.SPEC_BY_NAME:
-                continue
+                continue  # node-level parameters are read-only (descriptor); use_sim_time
             spec = P.SPEC_BY_NAME[p.name]
             if not spec.runtime:
                 return SetParametersResult(successful=False,
@@ -226,7 +159,7 @@ class PmechNode(Node):
         self.on_params(resolved)
         return SetParametersResult(successful=True)
 
-    def on_params(self, params: dict[str, Any]) -> None:
+    def on_params(self, params: Params) -> None:
         """Apply validated run-time parameter changes (nodes override)."""
 
     def subscribe_joints(self, topic: str, callback: Callable[[JointStateData], None],
@@ -250,7 +183,7 @@ class PmechNode(Node):
         if last_k < 0:
             return False
         allowed = MAX_AHEAD_STEPS
-        if self.params["simulation.timing"] == "realtime" and last_wall is not None:
+        if self.realtime and last_wall is not None:
             allowed += int((time.monotonic() - last_wall) * self.rate_hz)
         return k > last_k + allowed
 
@@ -276,22 +209,21 @@ class PmechNode(Node):
         self.diag_pub.publish(msg)
 
 
-OK, WARN, ERROR, STALE = 0, 1, 2, 3
 MAX_AHEAD_STEPS = 1000  # a stamp further ahead of the loop than this is rejected
 
 
-def stale_after(params: dict[str, Any]) -> float:
+def stale_after(params: Params) -> float:
     """Wall time without input after which a peer counts as late: the watchdog."""
-    return float(params["supervisor.watchdog_s"])
+    return float(params.supervisor.watchdog_s)
 
 
-def peer_gone(node: Node, topic: str, params: dict[str, Any], waited_s: float) -> bool:
+def peer_gone(node: Node, topic: str, params: Params, waited_s: float) -> bool:
     """Is the publisher of ``topic`` gone? Realtime: late beyond the watchdog. Lockstep:
     a slow peer only slows the loop (nothing moves meanwhile), so only a peer that has left
     the ROS graph counts; decisions never depend on load, and lockstep stays deterministic."""
     if waited_s <= stale_after(params):
         return False
-    if params["simulation.timing"] == "realtime":
+    if params.realtime:
         return True
     return node.count_publishers(topic) == 0
 
@@ -344,14 +276,6 @@ def raise_priority(priority: int, on_demote: Callable[[str], None] | None = None
 def fifo_dropped() -> str | None:
     """Why this process's FifoGuard put it back on normal scheduling (None: it did not)."""
     return _GUARD[0].demoted if _GUARD else None
-
-
-def tame_gc() -> None:
-    """Python's full collections stall for 10-25 ms; after start-up nothing long-lived is
-    created per step, so freeze what exists and keep only the cheap young generation."""
-    gc.collect()
-    gc.freeze()
-    gc.set_threshold(50_000, 1_000_000, 1_000_000)
 
 
 def spin(nodes: Sequence[Node], done: Callable[[], bool] | None = None,

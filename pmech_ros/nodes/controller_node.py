@@ -20,12 +20,12 @@ from sensor_msgs.msg import JointState
 
 from ..core.control import Controller, Reference, measured_from_joints
 from ..core.kinematics import UnreachableError
-from ..core.simulation import ns_of_step, step_of_ns
-from . import cdr
-from .cdr import JointStateData
-from .common import (ERROR, JOINTS, LOOP_QOS, OK, REFERENCE_NAMES,
-                     REQUEST_NAMES, WARN, BadMessage, PmechNode, peer_gone, read_joints,
-                     run_node, stale_after)
+from ..core.params import Params
+from ..interfaces.cdr import JointStateData
+from ..interfaces.layouts import (ERROR, OK, WARN, BadMessage, JointStates, ReferenceSample,
+                                  TorqueRequest)
+from .common import PmechNode, peer_gone, run_node, stale_after
+from .qos import LOOP_QOS
 
 MAX_PENDING = 200  # bounded buffers: a flood or a stuck peer cannot grow memory
 
@@ -34,9 +34,8 @@ class ControllerNode(PmechNode):
     def __init__(self, **kw: Any):
         super().__init__("controller_node", **kw)
         self.core = Controller(self.params)
-        self.realtime = self.params["simulation.timing"] == "realtime"
         self.refs: dict[int, Reference] = {}
-        self.states: dict[int, Any] = {}
+        self.states: dict[int, JointStates] = {}
         self.previous_x: tuple[float, float] | None = None
         self.last_k = -1
         self.last_step_wall: float | None = None  # when last_k was computed
@@ -53,50 +52,48 @@ class ControllerNode(PmechNode):
         self.create_timer(0.5, self.diagnose)
         self.create_timer(0.005, self.watchdog)
 
-    def on_params(self, params: dict[str, Any]) -> None:
+    def on_params(self, params: Params) -> None:
         self.core = type(self.core)(params)  # new gains; the controller holds no other state
 
     def on_reference(self, msg: JointStateData) -> None:
         try:
-            f = read_joints(msg, REFERENCE_NAMES, ("position", "velocity", "effort"))
+            sample = ReferenceSample.decode(msg, self.rate_hz)
         except BadMessage as e:
             self.reject("reference", str(e))
             return
-        k = step_of_ns(msg.stamp_ns, self.rate_hz)
+        k, ref = sample.k, sample.ref
         if k <= self.last_k and not self.realtime:
             return  # an old or repeated reference: that step is done
         if self.too_far_ahead(k, self.last_k, self.last_step_wall):
             self.reject("reference", f"stamp of step {k} is far ahead of step {self.last_k}")
             return
-        p, v, a = f["position"], f["velocity"], f["effort"]
         try:
-            m = self.core.model.maps(p[4], p[5], 0.0, 0.0)
+            m = self.core.model.maps(*ref.x, 0.0, 0.0)
         except UnreachableError as e:
             self.reject("reference", f"outside the workspace: {e}")
             return
-        if max(abs(m.q1 - p[0]), abs(m.q2 - p[1]), abs(m.phi1 - p[2]), abs(m.phi2 - p[3])) > 1e-6:
-            self.reject("reference", f"joint values do not belong to the point ({p[4]:.4g}, "
-                        f"{p[5]:.4g}) in mode {self.params['control.working_mode']}")
+        if max(abs(m.q1 - ref.q[0]), abs(m.q2 - ref.q[1]), abs(m.phi1 - ref.phi[0]),
+               abs(m.phi2 - ref.phi[1])) > 1e-6:
+            self.reject("reference", f"joint values do not belong to the point ({ref.x[0]:.4g}, "
+                        f"{ref.x[1]:.4g}) in mode {self.params.control.working_mode}")
             return
         self.last_ref_wall = time.monotonic()
         if self.holding is not None:
             self.get_logger().info("reference back: tracking again")
             self.holding = None
-        self.refs[k] = Reference(k * self.dt, (p[4], p[5]), (v[4], v[5]), (a[4], a[5]),
-                                 (p[0], p[1]), (v[0], v[1]), (a[0], a[1]), (p[2], p[3]),
-                                 (v[2], v[3]), (a[2], a[3]))
+        self.refs[k] = ref
         if self.previous_x is None:
-            self.previous_x = (p[4], p[5])
+            self.previous_x = ref.x
         self._trim(self.refs)
         self.try_step(k)
 
     def on_state(self, msg: JointStateData) -> None:
         try:
-            f = read_joints(msg, JOINTS, ("position", "velocity"))
+            f = JointStates.decode(msg, self.rate_hz)
         except BadMessage as e:
             self.reject("joint_states", str(e))
             return
-        k = step_of_ns(msg.stamp_ns, self.rate_hz)
+        k = f.k
         self.last_state_wall = time.monotonic()
         if self.too_far_ahead(k, self.last_k, self.last_step_wall):
             self.reject("joint_states", f"stamp of step {k} is far ahead of step {self.last_k}")
@@ -156,21 +153,15 @@ class ControllerNode(PmechNode):
     def try_step(self, k: int) -> None:
         if k not in self.refs or k not in self.states or self.previous_x is None:
             return
-        ref, f = self.refs[k], self.states.pop(k)
+        ref, js = self.refs[k], self.states.pop(k)
         self.state_wait.pop(k, None)
         self.last_ref = ref if self.holding is None else self.last_ref
-        p, v = f["position"], f["velocity"]
-        meas = measured_from_joints(self.core.model, k * self.dt, (p[0], p[1]), (v[0], v[1]),
-                                    (p[2], p[3]), (v[2], v[3]), self.previous_x)
+        meas = measured_from_joints(self.core.model, k * self.dt, js.q, js.q_dot, js.phi,
+                                    js.phi_dot, self.previous_x)
         self.previous_x = meas.x
         req = self.core.step(ref, meas)
-        # position/velocity: the measurement the request was computed for (the supervisor
-        # needs it and then listens to nothing else); frame_id names an exactly singular set
-        self.last_msg = cdr.encode(
-            ns_of_step(k, self.rate_hz), REQUEST_NAMES, (*meas.q, *meas.phi, *meas.x),
-            (*meas.q_dot, *meas.phi_dot, *meas.x_dot), (*req.main, *req.aux, *req.task_force),
-            frame_id=",".join(n for n, ok in (("main_singular", req.main_valid),
-                                              ("aux_singular", req.aux_valid)) if not ok))
+        # with the measurement it was computed for: the supervisor then listens to nothing else
+        self.last_msg = TorqueRequest(k, req, meas).encode(self.rate_hz)
         self.pub.publish(self.last_msg)
         self.last_k, self.last_step_wall = k, time.monotonic()
         for old in [r for r in self.refs if r < k]:

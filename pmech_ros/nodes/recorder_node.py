@@ -18,10 +18,12 @@ from rclpy.qos import HistoryPolicy, QoSProfile
 from std_msgs.msg import Bool, Int64
 
 from ..bag.writer import BagWriter, qos_dicts
-from ..contract import PER_STEP, full_name, resolved
-from ..core.simulation import step_of_ns
-from . import cdr
-from .common import JOB_QOS, LOOP_QOS, VIEW_QOS, PmechNode, message_class, run_node
+from ..core.params import RecorderNodeParams
+from ..interfaces import cdr
+from ..interfaces.contract import PER_STEP, full_name, resolved
+from ..interfaces.stamps import step_of_ns
+from .common import PmechNode, message_class, run_node
+from .qos import JOB_QOS, LOOP_QOS, PUBLISHER_QOS, VIEW_QOS
 
 
 def _keep_all(profile: QoSProfile) -> QoSProfile:
@@ -33,8 +35,7 @@ def _keep_all(profile: QoSProfile) -> QoSProfile:
                       durability=profile.durability)
 
 
-QOS = {name: _keep_all(p) for name, p in (("loop", LOOP_QOS), ("view", VIEW_QOS),
-                                          ("job", JOB_QOS))}
+QOS = {name: _keep_all(p) for name, p in PUBLISHER_QOS.items()}
 
 
 class Frontier:
@@ -68,32 +69,30 @@ class Frontier:
 
 class RecorderNode(PmechNode):
     def __init__(self, own_process: bool = False, **kw: Any):
-        super().__init__("recorder_node", extra=(
-            ("output", "bag", "bag directory to create"),
-            ("flush_period_s", 0.1, "chunk flush period: bounds what a crash can lose"),
-            ("nice", 0, "niceness of the recorder's own process, 0 to 19 (pmech run: 10 in "
-                        "lockstep)")), **kw)
-        nice = self.int_parameter("nice", 0, 19)
+        super().__init__("recorder_node", **kw)
+        assert isinstance(self.node_params, RecorderNodeParams)
+        own: RecorderNodeParams = self.node_params
+        nice = own.nice
         if own_process and nice:
             # Off the loop's critical path: yield the cores to the loop's nodes and catch up
             # from the publishers' history (woken less often, it also batches its takes).
             os.nice(nice)
-        self.bag = BagWriter(self.get_parameter("output").value)
+        self.bag = BagWriter(own.output)
         self.received = 0
         self.topics = {n: i for n, i in resolved(self.get_namespace()).items()
-                       if i.get("recorded", True)}
+                       if i.recorded}
         per_step = {full_name(self.get_namespace(), t) for t in PER_STEP}
         self.frontier = {name: Frontier() for name in per_step}
         for name, info in self.topics.items():
-            msgtype = message_class(info["type"])
-            self.create_subscription(msgtype, name, self._callback(name, info["type"],
+            msgtype = message_class(info.type)
+            self.create_subscription(msgtype, name, self._callback(name, info.type,
                                                                    name in per_step),
-                                     QOS[info["qos"]], raw=True)
-        self.create_timer(float(self.get_parameter("flush_period_s").value), self.bag.flush)
+                                     QOS[info.qos], raw=True)
+        self.create_timer(own.flush_period_s, self.bag.flush)
         # tell the plant when every loop topic has a publisher in the graph (with the
         # publishers' transient-local history, nothing of step 0 on is then missed)
         self.loop_topics = [n for n, i in self.topics.items()
-                            if i["qos"] == "loop" and i["publishers"]]
+                            if i.qos == "loop" and i.publishers]
         self.ready_pub = self.create_publisher(Bool, "recorder/ready", JOB_QOS)
         self.ready_timer = self.create_timer(0.02, self.check_ready)
         # lockstep back-pressure: the plant does not run further ahead of this than half the
@@ -129,7 +128,7 @@ class RecorderNode(PmechNode):
 
     def finish(self) -> None:
         # the run's parameters travel with the bag: plots and summaries need rate and geometry
-        self.bag.close({"pmech_params": json.dumps(self.params)})
+        self.bag.close({"pmech_params": json.dumps(self.params.flat())})
         self.get_logger().info(f"bag closed: {self.received} messages in {self.bag.directory}")
         for name, f in self.frontier.items():
             if f.skipped:

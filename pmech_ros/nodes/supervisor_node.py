@@ -26,20 +26,25 @@ from std_msgs.msg import Empty
 
 from ..core import simulation as sim
 from ..core import trajectory as traj
-from ..core.control import Measured, Requests
+from ..core.params import Params
+from ..core.safety import GraphView
 from ..core.supervisor import AUX, FAULT, Command, Supervisor
-from ..core.simulation import ns_of_step, step_of_ns
-from . import cdr
-from .cdr import JointStateData
-from .common import (ERROR, JOB_QOS, JOINTS, LOOP_QOS, OK,
-                     REQUEST_NAMES, WARN, BadMessage, PmechNode, read_joints, peer_gone,
-                     run_node, stale_after)
+from ..interfaces import cdr
+from ..interfaces.cdr import JointStateData
+from ..interfaces.layouts import (ERROR, OK, WARN, BadMessage, DriveCommand, SupervisorState,
+                                  TorqueRequest)
+from ..interfaces.stamps import step_of_ns
+from .common import PmechNode, run_node, stale_after
+from .qos import JOB_QOS, LOOP_QOS
 
 
 class SupervisorNode(PmechNode):
     def __init__(self, **kw: Any):
         super().__init__("supervisor_node", **kw)
-        self.core = Supervisor(self.params)
+        # the run's last step, as the plant counts it: requests that end there end the run,
+        # they are not stale (the plant drains 0.2 s before it exits, beyond the watchdog)
+        final_step, _ = sim.steps_for(self.params, traj.from_params(self.params))
+        self.core = Supervisor(self.params, final_step)
         self.model = self.core.model
         self.position = (0.0, 0.0)
         self.last_k = -1
@@ -47,13 +52,7 @@ class SupervisorNode(PmechNode):
         self.last_cmd: Command | None = None
         self.step_times: list[float] = []
         self.stale_s = stale_after(self.params)
-        self.fault: str | None = None
-        self.rearm_scale = 1.0  # after a re-arm, torque returns ramped
-        self.faults: list[dict[str, Any]] = []
         self.last_request_wall: float | None = None
-        # the run's last step, as the plant counts it: requests that end there end the run,
-        # they are not stale (the plant drains 0.2 s before it exits, beyond the watchdog)
-        self.final_step, _ = sim.steps_for(self.params, traj.from_params(self.params))
         self.run_complete = False
         self.last_state_wall: float | None = None
         self.state_sub: Any = None  # joint_states, from the first FAULT on
@@ -66,55 +65,47 @@ class SupervisorNode(PmechNode):
         self.create_timer(0.5, self.diagnose)
         self.get_logger().info(f"strategy {self.core.strategy}, main limit {self.core.limit} N m")
 
-    def on_params(self, params: dict[str, Any]) -> None:
+    def on_params(self, params: Params) -> None:
         self.core.configure(params)
 
-    # -- safety ----------------------------------------------------------------------------
-    def enter_fault(self, reason: str) -> None:
-        if self.fault is None:
-            self.fault = reason
-            self.faults.append({"t_wall": time.time(), "step": self.last_k, "reason": reason})
-            self.get_logger().error(f"FAULT: {reason}: drives torque-free until re-armed")
+    # -- safety: the core decides (core/safety.py); this node feeds it what it sees ----------
+    def graph(self) -> GraphView:
+        return GraphView(self.count_publishers(self.pub.topic_name),
+                         self.count_publishers(self.request_topic),
+                         self.count_publishers(self.state_topic))
+
+    def request_age(self) -> float | None:
+        if self.last_request_wall is None:
+            return None
+        return time.monotonic() - self.last_request_wall
+
+    def watchdog(self) -> None:
+        # not latched: a drive driver that goes on past the run's end is watched again
+        complete = self.core.watchdog.run_complete(self.last_k)
+        if complete and not self.run_complete and self.core.fault is None:
+            self.get_logger().info(f"run complete at step {self.last_k}: requests end "
+                                   "with the run (simulation.duration_s), not a fault")
+        self.run_complete = complete
+        why = self.core.watch(self.graph(), self.last_k, self.request_age(), time.time())
+        if why is not None:
+            self.get_logger().error(f"FAULT: {why}: drives torque-free until re-armed")
             # the controller may be gone: the plant's states, stamps only (raw), each get a
             # zero command. Subscribed from the first FAULT on (kept after a re-arm: removing
             # an entity from a spinning executor is not worth the risk); before, not at all:
             # a delivery per step costs ~60 us of CPU, and the request carries the measurement
             if self.state_sub is None:
-                self.state_sub = self.create_subscription(JointState, "joint_states",
-                                                          self.on_state, self.loop_sub_qos, raw=True)
-            self.publish_diagnostics(ERROR, f"FAULT: {reason}", {"step": self.last_k})
-
-    def watchdog(self) -> None:
-        now = time.monotonic()
-        if self.count_publishers(self.pub.topic_name) > 1:
-            self.enter_fault("a second publisher on drive_command")
-        # not latched: a drive driver that goes on past the run's end is watched again
-        if self.fault is None and self.final_step - 1 <= self.last_k <= self.final_step:
-            if not self.run_complete:
-                self.run_complete = True
-                self.get_logger().info(f"run complete at step {self.last_k}: requests end "
-                                       "with the run (simulation.duration_s), not a fault")
-            return
-        # requests stale while the plant is in the graph: the controller is gone (if the
-        # plant has left too, there is nothing to command; diagnostics say so)
-        plant_alive = self.count_publishers(self.state_topic) > 0
-        if (self.last_request_wall is not None and self.fault is None and plant_alive
-                and peer_gone(self, self.request_topic, self.params,
-                              now - self.last_request_wall)):
-            self.enter_fault(f"torque requests stale for {(now - self.last_request_wall) * 1e3:.0f}"
-                             " ms (controller gone?)")
+                self.state_sub = self.create_subscription(
+                    JointState, "joint_states", self.on_state, self.loop_sub_qos, raw=True)
+            self.publish_diagnostics(ERROR, f"FAULT: {why}", {"step": self.last_k})
 
     def on_rearm(self, msg: Empty) -> None:
-        now = time.monotonic()
-        fresh = self.last_request_wall is not None and now - self.last_request_wall < self.stale_s
-        if self.fault is None:
+        if self.core.fault is None:
             return
-        if not fresh or self.count_publishers(self.pub.topic_name) > 1:
-            self.get_logger().warn(f"re-arm refused: {'requests not fresh' if not fresh else 'second publisher on drive_command'}")
-            return
-        self.get_logger().info(f"re-armed after FAULT ({self.fault})")
-        self.fault = None
-        self.rearm_scale = 0.0
+        accepted, what = self.core.rearm(self.graph(), self.request_age())
+        if accepted:
+            self.get_logger().info(what)
+        else:
+            self.get_logger().warn(what)
 
     def on_state(self, data: bytes) -> None:
         stamp = cdr.stamp_ns(data)
@@ -122,21 +113,19 @@ class SupervisorNode(PmechNode):
             self.reject("joint_states", f"message of {len(data)} bytes has no header")
             return
         self.last_state_wall = time.monotonic()
-        if self.fault is not None:
+        if self.core.fault is not None:
             k = step_of_ns(stamp, self.rate_hz)
-            self.pub.publish(cdr.encode(ns_of_step(k, self.rate_hz), JOINTS, (), (),
-                                        (0.0, 0.0, 0.0, 0.0)))
-            self.state_pub.publish(self.state_msg(k, FAULT, 0.0, 0.0, 0.0))
+            self.publish(k, self.core.fault_command(k * self.dt))
 
     # -- the loop --------------------------------------------------------------------------
     def on_request(self, msg: JointStateData) -> None:
         try:
-            f = read_joints(msg, REQUEST_NAMES, ("position", "velocity", "effort"))
+            request = TorqueRequest.decode(msg, self.rate_hz)
         except BadMessage as e:
             self.reject("torque_request", str(e))
             return
-        k = step_of_ns(msg.stamp_ns, self.rate_hz)
-        if k == self.last_k and self.last_msgs is not None and self.fault is None:
+        k = request.k
+        if k == self.last_k and self.last_msgs is not None and self.core.fault is None:
             out, state = self.last_msgs  # a repeat (start-up heartbeat): same answer
             self.pub.publish(out)
             self.state_pub.publish(state)
@@ -148,35 +137,17 @@ class SupervisorNode(PmechNode):
             self.reject("torque_request", f"stamp of step {k} is far ahead of step {self.last_k}")
             return
         self.last_request_wall = time.monotonic()
-        if self.fault is not None:
+        if self.core.fault is not None:
             self.last_k = k
             return  # FAULT: zero torque goes out per joint state until re-armed
-        e, p, v = f["effort"], f["position"], f["velocity"]
-        flags = msg.frame_id.split(",")
-        req = Requests(k * self.dt, (e[0], e[1]), (e[2], e[3]), (e[4], e[5]),
-                       "main_singular" not in flags, "aux_singular" not in flags)
-        meas = Measured(k * self.dt, (p[0], p[1]), (v[0], v[1]), (p[2], p[3]), (v[2], v[3]),
-                        (p[4], p[5]), (v[4], v[5]))
-        self.step(k, req, meas)
+        self.step(k, request)
 
-    def step(self, k: int, req: Requests, meas: Measured) -> None:
+    def step(self, k: int, request: TorqueRequest) -> None:
         t0 = time.perf_counter()
         n_events = len(self.core.events)
-        cmd = self.core.step(req, meas)
-        torques = (*cmd.main, *cmd.aux)
-        if self.rearm_scale < 1.0:  # bumpless return from FAULT
-            size = max(max(abs(x) for x in torques), 1e-9)
-            self.rearm_scale = min(1.0, self.rearm_scale + self.core.max_step / size)
-            torques = tuple(self.rearm_scale * x for x in torques)
-        self.position = meas.x
-        out = cdr.encode(ns_of_step(k, self.rate_hz), JOINTS, (), (), torques)
-        self.pub.publish(out)
-        # every step, so the record has the authority of each step as surely as its torques
-        # (on change only, a state lost in transport came back only at the writer's next
-        # reliability heartbeat, 3 s, after a short run had ended)
-        state = self.state_msg(k, cmd.authority, cmd.blend, cmd.main_sigma, cmd.aux_sigma)
-        self.state_pub.publish(state)
-        self.last_msgs = (out, state)
+        cmd = self.core.step(request.requests, request.measured)
+        self.position = request.measured.x
+        self.last_msgs = self.publish(k, cmd)
         self.last_k, self.last_cmd = k, cmd
         for ev in self.core.events[n_events:]:
             self.get_logger().info(f"t = {ev.t:.3f} s: authority {ev.source} -> {ev.target} "
@@ -184,22 +155,27 @@ class SupervisorNode(PmechNode):
                                    f" -> {[round(x, 3) for x in ev.torque_after]}")
         self.step_times.append(time.perf_counter() - t0)
 
-    def state_msg(self, k: int, authority: str, blend: float, main_sigma: float,
-                  aux_sigma: float) -> bytes:
-        level = ERROR if authority == FAULT else (WARN if authority == AUX else OK)
-        return cdr.encode_status(ns_of_step(k, self.rate_hz), level, "authority", authority,
-                                 "pmech_ros", (("blend", repr(blend)),
-                                               ("main_sigma", repr(main_sigma)),
-                                               ("aux_sigma", repr(aux_sigma))))
+    def publish(self, k: int, cmd: Command) -> tuple[bytes, bytes]:
+        """Step k's drive command and, every step, the state: so the record has the authority
+        of each step as surely as its torques (on change only, a state lost in transport came
+        back only at the writer's next reliability heartbeat, 3 s, after a short run ended)."""
+        out = DriveCommand(k, cmd.main, cmd.aux).encode(self.rate_hz)
+        level = ERROR if cmd.authority == FAULT else (WARN if cmd.authority == AUX else OK)
+        state = SupervisorState(k, cmd.authority, cmd.blend, cmd.main_sigma, cmd.aux_sigma,
+                                level).encode(self.rate_hz)
+        self.pub.publish(out)
+        self.state_pub.publish(state)
+        return out, state
 
     def diagnose(self) -> None:
         cmd = self.last_cmd
         now = time.monotonic()
+        fault = self.core.fault
         values: dict[str, Any] = {"step": self.last_k, "strategy": self.core.strategy,
-                                  "fault": self.fault or "none", "faults": len(self.faults)}
+                                  "fault": fault or "none", "faults": len(self.core.latch.faults)}
         if self.last_request_wall is not None:
             values["request age ms"] = (now - self.last_request_wall) * 1e3
-        if self.fault is not None and self.last_state_wall is not None:
+        if fault is not None and self.last_state_wall is not None:
             age = now - self.last_state_wall
             values["joint_states age ms"] = age * 1e3
             if age > self.stale_s:
@@ -218,8 +194,8 @@ class SupervisorNode(PmechNode):
             ts = sorted(self.step_times)
             values["step time p99 us"] = ts[int(0.99 * (len(ts) - 1))] * 1e6
             self.step_times.clear()
-        level = ERROR if self.fault else (WARN if "plant" in values else OK)
-        self.publish_diagnostics(level, f"FAULT: {self.fault}" if self.fault else
+        level = ERROR if fault else (WARN if "plant" in values else OK)
+        self.publish_diagnostics(level, f"FAULT: {fault}" if fault else
                                  (cmd.authority if cmd else "waiting"), values)
 
 

@@ -20,9 +20,11 @@ from std_msgs.msg import String
 from ..core import trajectory as traj
 from ..core.kinematics import Geometry
 from ..core.scalar import Model
-from ..core.simulation import ns_of_step, step_of_ns
-from . import cdr
-from .common import (JOB_QOS, LOOP_QOS, REFERENCE_NAMES, PmechNode, run_node)
+from ..interfaces import cdr
+from ..interfaces.layouts import ReferenceSample
+from ..interfaces.stamps import step_of_ns
+from .common import PmechNode, run_node
+from .qos import JOB_QOS, LOOP_QOS
 
 
 class Shifted:
@@ -45,7 +47,7 @@ class TrajectoryNode(PmechNode):
         super().__init__("trajectory_node", **kw)
         self.model = Model(self.params)
         self.geom = Geometry.from_params(self.params)
-        self.mode = self.params["control.working_mode"]
+        self.mode = self.params.control.working_mode
         self.law: Any = traj.from_params(self.params)
         self.report = traj.check_path(self.geom, self.mode, self.law, self._end(self.law),
                                       self.rate_hz)
@@ -58,18 +60,15 @@ class TrajectoryNode(PmechNode):
         self.create_subscription(String, "path", self.on_path, JOB_QOS)
         self.create_timer(0.5, self.diagnose)
         self.get_logger().info(
-            f"{self.params['trajectory.kind']} law, mode {self.mode}, crossings "
+            f"{self.params.trajectory.kind} law, mode {self.mode}, crossings "
             f"{[(round(c['t'], 4), c['kind']) for c in self.report['singular_crossings']]}")
 
     def _end(self, law: Any) -> float:
-        return law.duration if law.duration else float(self.params["simulation.duration_s"])
+        return law.duration if law.duration else float(self.params.simulation.duration_s)
 
     def publish_step(self, k: int) -> None:
         ref = traj.reference(self.model, self.law, k * self.dt)
-        self.pub.publish(cdr.encode(
-            ns_of_step(k, self.rate_hz), REFERENCE_NAMES,
-            (*ref.q, *ref.phi, *ref.x), (*ref.q_dot, *ref.phi_dot, *ref.x_dot),
-            (*ref.q_ddot, *ref.phi_ddot, *ref.x_ddot)))  # effort carries the acceleration
+        self.pub.publish(ReferenceSample(k, ref).encode(self.rate_hz))
         self.sent = max(self.sent, k)
 
     def on_state(self, data: bytes) -> None:
@@ -97,7 +96,7 @@ class TrajectoryNode(PmechNode):
         t0 = max(t_now, self._end(self.law))
         start = np.asarray(self.law.sample(t0)[0], dtype=float).reshape(2)
         try:
-            new = traj.SegmentPath.parse(msg.data, start, float(self.params["trajectory.feed_rate"]))
+            new = traj.SegmentPath.parse(msg.data, start, float(self.params.trajectory.feed_rate))
             if not new.segments:
                 raise traj.PathError("path has no motion")
             report = traj.check_path(self.geom, self.mode, new, float(new.duration), self.rate_hz)

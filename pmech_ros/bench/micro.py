@@ -10,8 +10,8 @@ import gc
 import os
 import platform
 import time
-from typing import Any
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -19,17 +19,11 @@ from ..core import kinematics as kin
 from ..core import params as P
 from ..core import simulation as sim
 from ..core.scalar import Model
+from ..rt.proc import cpu_model
 
 
 def machine() -> str:
-    model = "unknown CPU"
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    model = cpu_model()
     return f"{os.cpu_count()} cores, {model}, Python {platform.python_version()}, numpy {np.__version__}"
 
 
@@ -146,13 +140,13 @@ def cmd_bench(args: argparse.Namespace) -> None:
     if args.what in ("simulate", "all"):
         sections.append(bench_simulate())
     if args.what in ("cell", "all"):
-        from ..cell_bench import bench_cell
+        from .cell import bench_cell
         sections.append(bench_cell())
     if args.what in ("bag", "all"):
-        from ..cell_bench import bench_bag
+        from .cell import bench_bag
         sections.append(bench_bag())
     if args.what in ("soak", "all"):
-        from ..cell_bench import bench_soak
+        from .cell import bench_soak
         sections.append(bench_soak(args.duration if args.what == "soak" else 30.0))
     text = "\n".join(["# pmech benchmarks", "", f"Machine: {machine()}", ""]
                      + ["\n".join(s) + "\n" for s in sections])

@@ -6,7 +6,6 @@ chain); realtime latency at 500 Hz and 1 kHz; bag and soak figures.
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -14,8 +13,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from . import bench_raw
-from .nodes.fifo_guard import fifo_allowed
+from ..rt.env import ros_env
+from . import raw as bench_raw
+from ..rt.fifo_guard import fifo_allowed
 
 
 def _runs(values: list[float]) -> str:
@@ -39,8 +39,7 @@ def _latency_row(rate: str, label: str, r: dict[str, Any], cpu: float) -> str:
 
 
 def bench_cell() -> list[str]:
-    env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env = ros_env()
     env.setdefault("ROS_DOMAIN_ID", "91")
     lines = ["## cell (real rclpy over Fast DDS, loopback)"]
     chain = bench_raw.run("chain", 3000, env)["steps_per_s"]
@@ -112,8 +111,8 @@ def bench_bag() -> list[str]:
     from mcap.reader import make_reader
     from mcap.writer import CompressionType, Writer
 
-    from .bag.reader import iter_raw
-    from .bag.writer import BagWriter
+    from ..bag.reader import iter_raw
+    from ..bag.writer import BagWriter
     bag = Path("bags/paper_sample")
     msgs = list(iter_raw(bag))
     n = len(msgs)
@@ -147,8 +146,7 @@ def bench_bag() -> list[str]:
             pw.finish()
         t_plain_write = time.perf_counter() - t0
         shutil.rmtree(d, ignore_errors=True)
-    env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env = ros_env()
     env.setdefault("ROS_DOMAIN_ID", "92")
     r = subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", "replay", str(bag), "--rate",
                         "1e9"], env=env, capture_output=True, text=True, timeout=300)
@@ -167,8 +165,7 @@ def bench_bag() -> list[str]:
 
 def bench_soak(duration: float) -> list[str]:
     """Realtime 1 kHz cell for ``duration`` s: timing, memory per process, bag completeness."""
-    env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env = ros_env()
     env.setdefault("ROS_DOMAIN_ID", "93")
     lines = [f"## soak: realtime cell, {duration:g} s"]
     for label, extra in (("5 processes", []), ("single process", ["--single-process"])):

@@ -19,6 +19,7 @@ import threading
 import time
 from collections.abc import Callable
 
+from .proc import thread_cpu_s, thread_ids
 
 # what a node logs when its guard acted (the launcher looks for it in the node logs)
 DROPPED = "dropped, back to normal scheduling"
@@ -34,32 +35,6 @@ def fifo_allowed() -> bool:
     except OSError:
         return False
     return probe.returncode == 0
-
-
-def thread_ids(pid: int | str) -> list[int]:
-    """The threads of process ``pid`` ("self": this one); [] once it has ended."""
-    try:
-        return [int(t) for t in os.listdir(f"/proc/{pid}/task")]
-    except OSError:
-        return []  # the process has ended
-
-
-def thread_cpu_s(pids: list[int | str], labels: dict[int | str, str] | None = None
-                 ) -> dict[int, tuple[str, float]]:
-    """tid -> ("label/thread name", user + system CPU seconds) of every thread of ``pids``."""
-    tick = os.sysconf("SC_CLK_TCK")
-    out: dict[int, tuple[str, float]] = {}
-    for pid, tid in ((p, t) for p in pids for t in thread_ids(p)):
-        try:
-            with open(f"/proc/{tid}/stat") as f:
-                stat = f.read()
-        except OSError:
-            continue  # the thread has just ended
-        name = stat[stat.index("(") + 1:stat.rindex(")")]
-        name = f"{(labels or {}).get(pid, pid)}/{name}"
-        fields = stat[stat.rindex(")") + 2:].split()  # from field 3 (state) on
-        out[int(tid)] = (name, (int(fields[11]) + int(fields[12])) / tick)
-    return out
 
 
 def is_fifo(tid: int) -> bool:

@@ -1,4 +1,4 @@
-"""Raw rclpy baselines for `pmech bench cell`, run as ``python -m pmech_ros.bench_raw ROLE``.
+"""Raw rclpy baselines for `pmech bench cell`, run as ``python -m pmech_ros.bench.raw ROLE``.
 
 - chain: a head publishes a JointState stamped k and waits for it to come back through two
   relays (3 hops, 3 processes), as plant -> controller -> supervisor -> plant.
@@ -24,6 +24,8 @@ import sys
 import time
 from typing import Any
 
+from ..rt.proc import cpu_s
+
 CHAIN = ("chain_a", "chain_b", "chain_c")
 MIRROR_ROLES = ("trajectory", "controller", "supervisor", "recorder")  # plant: the head
 RATE = 1000.0
@@ -41,12 +43,11 @@ def _main(role: str, steps: int, priority: int, codec: bool, rate: float = 0.0) 
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Header
 
-    from .core.simulation import ns_of_step, step_of_ns
-    from .nodes import cdr
-    from .nodes.common import (JOINTS, LOOP_QOS, LOOP_SUB_QOS, LOOP_SUB_QOS_REALTIME,
-                               REFERENCE_NAMES, REQUEST_NAMES,
-                               joint_state, raise_priority, read_joints, spin,
-                               stamp_for_step, step_of)
+    from ..interfaces import cdr
+    from ..interfaces.layouts import JOINTS, REFERENCE_NAMES, REQUEST_NAMES, read_joints
+    from ..interfaces.stamps import ns_of_step, step_of_ns
+    from ..nodes.common import joint_state, raise_priority, spin, stamp_for_step, step_of
+    from ..nodes.qos import LOOP_QOS, LOOP_SUB_QOS, LOOP_SUB_QOS_REALTIME
     rclpy.init()
     node = Node(f"raw_{role}")
     st: dict[str, Any] = {"k": 0, "done": False, "sent": -1}
@@ -221,8 +222,8 @@ def _realtime_head(node: Any, st: dict[str, Any], pub: Any, send: Any, subscribe
     """The mirror's plant on a wall timer, measured as the cell's plant_node measures."""
     import rclpy
 
-    from .nodes.common import spin
-    from .nodes.plant_node import LatencyHistogram
+    from ..nodes.common import spin
+    from ..rt.histogram import LatencyHistogram
     lat = LatencyHistogram()
     sent: dict[int, float] = {}
     counts = {"late": 0, "received": 0}
@@ -265,11 +266,6 @@ def _realtime_head(node: Any, st: dict[str, Any], pub: Any, send: Any, subscribe
     rclpy.shutdown()
 
 
-def _cpu_s(pid: int) -> float:
-    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def run(kind: str, steps: int, env: dict[str, str], priority: int = 0, codec: bool = False,
         rate: float = 0.0) -> dict[str, Any]:
     """steps/s of the ``chain`` or the ``mirror`` baseline (its processes ended by PID);
@@ -281,12 +277,12 @@ def run(kind: str, steps: int, env: dict[str, str], priority: int = 0, codec: bo
     roles, head = (("relay0", "relay1"), "head") if kind == "chain" else (MIRROR_ROLES, "plant")
     with tempfile.TemporaryFile() as errors:
         extra = [str(priority), "cdr" if codec else "rclpy", str(rate)]
-        others = [subprocess.Popen([sys.executable, "-m", "pmech_ros.bench_raw", r, "0", *extra],
+        others = [subprocess.Popen([sys.executable, "-m", "pmech_ros.bench.raw", r, "0", *extra],
                                    env=env,
                                    stdout=subprocess.DEVNULL, stderr=errors,
                                    start_new_session=True) for r in roles]
         try:
-            with subprocess.Popen([sys.executable, "-m", "pmech_ros.bench_raw", head,
+            with subprocess.Popen([sys.executable, "-m", "pmech_ros.bench.raw", head,
                                    str(steps), *extra], env=env, stdout=subprocess.PIPE,
                                   stderr=subprocess.PIPE, text=True) as proc:
                 assert proc.stdout is not None
@@ -294,9 +290,9 @@ def run(kind: str, steps: int, env: dict[str, str], priority: int = 0, codec: bo
                 for line in proc.stdout:  # the realtime head says "start" as its loop starts
                     lines.append(line)
                     if line.strip() == "start":
-                        others_cpu = -sum(_cpu_s(p.pid) for p in others)
+                        others_cpu = -sum(cpu_s(p.pid) for p in others)
                     elif rate and line.startswith("{"):
-                        others_cpu += sum(_cpu_s(p.pid) for p in others)
+                        others_cpu += sum(cpu_s(p.pid) for p in others)
                 stderr = proc.stderr.read() if proc.stderr else ""
                 proc.wait(120)
             if proc.returncode != 0 or any(p.poll() is not None for p in others):

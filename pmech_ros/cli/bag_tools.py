@@ -11,14 +11,14 @@ import csv
 import json
 import shutil
 from collections import defaultdict
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from ..cli.common import UsageError
-from ..core import params as P
-from .reader import BagError, iter_messages, iter_raw, mcap_files
+from .common import UsageError
+from ..bag.reader import BagError, bag_params, iter_raw, mcap_files
 
 
 def _guard(path: Path, force: bool) -> None:
@@ -28,18 +28,19 @@ def _guard(path: Path, force: bool) -> None:
         shutil.rmtree(path) if path.is_dir() else path.unlink()
 
 
-def bag_params(bag: str | Path) -> dict[str, Any]:
-    """The run's parameters stored by the recorder (defaults for a foreign bag)."""
-    from mcap.reader import make_reader
-    for f in mcap_files(bag):
-        with open(f, "rb") as fh:
-            try:
-                for m in make_reader(fh).iter_metadata():
-                    if m.name == "pmech" and "pmech_params" in m.metadata:
-                        return P.resolve(json.loads(m.metadata["pmech_params"]))
-            except Exception:  # no summary (a cut file): fall through to the defaults
-                pass
-    return P.resolve({})
+def iter_messages(bag: str | Path, topics: set[str] | None = None
+                  ) -> Iterator[tuple[str, int, Any]]:
+    """(topic, log time, rclpy message) for every message whose type is installed: export
+    takes any message type, so it deserialises with rclpy (the bag reader needs none)."""
+    from rclpy.serialization import deserialize_message
+
+    from ..nodes.common import message_class
+    classes: dict[str, Any] = {}
+    for topic, msgtype, t, data in iter_raw(bag, topics):
+        if msgtype not in classes:
+            classes[msgtype] = message_class(msgtype)
+        if classes[msgtype] is not None:
+            yield topic, t, deserialize_message(data, classes[msgtype])
 
 
 def cmd_info(args: argparse.Namespace) -> None:
@@ -91,7 +92,7 @@ def cmd_recover(args: argparse.Namespace) -> None:
     from mcap.records import Channel, Message, Schema
     from mcap.stream_reader import StreamReader
 
-    from .writer import BagWriter
+    from ..bag.writer import BagWriter
     src = Path(args.bag)
     files = sorted(src.glob("*.mcap")) if src.is_dir() else [src]
     if not src.exists():
@@ -181,9 +182,17 @@ def cmd_export(args: argparse.Namespace) -> None:
         print(f"{path}: {len(items)} rows, {len(cols)} columns")
 
 
+def cmd_replay(args: argparse.Namespace) -> None:
+    from ..nodes.player import PlayError, replay
+    try:
+        replay(args)
+    except (PlayError, BagError) as e:
+        raise UsageError(str(e)) from None
+
+
 def cmd_plot(args: argparse.Namespace) -> None:
-    from ..cli import plots
-    from .reader import series_from_bag
+    from . import plots
+    from ..bag.reader import series_from_bag
     out = Path(args.output)
     if out.exists() and not args.force:
         raise UsageError(f"{out} exists: use --force to overwrite")
@@ -195,9 +204,9 @@ def cmd_plot(args: argparse.Namespace) -> None:
         raise UsageError(str(e)) from None
     if len(series) == 0:
         raise UsageError(f"{args.bag}: no complete loop step to plot (per topic: {counts})")
-    ranges = plots.run_figure(series, out, f"{args.bag}: {params['control.working_mode']}, "
-                              f"{params['supervisor.strategy']}",
-                              params["supervisor.torque_limit_nm"])
+    ranges = plots.run_figure(series, out, f"{args.bag}: {params.control.working_mode}, "
+                              f"{params.supervisor.strategy}",
+                              params.supervisor.torque_limit_nm)
     print(f"{out}: {len(series)} steps, {series[-1, 0]:.3f} s")
     if getattr(args, "json", False):
         print(json.dumps({"steps": len(series), "ranges": ranges}))

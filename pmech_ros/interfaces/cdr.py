@@ -4,7 +4,8 @@ loop's hops use it: building a JointState and having rclpy convert it for publis
 ~13 us here, these ~5 us; taking one and converting it ~12 us, these ~6 us, and a 1 kHz
 lockstep step has four of each on its critical path.
 Any other publisher's message still reads: what this does not decode (big endian, XCDR2)
-it leaves to rclpy (``decode`` returns None). tests/test_cdr.py checks both directions
+it leaves to rclpy (``decode`` returns None). PointStamped and DiagnosticArray decode too, so
+the bag reader needs no rclpy. tests/test_cdr.py checks both directions
 against rclpy's own serialisation. ``stamp_ns`` reads just the stamp of any stamped
 message. No rclpy import.
 
@@ -117,55 +118,125 @@ def encode_status(stamp_ns: int, level: int, name: str, message: str, hardware_i
     return bytes(out)
 
 
+class _Reader:
+    """Sequential reads of XCDR1 little-endian fields (alignment from the end of the 4-byte
+    encapsulation); ValueError on truncation, bad lengths or bad UTF-8."""
+
+    def __init__(self, data: bytes, pos: int = 4):
+        self.data, self.pos, self.end = data, pos, len(data)
+
+    def align(self, n: int) -> None:
+        self.pos += -(self.pos - 4) % n
+
+    def u32(self) -> int:
+        self.align(4)
+        if self.pos + 4 > self.end:
+            raise ValueError("truncated")
+        (v,) = _U32.unpack_from(self.data, self.pos)
+        self.pos += 4
+        return int(v)
+
+    def octet(self) -> int:
+        if self.pos + 1 > self.end:
+            raise ValueError("truncated")
+        v = self.data[self.pos]
+        self.pos += 1
+        return v
+
+    def string(self) -> str:
+        n = self.u32()
+        if n == 0 or self.pos + n > self.end or self.data[self.pos + n - 1] != 0:
+            raise ValueError("bad string")
+        try:
+            s = self.data[self.pos:self.pos + n - 1].decode()
+        except UnicodeDecodeError as e:
+            raise ValueError(f"bad UTF-8 ({e})") from None
+        self.pos += n
+        return s
+
+    def count(self, what: str) -> int:
+        n = self.u32()
+        if n > MAX_JOINTS:
+            raise ValueError(f"{n} {what}")
+        return n
+
+    def doubles(self, n: int | None = None) -> tuple[float, ...]:
+        if n is None:
+            n = self.u32()
+            if n > MAX_JOINTS:
+                raise ValueError(f"array of {n} values does not fit")
+        if not n:
+            return ()
+        self.align(8)
+        if self.pos + 8 * n > self.end:
+            raise ValueError(f"array of {n} values does not fit")
+        v = struct.unpack_from(f"<{n}d", self.data, self.pos)
+        self.pos += 8 * n
+        return tuple(v)
+
+    def header(self) -> tuple[int, str]:
+        if self.end < 12:
+            raise ValueError("truncated")
+        sec, nanosec = _STAMP.unpack_from(self.data, 4)
+        self.pos = 12
+        return sec * 1_000_000_000 + nanosec, self.string()
+
+
+def _little_endian_xcdr1(data: bytes) -> bool:
+    return data[:2] == b"\x00\x01"
+
+
 def decode(data: bytes) -> JointStateData | None:
     """The JointState in ``data``; None if it is not little-endian XCDR1 (let rclpy read it).
     Raises ValueError if it is, but is malformed (truncated, bad lengths, bad UTF-8)."""
-    if data[:2] != b"\x00\x01":
+    if not _little_endian_xcdr1(data):
         return None
-    if len(data) < 12:
-        raise ValueError("truncated")
-    pos = 12
-    end = len(data)
+    r = _Reader(data)
+    stamp, frame_id = r.header()
+    names = [r.string() for _ in range(r.count("joint names"))]
+    position, velocity, effort = r.doubles(), r.doubles(), r.doubles()
+    return JointStateData(stamp, frame_id, names, position, velocity, effort)
 
-    def u32() -> int:
-        nonlocal pos
-        pos += -(pos - 4) % 4
-        if pos + 4 > end:
-            raise ValueError("truncated")
-        (v,) = _U32.unpack_from(data, pos)
-        pos += 4
-        return v
 
-    def string() -> str:
-        nonlocal pos
-        n = u32()
-        if n == 0 or pos + n > end or data[pos + n - 1] != 0:
-            raise ValueError("bad string")
-        s = data[pos:pos + n - 1].decode()
-        pos += n
-        return s
+class PointData(NamedTuple):
+    """A geometry_msgs/PointStamped's fields, the stamp in ns."""
+    stamp_ns: int
+    frame_id: str
+    x: float
+    y: float
+    z: float
 
-    def doubles() -> tuple[float, ...]:
-        nonlocal pos
-        n = u32()
-        if not n:
-            return ()
-        pos += -(pos - 4) % 8
-        if n > MAX_JOINTS or pos + 8 * n > end:
-            raise ValueError(f"array of {n} values does not fit")
-        v = struct.unpack_from(f"<{n}d", data, pos)
-        pos += 8 * n
-        return v
 
-    sec, nanosec = _STAMP.unpack_from(data, 4)
-    try:
-        frame_id = string()
-        count = u32()
-        if count > MAX_JOINTS:
-            raise ValueError(f"{count} joint names")
-        names = [string() for _ in range(count)]
-        position, velocity, effort = doubles(), doubles(), doubles()
-    except UnicodeDecodeError as e:
-        raise ValueError(f"bad UTF-8 ({e})") from None
-    return JointStateData(sec * 1_000_000_000 + nanosec, frame_id, names, position, velocity,
-                          effort)
+def decode_point(data: bytes) -> PointData:
+    """geometry_msgs/PointStamped (little-endian XCDR1); ValueError otherwise."""
+    if not _little_endian_xcdr1(data):
+        raise ValueError("not little-endian XCDR1")
+    r = _Reader(data)
+    stamp, frame_id = r.header()
+    x, y, z = r.doubles(3)
+    return PointData(stamp, frame_id, x, y, z)
+
+
+class StatusData(NamedTuple):
+    """One diagnostic_msgs/DiagnosticStatus."""
+    level: int
+    name: str
+    message: str
+    hardware_id: str
+    values: tuple[tuple[str, str], ...]
+
+
+def decode_status(data: bytes) -> tuple[int, list[StatusData]]:
+    """diagnostic_msgs/DiagnosticArray (little-endian XCDR1): (stamp ns, statuses);
+    ValueError otherwise."""
+    if not _little_endian_xcdr1(data):
+        raise ValueError("not little-endian XCDR1")
+    r = _Reader(data)
+    stamp, _ = r.header()
+    out = []
+    for _ in range(r.count("statuses")):
+        level = r.octet()
+        name, message, hardware_id = r.string(), r.string(), r.string()
+        values = tuple((r.string(), r.string()) for _ in range(r.count("key/values")))
+        out.append(StatusData(level, name, message, hardware_id, values))
+    return stamp, out

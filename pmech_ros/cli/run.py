@@ -22,13 +22,16 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .cli.common import UsageError
-from .cli.offline import Progress, prepare_out, print_summary, sim_params
-from .core import simulation as sim
-from .core import trajectory as traj
-from .core.kinematics import Geometry
-from .nodes import TEARDOWN_MARK
-from .nodes.fifo_guard import DROPPED, FifoGuard
+from .common import UsageError
+from .offline import Progress, prepare_out, print_summary, sim_params
+from ..core import simulation as sim
+from ..core import trajectory as traj
+from ..core.kinematics import Geometry
+from ..core.params import Params
+from ..nodes import TEARDOWN_MARK
+from ..rt.env import ros_env
+from ..rt.fifo_guard import DROPPED, FifoGuard
+from ..rt.proc import cpu_s, rss_mb
 
 NODES = ("controller_node", "supervisor_node", "trajectory_node", "plant_node")
 
@@ -42,18 +45,12 @@ def _die_with_parent() -> None:
         pass
 
 
-def ros_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return env
-
-
-def ros_args(args: argparse.Namespace, params: dict[str, Any]) -> list[str]:
+def ros_args(args: argparse.Namespace, params: Params) -> list[str]:
     """--ros-args for every node: the params file, then the command line's overrides."""
     out = ["--ros-args", "--params-file", str(Path(args.config).resolve())]
-    overrides = [f"simulation.duration_s:={params['simulation.duration_s']!r}",
-                 f"simulation.timing:={params['simulation.timing']}",
-                 f"supervisor.strategy:={params['supervisor.strategy']}"]
+    overrides = [f"simulation.duration_s:={params.simulation.duration_s!r}",
+                 f"simulation.timing:={params.simulation.timing}",
+                 f"supervisor.strategy:={params.supervisor.strategy}"]
     for item in getattr(args, "set", []) or []:
         key, _, value = item.partition("=")
         overrides.append(f"{key.strip()}:={value}")
@@ -104,10 +101,10 @@ def node_specific(name: str, out: Path, lockstep: bool, priority: int = 0) -> li
     return fifo
 
 
-def run_params(args: argparse.Namespace) -> dict[str, Any]:
+def run_params(args: argparse.Namespace) -> Params:
     p = sim_params(args)
     if args.mode:
-        from .core import params as P
+        from ..core import params as P
         p = P.override(p, **{"simulation.timing": args.mode})
     return p
 
@@ -115,7 +112,7 @@ def run_params(args: argparse.Namespace) -> dict[str, Any]:
 class Cell:
     """The child processes of one run, started and ended by PID."""
 
-    def __init__(self, args: argparse.Namespace, params: dict[str, Any], out: Path):
+    def __init__(self, args: argparse.Namespace, params: Params, out: Path):
         self.out = out
         self.logs = out / "logs"
         self.logs.mkdir(exist_ok=True)
@@ -125,7 +122,7 @@ class Cell:
         self.killed: list[str] = []  # did not end within the timeout after SIGINT
         common = ros_args(args, params)
         env = ros_env()
-        lockstep = params["simulation.timing"] == "lockstep"
+        lockstep = params.simulation.timing == "lockstep"
         priority = loop_priority(args, lockstep)
         for name in ("recorder_node", *NODES):  # recorder first: it must miss nothing
             log = open(self.logs / f"{name}.log", "wb")
@@ -138,13 +135,10 @@ class Cell:
 
     def sample_cpu(self) -> None:
         """CPU seconds (user + system) and RSS (first, last) of each child, from /proc."""
-        tick = os.sysconf("SC_CLK_TCK")
-        page = os.sysconf("SC_PAGE_SIZE") / 1e6
         for n, p in self.procs.items():
             try:
-                fields = Path(f"/proc/{p.pid}/stat").read_text().rsplit(")", 1)[1].split()
-                self.cpu[n] = (int(fields[11]) + int(fields[12])) / tick
-                rss = int(Path(f"/proc/{p.pid}/statm").read_text().split()[1]) * page
+                self.cpu[n] = cpu_s(p.pid)
+                rss = rss_mb(p.pid)
                 first = self.rss.get(n, (rss, rss))[0]
                 self.rss[n] = (first, rss)
             except (OSError, IndexError, ValueError):
@@ -187,14 +181,14 @@ def progress_of(log: Path) -> int:
         return 0
 
 
-def run_multi(args: argparse.Namespace, params: dict[str, Any], out: Path, n_steps: int
+def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
               ) -> tuple[dict[str, float], dict[str, tuple[float, float]], str | None, list[str]]:
     """Run the cell as separate processes; return CPU s and RSS MB (first, last) per node,
     why the launcher's FifoGuard dropped SCHED_FIFO (None: it did not), and the nodes killed
     in their ROS teardown after their work was done."""
     cell = Cell(args, params, out)
     guard = None
-    if loop_priority(args, params["simulation.timing"] == "lockstep"):
+    if loop_priority(args, params.simulation.timing == "lockstep"):
         # the nodes' own guards need their GIL, which a thread stuck in a blocked publish
         # holds: this one has its own (FIFO, above the loop) and guards every child
         guard = FifoGuard(lambda reason: print(f"pmech run: {DROPPED} in every node: "
@@ -253,18 +247,18 @@ def killed_in_teardown(killed: list[str], logs: Path) -> list[str]:
     return logged(killed, logs, TEARDOWN_MARK)
 
 
-def run_single(args: argparse.Namespace, params: dict[str, Any], out: Path) -> None:
+def run_single(args: argparse.Namespace, params: Params, out: Path) -> None:
     """All nodes in this process on one executor."""
     for k, v in ros_env().items():
         os.environ.setdefault(k, v)
     import rclpy
 
-    from .nodes.common import spin
-    from .nodes.controller_node import ControllerNode
-    from .nodes.plant_node import PlantNode
-    from .nodes.recorder_node import RecorderNode
-    from .nodes.supervisor_node import SupervisorNode
-    from .nodes.trajectory_node import TrajectoryNode
+    from ..nodes.common import spin
+    from ..nodes.controller_node import ControllerNode
+    from ..nodes.plant_node import PlantNode
+    from ..nodes.recorder_node import RecorderNode
+    from ..nodes.supervisor_node import SupervisorNode
+    from ..nodes.trajectory_node import TrajectoryNode
     common = ros_args(args, params)
     rclpy.init(args=[])
     nodes: list[Any] = []
@@ -274,7 +268,7 @@ def run_single(args: argparse.Namespace, params: dict[str, Any], out: Path) -> N
                           (TrajectoryNode, "trajectory_node"), (PlantNode, "plant_node")):
             # (lockstep=False: no nice for the recorder, it would nice the whole process)
             nodes.append(cls(cli_args=common + node_specific(
-                name, out, False, loop_priority(args, params["simulation.timing"] == "lockstep")),
+                name, out, False, loop_priority(args, params.simulation.timing == "lockstep")),
                              use_global_arguments=False))
         plant, recorder = nodes[-1], nodes[0]
         spin(nodes, plant.done, drain_s=0.3)
@@ -298,8 +292,8 @@ def cmd_run(args: argparse.Namespace) -> None:
     loop_law = traj.from_params(params)
     n_steps, dt = sim.steps_for(params, loop_law)
     geom = Geometry.from_params(params)
-    report = traj.check_path(geom, params["control.working_mode"], loop_law, n_steps * dt,
-                             float(params["simulation.rate_hz"]))
+    report = traj.check_path(geom, params.control.working_mode, loop_law, n_steps * dt,
+                             float(params.simulation.rate_hz))
     t0 = time.monotonic()
     try:
         if args.single_process:
@@ -315,7 +309,7 @@ def cmd_run(args: argparse.Namespace) -> None:
         raise UsageError(f"the cell failed: {e}") from None
     wall = time.monotonic() - t0
     if args.single_process:
-        from .nodes.common import fifo_dropped
+        from ..nodes.common import fifo_dropped
         dropped = ["all nodes"] if fifo_dropped() else []
         hung = []
     else:
@@ -324,7 +318,7 @@ def cmd_run(args: argparse.Namespace) -> None:
     if dropped:
         print(f"pmech run: warning: SCHED_FIFO dropped (normal threads starved) in "
               f"{', '.join(dropped)}; see the logs", file=sys.stderr)
-    from .bag.reader import faults_from_bag, series_from_bag
+    from ..bag.reader import faults_from_bag, series_from_bag
     series, counts = series_from_bag(out / "bag", params, args.namespace)
     if len(series) == 0:
         raise UsageError(f"the bag {out / 'bag'} holds no complete step ({counts})")
@@ -332,7 +326,7 @@ def cmd_run(args: argparse.Namespace) -> None:
     summary["cell"] = {"processes": 1 if args.single_process else 5, "wall_s": wall,
                        "rss_mb": rss,
                        "steps_recorded": len(series), "steps_expected": n_steps + 1,
-                       "namespace": args.namespace or "/", "timing": params["simulation.timing"],
+                       "namespace": args.namespace or "/", "timing": params.simulation.timing,
                        "cpu_s": cpu, "fifo_dropped": dropped, "killed_in_teardown": hung,
                        "supervisor_faults": faults_from_bag(out / "bag", args.namespace)}
     faults = summary["cell"]["supervisor_faults"]
@@ -346,7 +340,7 @@ def cmd_run(args: argparse.Namespace) -> None:
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     sim.write_csv(str(out / "timeseries.csv"), series)
     if args.plot:
-        from .cli import plots
+        from . import plots
         plots.run_figures(series, summary, out)
     print_summary(summary)
     print(json.dumps(summary["cell"], indent=2))

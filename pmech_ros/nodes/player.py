@@ -1,4 +1,4 @@
-"""`pmech replay BAG`: publish recorded messages with their original timing, as `ros2 bag play`.
+"""The bag player behind `pmech replay BAG`: publish recorded messages with their original timing, as `ros2 bag play`.
 
 Messages go out as the recorded CDR bytes (no re-serialisation), paced by their log times
 scaled by ``--rate``; ``--clock [HZ]`` publishes ``/clock`` with the bag's time; a topic whose
@@ -9,15 +9,18 @@ from this package or any other rosbag2 / rosbags / mcap-ros2 writer.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from typing import Any
 
 import yaml
 
-from ..cli.common import UsageError
-from .reader import BagError, iter_raw, mcap_files
+from ..bag.reader import BagError, iter_raw, mcap_files
+from ..rt.env import localhost_here, tame_gc
+
+
+class PlayError(ValueError):
+    """A bad replay option (the CLI prints it as a usage error)."""
 
 
 def _topics_of(bag: str) -> dict[str, tuple[str, list[dict[str, Any]]]]:
@@ -57,35 +60,35 @@ def _qos(profiles: list[dict[str, Any]], from_bag: bool) -> Any:
     return q
 
 
-def cmd_replay(args: argparse.Namespace) -> None:
+def replay(args: argparse.Namespace) -> None:
     if args.rate <= 0:
-        raise UsageError(f"--rate {args.rate:g}: must be > 0")
+        raise PlayError(f"--rate {args.rate:g}: must be > 0")
     if args.start_offset < 0:
-        raise UsageError(f"--start-offset {args.start_offset:g}: must be >= 0")
+        raise PlayError(f"--start-offset {args.start_offset:g}: must be >= 0")
     if args.clock is not None and args.clock <= 0:
-        raise UsageError(f"--clock {args.clock:g}: must be > 0 Hz")
+        raise PlayError(f"--clock {args.clock:g}: must be > 0 Hz")
     remap: dict[str, str] = {}
     for item in args.remap:
         src, sep, dst = item.partition(":=")
         if not sep or not src or not dst:
-            raise UsageError(f"--remap {item!r}: expected FROM:=TO")
+            raise PlayError(f"--remap {item!r}: expected FROM:=TO")
         remap[src] = dst
     try:
         topics = _topics_of(args.bag)
     except BagError as e:
-        raise UsageError(str(e)) from None
+        raise PlayError(str(e)) from None
     if args.topics:
         unknown = [t for t in args.topics if t not in topics]
         if unknown:
-            raise UsageError(f"--topics: {unknown[0]} is not in {args.bag} "
+            raise PlayError(f"--topics: {unknown[0]} is not in {args.bag} "
                              f"(it has {', '.join(sorted(topics))})")
         topics = {t: topics[t] for t in args.topics}
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    localhost_here()
     import rclpy
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
 
-    from ..nodes.common import message_class, stamp_of, tame_gc
+    from .common import message_class, stamp_of
     rclpy.init(args=[])
     node = Node("pmech_replay")
     pubs: dict[str, Any] = {}
@@ -117,7 +120,7 @@ def cmd_replay(args: argparse.Namespace) -> None:
     except KeyboardInterrupt:
         pass
     except BagError as e:
-        raise UsageError(str(e)) from None
+        raise PlayError(str(e)) from None
     finally:
         unacked = _wait_for_acks(pubs, args.wait_for_all_acked)
         if unacked:

@@ -1,0 +1,102 @@
+"""The topic contract of the cell: names (relative to the cell's namespace), types, QoS, who
+publishes and who subscribes. ``msg_docs/topics.yaml`` is this table (``as_yaml``); a test
+checks both the file and the running nodes' real publishers and subscriptions against it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+QosName = Literal["loop", "view", "job"]
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic of the contract.
+
+    qos: "loop" = reliable, keep last 1000, transient local publishers; subscribers keep last
+    100, volatile, reliable in lockstep and best effort in realtime; "view" = reliable, keep
+    last 10, volatile; "job" = reliable, keep last 5, transient local (nodes/qos.py,
+    msg_docs/README.md); the recorder keeps all.
+    """
+
+    type: str
+    qos: QosName
+    publishers: tuple[str, ...]
+    subscribers: tuple[str, ...]
+    root_name: str | None = None  # its name in a cell at the root namespace, if not /<name>
+    recorded: bool = True
+    per_step: bool = False  # published once per loop step, stamped with the step
+
+    def as_yaml(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"type": self.type, "qos": self.qos,
+                               "publishers": list(self.publishers),
+                               "subscribers": list(self.subscribers)}
+        if self.root_name is not None:
+            out["root_name"] = self.root_name
+        if not self.recorded:
+            out["recorded"] = False
+        return out
+
+
+TOPICS: dict[str, Topic] = {
+    # (joint_states: and the supervisor while in FAULT: it answers each with zero torque)
+    "joint_states": Topic("sensor_msgs/msg/JointState", "loop", ("plant_node",),
+                          ("trajectory_node", "controller_node"), per_step=True),
+    "reference": Topic("sensor_msgs/msg/JointState", "loop", ("trajectory_node",),
+                       ("controller_node",), per_step=True),
+    "torque_request": Topic("sensor_msgs/msg/JointState", "loop", ("controller_node",),
+                            ("supervisor_node",), per_step=True),
+    "drive_command": Topic("sensor_msgs/msg/JointState", "loop", ("supervisor_node",),
+                           ("plant_node",), per_step=True),
+    "supervisor/state": Topic("diagnostic_msgs/msg/DiagnosticArray", "loop",
+                              ("supervisor_node",), (), per_step=True),
+    "output_point": Topic("geometry_msgs/msg/PointStamped", "loop", ("plant_node",), (),
+                          per_step=True),
+    "markers": Topic("visualization_msgs/msg/MarkerArray", "view", ("plant_node",), ()),
+    "clock": Topic("rosgraph_msgs/msg/Clock", "loop", ("plant_node",), (),
+                   root_name="/clock"),
+    "path": Topic("std_msgs/msg/String", "job", (), ("trajectory_node",)),
+    "path_status": Topic("std_msgs/msg/String", "job", ("trajectory_node",), ()),
+    "rearm": Topic("std_msgs/msg/Empty", "job", (), ("supervisor_node", "plant_node")),
+    # the recorder's own chatter is not recorded: replayed, it would tell a live plant that a
+    # recorder is ready or ahead
+    "recorder/ready": Topic("std_msgs/msg/Bool", "job", ("recorder_node",), ("plant_node",),
+                            recorded=False),
+    "recorder/progress": Topic("std_msgs/msg/Int64", "view", ("recorder_node",),
+                               ("plant_node",), recorded=False),
+    "/diagnostics": Topic("diagnostic_msgs/msg/DiagnosticArray", "view",
+                          ("trajectory_node", "controller_node", "supervisor_node",
+                           "plant_node"), ()),
+}
+
+
+# published once per loop step, stamped with the step: the recorder's progress is the newest
+# step up to which it has every step of every one of these
+PER_STEP = tuple(name for name, t in TOPICS.items() if t.per_step)
+
+
+def as_yaml() -> dict[str, dict[str, Any]]:
+    """The ``topics:`` map of msg_docs/topics.yaml."""
+    return {name: t.as_yaml() for name, t in TOPICS.items()}
+
+
+def resolved(namespace: str) -> dict[str, Topic]:
+    """Absolute topic names of a cell in ``namespace`` ('' or '/': the root)."""
+    return {full_name(namespace, name): info for name, info in TOPICS.items()}
+
+
+def namespace_prefix(namespace: str) -> str:
+    """'' for the root namespace, else '/ns' (no trailing slash)."""
+    return "/" + namespace.strip("/") if namespace.strip("/") else ""
+
+
+def full_name(namespace: str, name: str) -> str:
+    """Absolute name of contract topic ``name`` in a cell in ``namespace``."""
+    if name.startswith("/"):
+        return name
+    ns = namespace_prefix(namespace)
+    root_name = TOPICS[name].root_name if name in TOPICS else None
+    if not ns and root_name is not None:
+        return root_name
+    return f"{ns}/{name}"

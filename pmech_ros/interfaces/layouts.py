@@ -1,0 +1,238 @@
+"""The loop's per-step messages: one typed layout each, with its one encode and one decode.
+
+Every per-step message is stamped with its loop step k (``stamps``). On the wire they are
+ordinary ROS messages (msg_docs/README.md); this module is the only place that knows which
+joint names they carry and what each array means, so nothing else packs or unpacks by index.
+
+=================  ===========================  =============================================
+topic              type                         layout
+=================  ===========================  =============================================
+joint_states       sensor_msgs/JointState       ``JointStates``: q1 q2 phi1 phi2; position,
+                                                velocity, effort = applied torque (optional)
+reference          sensor_msgs/JointState       ``ReferenceSample``: q1 q2 phi1 phi2 x y;
+                                                position, velocity, effort = acceleration
+torque_request     sensor_msgs/JointState       ``TorqueRequest``: q1 q2 phi1 phi2 x y;
+                                                position, velocity = the measurement it was
+                                                computed for; effort = main M (q1 q2), aux M*
+                                                (phi1 phi2), task force W (x y); frame_id
+                                                lists the sets exactly singular
+drive_command      sensor_msgs/JointState       ``DriveCommand``: q1 q2 phi1 phi2; effort
+supervisor/state   diagnostic_msgs/Diagnostic-  ``SupervisorState``: one status, message =
+                   Array                        authority; values blend, main_sigma, aux_sigma
+=================  ===========================  =============================================
+
+A decode takes the joint names in any order and raises ``BadMessage`` on missing, unknown or
+duplicate names, wrong array lengths and non-finite values: what a node rejects and counts.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from ..core.control import Measured, Reference, Requests, Vec2
+from . import cdr
+from .cdr import JointStateData
+from .stamps import ns_of_step, step_of_ns, time_of_step
+
+JOINTS = ("q1", "q2", "phi1", "phi2")
+# the reference and the torque request carry both joint sets and the output point (x, y)
+REFERENCE_NAMES = (*JOINTS, "x", "y")
+REQUEST_NAMES = (*JOINTS, "x", "y")
+# frame_id of a torque request: the joint sets whose request is not finite (exactly singular)
+MAIN_SINGULAR, AUX_SINGULAR = "main_singular", "aux_singular"
+# the supervisor state's status: its name, hardware id and value keys
+STATE_NAME, HARDWARE_ID = "authority", "pmech_ros"
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+
+
+class BadMessage(ValueError):
+    """A message that is rejected (the reason is counted and logged, throttled)."""
+
+
+def read_joints(msg: JointStateData, names: Sequence[str], fields: Sequence[str],
+                optional: Sequence[str] = ()) -> dict[str, tuple[float, ...]]:
+    """Fields of a JointState mapped to ``names`` (any order on the wire). A field in
+    ``optional`` may be empty (then it is left out of the result)."""
+    got = list(msg.name)
+    if not got:
+        raise BadMessage("empty message (no joint names)")
+    if len(set(got)) != len(got):
+        raise BadMessage(f"duplicate joint names {got}")
+    unknown = [n for n in got if n not in names]
+    if unknown:
+        raise BadMessage(f"unknown joint names {unknown}")
+    missing = [n for n in names if n not in got]
+    if missing:
+        raise BadMessage(f"missing joint names {missing}")
+    index = [got.index(n) for n in names]
+    out: dict[str, tuple[float, ...]] = {}
+    for field in (*fields, *optional):
+        values = getattr(msg, field)
+        if field in optional and not values:
+            continue
+        if len(values) != len(got):
+            raise BadMessage(f"{field} has {len(values)} values for {len(got)} names")
+        picked = tuple(float(values[i]) for i in index)
+        if not all(math.isfinite(v) for v in picked):
+            raise BadMessage(f"non-finite {field} {list(picked)}")
+        out[field] = picked
+    return out
+
+
+def decode_joint_state(data: bytes) -> JointStateData:
+    """A JointState from CDR bytes (little-endian XCDR1, what rmw_fastrtps sends); BadMessage
+    if malformed or in another encoding (a node hands those to rclpy instead)."""
+    try:
+        msg = cdr.decode(data)
+    except ValueError as e:
+        raise BadMessage(f"malformed JointState ({len(data)} bytes): {e}") from None
+    if msg is None:
+        raise BadMessage(f"JointState of {len(data)} bytes is not little-endian XCDR1")
+    return msg
+
+
+def _pair(v: Sequence[float], i: int) -> Vec2:
+    return (v[i], v[i + 1])
+
+
+@dataclass(frozen=True)
+class JointStates:
+    """``joint_states``: what the drives' encoders read, and the torques they apply."""
+
+    k: int
+    q: Vec2
+    q_dot: Vec2
+    phi: Vec2
+    phi_dot: Vec2
+    effort_main: Vec2 | None = None  # the applied torques (a driver may leave them out)
+    effort_aux: Vec2 | None = None
+
+    def encode(self, rate_hz: float) -> bytes:
+        effort = () if self.effort_main is None or self.effort_aux is None else (
+            *self.effort_main, *self.effort_aux)
+        return cdr.encode(ns_of_step(self.k, rate_hz), JOINTS, (*self.q, *self.phi),
+                          (*self.q_dot, *self.phi_dot), effort)
+
+    @classmethod
+    def decode(cls, msg: JointStateData, rate_hz: float) -> JointStates:
+        f = read_joints(msg, JOINTS, ("position", "velocity"), optional=("effort",))
+        p, v, e = f["position"], f["velocity"], f.get("effort")
+        return cls(step_of_ns(msg.stamp_ns, rate_hz), _pair(p, 0), _pair(v, 0), _pair(p, 2),
+                   _pair(v, 2), None if e is None else _pair(e, 0),
+                   None if e is None else _pair(e, 2))
+
+
+@dataclass(frozen=True)
+class ReferenceSample:
+    """``reference``: step k's reference in task space and both joint sets."""
+
+    k: int
+    ref: Reference
+
+    def encode(self, rate_hz: float) -> bytes:
+        r = self.ref
+        return cdr.encode(ns_of_step(self.k, rate_hz), REFERENCE_NAMES, (*r.q, *r.phi, *r.x),
+                          (*r.q_dot, *r.phi_dot, *r.x_dot), (*r.q_ddot, *r.phi_ddot, *r.x_ddot))
+
+    @classmethod
+    def decode(cls, msg: JointStateData, rate_hz: float) -> ReferenceSample:
+        f = read_joints(msg, REFERENCE_NAMES, ("position", "velocity", "effort"))
+        p, v, a = f["position"], f["velocity"], f["effort"]
+        k = step_of_ns(msg.stamp_ns, rate_hz)
+        return cls(k, Reference(time_of_step(k, rate_hz), _pair(p, 4), _pair(v, 4), _pair(a, 4),
+                                _pair(p, 0), _pair(v, 0), _pair(a, 0), _pair(p, 2), _pair(v, 2),
+                                _pair(a, 2)))
+
+
+@dataclass(frozen=True)
+class TorqueRequest:
+    """``torque_request``: the controller's requests for step k and the measurement they were
+    computed for (the supervisor needs both and then listens to nothing else)."""
+
+    k: int
+    requests: Requests
+    measured: Measured
+
+    def encode(self, rate_hz: float) -> bytes:
+        req, m = self.requests, self.measured
+        flags = [n for n, ok in ((MAIN_SINGULAR, req.main_valid), (AUX_SINGULAR, req.aux_valid))
+                 if not ok]
+        return cdr.encode(ns_of_step(self.k, rate_hz), REQUEST_NAMES, (*m.q, *m.phi, *m.x),
+                          (*m.q_dot, *m.phi_dot, *m.x_dot),
+                          (*req.main, *req.aux, *req.task_force), frame_id=",".join(flags))
+
+    @classmethod
+    def decode(cls, msg: JointStateData, rate_hz: float) -> TorqueRequest:
+        f = read_joints(msg, REQUEST_NAMES, ("position", "velocity", "effort"))
+        p, v, e = f["position"], f["velocity"], f["effort"]
+        flags = msg.frame_id.split(",")
+        k = step_of_ns(msg.stamp_ns, rate_hz)
+        t = time_of_step(k, rate_hz)
+        req = Requests(t, _pair(e, 0), _pair(e, 2), _pair(e, 4), MAIN_SINGULAR not in flags,
+                       AUX_SINGULAR not in flags)
+        meas = Measured(t, _pair(p, 0), _pair(v, 0), _pair(p, 2), _pair(v, 2), _pair(p, 4),
+                        _pair(v, 4))
+        return cls(k, req, meas)
+
+
+@dataclass(frozen=True)
+class DriveCommand:
+    """``drive_command``: the torques the drives apply for step k (within their limits)."""
+
+    k: int
+    main: Vec2
+    aux: Vec2
+
+    @property
+    def efforts(self) -> tuple[float, float, float, float]:
+        return (*self.main, *self.aux)
+
+    def encode(self, rate_hz: float) -> bytes:
+        return cdr.encode(ns_of_step(self.k, rate_hz), JOINTS, (), (), self.efforts)
+
+    @classmethod
+    def decode(cls, msg: JointStateData, rate_hz: float) -> DriveCommand:
+        e = read_joints(msg, JOINTS, ("effort",))["effort"]
+        return cls(step_of_ns(msg.stamp_ns, rate_hz), _pair(e, 0), _pair(e, 2))
+
+
+ZERO = (0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class SupervisorState:
+    """``supervisor/state``: who drives at step k, the blend and the conditioning."""
+
+    k: int
+    authority: str
+    blend: float
+    main_sigma: float
+    aux_sigma: float
+    level: int = OK
+
+    def encode(self, rate_hz: float) -> bytes:
+        return cdr.encode_status(ns_of_step(self.k, rate_hz), self.level, STATE_NAME,
+                                 self.authority, HARDWARE_ID,
+                                 (("blend", repr(self.blend)),
+                                  ("main_sigma", repr(self.main_sigma)),
+                                  ("aux_sigma", repr(self.aux_sigma))))
+
+    @classmethod
+    def decode(cls, data: bytes, rate_hz: float) -> SupervisorState:
+        try:
+            stamp, statuses = cdr.decode_status(data)
+        except ValueError as e:
+            raise BadMessage(f"malformed supervisor state: {e}") from None
+        if len(statuses) != 1:
+            raise BadMessage(f"supervisor state with {len(statuses)} statuses")
+        st = statuses[0]
+        values = dict(st.values)
+        try:
+            blend, main_sigma, aux_sigma = (float(values[n]) for n in
+                                            ("blend", "main_sigma", "aux_sigma"))
+        except (KeyError, ValueError) as e:
+            raise BadMessage(f"supervisor state values {values}: {e}") from None
+        return cls(step_of_ns(stamp, rate_hz), st.message, blend, main_sigma, aux_sigma,
+                   st.level)

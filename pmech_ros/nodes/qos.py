@@ -1,0 +1,37 @@
+"""The QoS profiles of the contract's classes (``interfaces.contract.Topic.qos``)."""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from ..interfaces.contract import QosName
+
+# Control-loop topics: reliable (lockstep must lose nothing). Publishers keep the last 1000
+# samples and offer them transient-local: the recorder is not in the loop, so under load it
+# may fall behind by up to a second of a 1 kHz loop and still get everything, and it also gets
+# what was sent before discovery between the two had finished. Loop subscribers ask for
+# volatile (a late joiner of the loop wants the present) and keep 100.
+LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LOOP_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+# In realtime the plant holds the last command when a step's is late, so a loop subscriber
+# wants the newest sample, not every one: best effort. A reliable one turns one sample lost in
+# transport into a stall of every later sample until the repair (in order delivery): with a
+# CPU hog on 2 cores, 3 of 6 3 s runs at 1 kHz had a max latency of 99-114 ms and up to 6 %
+# missed; best effort at most 54 ms in 11 (BENCHMARKS.md). Lockstep must lose nothing.
+LOOP_SUB_QOS_REALTIME = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                                   reliability=ReliabilityPolicy.BEST_EFFORT,
+                                   durability=DurabilityPolicy.VOLATILE)
+# Visualisation and diagnostics: a slow viewer must not slow the loop.
+VIEW_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+# Job-level topics (paths): transient local so a sequencer that starts first is not lost.
+JOB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+PUBLISHER_QOS: dict[QosName, QoSProfile] = {"loop": LOOP_QOS, "view": VIEW_QOS, "job": JOB_QOS}

@@ -1,0 +1,35 @@
+"""The environment of every ROS process the project starts.
+
+Network rule: discovery stays on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``)
+unless the user chose otherwise; this is the one place that sets it.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+from collections.abc import Mapping
+
+DISCOVERY_RANGE = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+
+
+def ros_env(base: Mapping[str, str] | None = None, **extra: str) -> dict[str, str]:
+    """A copy of ``base`` (default: this process's environment) with the discovery range on
+    LOCALHOST unless it already names one, and ``extra`` set."""
+    env = dict(os.environ if base is None else base)
+    env.setdefault(DISCOVERY_RANGE, "LOCALHOST")
+    env.update(extra)
+    return env
+
+
+def localhost_here() -> None:
+    """Apply the rule to this process (before rclpy.init)."""
+    os.environ.setdefault(DISCOVERY_RANGE, "LOCALHOST")
+
+
+def tame_gc() -> None:
+    """Python's full collections stall for 10-25 ms; after start-up nothing long-lived is
+    created per step, so freeze what exists and keep only the cheap young generation."""
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(50_000, 1_000_000, 1_000_000)
