@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.setup-stamp
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: setup demo test lint bench sample-bag colcon-check clean
+.PHONY: setup demo test test-fast test-repeat lint bench sample-bag colcon-check clean
 
 setup: $(STAMP)
 
@@ -22,8 +22,19 @@ demo: setup
 test: setup
 	$(BIN)/python -m pytest -q tests
 
+# the quick loop: everything that starts no ROS process
+test-fast: setup
+	$(BIN)/python -m pytest -q -m "not cell" tests
+
+# N full runs on a fresh clone of what has landed: make test-repeat N=10 [HOG=1]
+N ?= 10
+test-repeat:
+	$(PYTHON) tests/repeat.py --runs $(N) $(if $(HOG),--hog,)
+
 lint: setup
 	$(BIN)/ruff check pmech_ros tests
+	$(BIN)/lint-imports
+	$(BIN)/mypy
 
 bench: setup
 	$(BIN)/pmech bench all --out BENCHMARKS.md

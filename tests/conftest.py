@@ -46,3 +46,18 @@ def random_points(geom, mode, n, seed=0):
     ok &= np.abs(kin.type2_measure(geom, q, pts)) > 0.15
     ok &= np.min(np.abs(kin.type1_measure(geom, q, pts)), -1) > 0.15
     return pts[ok][:n]
+
+
+# Tests that start real ROS processes (or a DDS participant): `pytest -m "not cell"` is the
+# fast loop; the whole suite (make test, CI) runs them all.
+CELL_MODULES = {"test_bag", "test_cell", "test_faults", "test_stall", "test_fifo_guard"}
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "cell: starts real ROS 2 processes or participants")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.module.__name__.rsplit(".", 1)[-1] in CELL_MODULES:
+            item.add_marker(pytest.mark.cell)

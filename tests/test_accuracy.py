@@ -30,7 +30,7 @@ def test_linear_matches_exact_to_second_order(geom):
     x = np.array([0.1, 0.35])
     big = acc.analyse(geom, "out-out", x, 1e-4, samples=1000)
     small = acc.analyse(geom, "out-out", x, 0.5e-4, samples=1000)
-    for b, s in zip(big["parameters"], small["parameters"]):
+    for b, s in zip(big["parameters"], small["parameters"], strict=False):
         assert b["difference"] < 1e-2 * np.linalg.norm(b["exact"]) + 1e-15
         # halving the error quarters the linearisation error (second order)
         if b["difference"] > 1e-12:
@@ -40,7 +40,7 @@ def test_linear_matches_exact_to_second_order(geom):
 def test_monte_carlo_within_worst_case_and_rss_consistent(geom):
     r = acc.analyse(geom, "out-out", [0.0, 0.3], 1e-4, samples=100_000)
     mc = r["monte_carlo"]
-    assert all(m <= w * 1.001 for m, w in zip(mc["max_abs"], r["worst_case"]))
+    assert all(m <= w * 1.001 for m, w in zip(mc["max_abs"], r["worst_case"], strict=False))
     # uniform errors: std = RSS of (S tol) / sqrt(3)
     assert np.allclose(mc["std"], np.array(r["rss"]) / np.sqrt(3), rtol=0.02)
 

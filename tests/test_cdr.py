@@ -107,3 +107,65 @@ def test_other_encodings_are_left_to_rclpy():
     m = joint_state(["q1"], stamp_of(5_000_000_007), [1.5], [], [])
     d = take_joints(serialize_message(m))
     assert d.stamp_ns == 5_000_000_007 and d.name == ["q1"] and d.position == (1.5,)
+
+
+def test_every_per_step_layout_round_trips_through_rclpy():
+    """Each layout's encode reads back through rclpy as the documented fields, and what rclpy
+    serialises from those fields decodes to the same layout (so a third-party node that
+    follows msg_docs/ with plain rclpy messages is understood)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from pmech_ros.core.control import Measured, Reference, Requests
+    from pmech_ros.interfaces import layouts as L
+    rng = random.Random(11)
+    rate = 1000.0
+
+    def v2():
+        return (rng.uniform(-5, 5), rng.uniform(-5, 5))
+    for k in (0, 1, 999, 123456):
+        t = L.time_of_step(k, rate)
+        cases = [
+            L.JointStates(k, v2(), v2(), v2(), v2(), v2(), v2()),
+            L.JointStates(k, v2(), v2(), v2(), v2()),  # a driver that sends no efforts
+            L.ReferenceSample(k, Reference(t, *(v2() for _ in range(9)))),
+            L.TorqueRequest(k, Requests(t, v2(), v2(), v2(), k % 2 == 0, k % 3 == 0),
+                            Measured(t, *(v2() for _ in range(6)))),
+            L.DriveCommand(k, v2(), v2()),
+        ]
+        for layout in cases:
+            data = layout.encode(rate)
+            m = deserialize_message(data, JointState)
+            assert ns_of(m.header.stamp) == L.ns_of_step(k, rate)
+            again = serialize_message(m)
+            assert type(layout).decode(L.decode_joint_state(again), rate) == layout
+            # and in any joint order
+            order = list(range(len(m.name)))
+            rng.shuffle(order)
+            m.name = [m.name[i] for i in order]
+            for f in ("position", "velocity", "effort"):
+                values = list(getattr(m, f))
+                if values:
+                    setattr(m, f, [values[i] for i in order])
+            shuffled = L.decode_joint_state(serialize_message(m))
+            assert type(layout).decode(shuffled, rate) == layout
+        state = L.SupervisorState(k, "aux", rng.random(), rng.random(), rng.random(), L.WARN)
+        msg = deserialize_message(state.encode(rate), DiagnosticArray)
+        assert msg.status[0].message == "aux" and ns_of(msg.header.stamp) == \
+            L.ns_of_step(k, rate)
+        assert L.SupervisorState.decode(serialize_message(msg), rate) == state
+
+
+def test_a_decode_names_what_is_wrong():
+    from pmech_ros.interfaces import layouts as L
+    ok = L.DriveCommand(3, (1.0, 2.0), (3.0, 4.0)).encode(1000.0)
+    msg = deserialize_message(ok, JointState)
+    for change, words in ((lambda m: setattr(m, "name", ["q1", "q2", "phi1", "x"]), "unknown"),
+                          (lambda m: setattr(m, "effort", [1.0, 2.0, 3.0]), "3 values"),
+                          (lambda m: setattr(m, "effort", [1.0, math.inf, 3.0, 4.0]),
+                           "non-finite")):
+        bad = deserialize_message(ok, JointState)
+        change(bad)
+        with pytest.raises(BadMessage, match=words):
+            L.DriveCommand.decode(L.decode_joint_state(serialize_message(bad)), 1000.0)
+    assert L.DriveCommand.decode(L.decode_joint_state(serialize_message(msg)), 1000.0).efforts \
+        == (1.0, 2.0, 3.0, 4.0)

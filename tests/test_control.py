@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from pmech_ros.core import control as ctl
+from pmech_ros.core.kinematics import UnreachableError
 from pmech_ros.core import params as P
 from pmech_ros.core import simulation as sim
 from pmech_ros.core.supervisor import AUX, MAIN, Supervisor
@@ -82,7 +83,7 @@ def test_printed_sign_diverges_in_the_closed_loop(monkeypatch):
     try:
         e = closed_loop_error(params)
         grown = np.max(np.abs(e[-1])) / np.max(np.abs(e[0]))
-    except Exception:  # the configuration left the workspace: diverged
+    except (UnreachableError, ZeroDivisionError):  # left the workspace: diverged
         grown = np.inf
     assert grown > 100.0
 

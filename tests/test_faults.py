@@ -181,10 +181,11 @@ def test_realtime_loop_subscriptions_take_the_newest_not_every_sample(cell):
     for topic in ("/joint_states", "/reference", "/torque_request", "/drive_command"):
         want = set(TOPICS[topic[1:]].subscribers)
 
-        def subs():
+        def subs(topic=topic, want=want):
             return [i for i in probe.node.get_subscriptions_info_by_topic(topic)
                     if i.node_name in want]
-        assert wait_for(lambda: {i.node_name for i in subs()} == want, 10), (topic, subs())
+        assert wait_for(lambda want=want: {i.node_name for i in subs()} == want, 10), \
+            (topic, subs())
         assert all(i.qos_profile.reliability.name == "BEST_EFFORT" for i in subs()), \
             [(i.node_name, i.qos_profile.reliability.name) for i in subs()]
         pubs = probe.node.get_publishers_info_by_topic(topic)

@@ -54,7 +54,7 @@ def test_fk_track_follows_the_branch(geom):
     pts = np.stack([0.1 * np.cos(t), 0.25 + 0.15 * np.sin(t)], -1)
     q = kin.ik(geom, pts, "out-out")
     prev = pts[0]
-    for qi, pi in zip(q, pts):
+    for qi, pi in zip(q, pts, strict=False):
         prev = kin.fk_track(geom, qi, prev)
         assert np.allclose(prev, pi, atol=1e-11)
 
@@ -87,8 +87,9 @@ def test_matrices_a_b_against_finite_differences(any_geom, mode):
     for p in random_points(any_geom, mode, 20, seed=3):
         q = kin.ik(any_geom, p, mode)
         a_mat, b_mat = kin.matrices(any_geom, q, p)
-        assert np.allclose(a_mat, fd(lambda x: kin.constraints(any_geom, q, x), p), atol=1e-8)
-        assert np.allclose(b_mat, fd(lambda qq: kin.constraints(any_geom, qq, p), q), atol=1e-8)
+        assert np.allclose(a_mat, fd(lambda x, q=q: kin.constraints(any_geom, q, x), p), atol=1e-8)
+        fd_b = fd(lambda qq, p=p: kin.constraints(any_geom, qq, p), q)
+        assert np.allclose(b_mat, fd_b, atol=1e-8)
 
 
 @pytest.mark.parametrize("mode", MODES)
@@ -98,7 +99,7 @@ def test_jacobian_and_its_derivative_against_finite_differences(any_geom, mode):
         q = kin.ik(any_geom, p, mode)
         asm = kin.assembly_of(any_geom, q, p)
         jac = kin.jacobian(any_geom, q, p)
-        assert np.allclose(jac, fd(lambda qq: kin.fk(any_geom, qq, asm), q), atol=1e-7)
+        assert np.allclose(jac, fd(lambda qq, asm=asm: kin.fk(any_geom, qq, asm), q), atol=1e-7)
         # acceleration: A(t) = FK(q + q_dot t + q_ddot t^2 / 2); d2A/dt2 at 0
         qd, qdd = rng.normal(size=2), rng.normal(size=2)
         h = 2e-5

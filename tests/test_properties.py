@@ -2,7 +2,7 @@
 and consistency on generated input."""
 
 import numpy as np
-from hypothesis import example, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from pmech_ros.core import accuracy as acc
@@ -26,7 +26,8 @@ def regular(p, mode):
     q = kin.ik(GEOM, p, mode, strict=False)
     if not np.all(np.isfinite(q)):
         return None
-    if abs(kin.type2_measure(GEOM, q, p)) < 0.05 or np.min(np.abs(kin.type1_measure(GEOM, q, p))) < 0.05:
+    if abs(kin.type2_measure(GEOM, q, p)) < 0.05 or \
+            np.min(np.abs(kin.type1_measure(GEOM, q, p))) < 0.05:
         return None
     return q
 
@@ -36,8 +37,7 @@ def regular(p, mode):
 def test_ik_fk_round_trip(p, mode):
     p = np.array(p)
     q = regular(p, mode)
-    if q is None:
-        return
+    assume(q is not None)
     back = kin.fk(GEOM, q, kin.assembly_of(GEOM, q, p))
     assert np.allclose(back, p, atol=1e-10)
 
@@ -47,8 +47,7 @@ def test_ik_fk_round_trip(p, mode):
        st.tuples(st.floats(-5, 5), st.floats(-5, 5)))
 def test_inverse_then_forward_dynamics(p, mode, v, a):
     p, v, a = np.array(p), np.array(v), np.array(a)
-    if regular(p, mode) is None:
-        return
+    assume(regular(p, mode) is not None)
     m = dyn.joint_maps(GEOM, mode, p, v)
     torque = dyn.main_torque(GEOM, INERTIA, m.q, m.q_dot, m.k_q @ a + m.c_q, p)
     back = dyn.forward(GEOM, INERTIA, mode, p, v, torque, np.zeros(2))
@@ -61,8 +60,7 @@ def test_inverse_then_forward_dynamics(p, mode, v, a):
 def test_accuracy_linear_matches_exact_for_small_errors(p, j, size):
     p = np.array(p)
     q = regular(p, "out-out")
-    if q is None:
-        return
+    assume(q is not None)
     asm = float(kin.assembly_of(GEOM, q, p))
     linear_unit = acc.sensitivity(GEOM, q, p)[:, j]
 

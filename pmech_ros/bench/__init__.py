@@ -1,1 +1,2 @@
-"""Benchmarks (`pmech bench`): figures, never assertions; each with its baseline measured in the same run."""
+"""Benchmarks (`pmech bench`): figures, never assertions; each with its baseline measured in
+the same run."""

@@ -24,7 +24,8 @@ from ..rt.proc import cpu_model
 
 def machine() -> str:
     model = cpu_model()
-    return f"{os.cpu_count()} cores, {model}, Python {platform.python_version()}, numpy {np.__version__}"
+    return (f"{os.cpu_count()} cores, {model}, Python {platform.python_version()}, "
+            f"numpy {np.__version__}")
 
 
 def best_of(fn: Callable[[], Any], repeat: int = 5) -> float:
@@ -115,7 +116,7 @@ def bench_simulate() -> list[str]:
         f = pc()
         sim.row(ref, js, req, cmd, loop.model)
         g = pc()
-        for name, dt in zip(stages, (b - a, c - b, d - c, e - d, f - e, g - f)):
+        for name, dt in zip(stages, (b - a, c - b, d - c, e - d, f - e, g - f), strict=False):
             stages[name] += dt
     per = {k: v / steps * 1e6 for k, v in stages.items()}
     worst = max(per, key=per.get)

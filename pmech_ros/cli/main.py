@@ -67,7 +67,8 @@ def cmd_accuracy(args: argparse.Namespace) -> None:
                      f"{row['exact'][0] * 1e6:>11.3f}{row['exact'][1] * 1e6:>11.3f}"
                      f"{row['difference'] * 1e9:>12.3f}")
     mc = r["monte_carlo"]
-    lines += [f"worst case   dx {r['worst_case'][0] * 1e6:.3f} um, dy {r['worst_case'][1] * 1e6:.3f}"
+    wx, wy = r["worst_case"]
+    lines += [f"worst case   dx {wx * 1e6:.3f} um, dy {wy * 1e6:.3f}"
               f" um (radial {r['worst_case_radial'] * 1e6:.3f} um)",
               f"RSS          dx {r['rss'][0] * 1e6:.3f} um, dy {r['rss'][1] * 1e6:.3f} um",
               f"Monte Carlo  {mc['samples']} samples: std dx {mc['std'][0] * 1e6:.3f} um, dy "

@@ -67,7 +67,8 @@ def run_figure(series: np.ndarray, path: Path, title: str = "", limit: float | N
     fig.suptitle(title or "pmech run")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
-    ranges = {name: tuple(float(v) for v in ax.get_ylim()) for name, ax in zip(PANELS, axes)}
+    ranges = {name: tuple(float(v) for v in ax.get_ylim())
+              for name, ax in zip(PANELS, axes, strict=False)}
     ranges["time t (s)"] = tuple(float(v) for v in axes[-1].get_xlim())
     plt.close(fig)
     return ranges
@@ -104,7 +105,8 @@ def workspace_maps(p: Mapping[str, Any], out: Path, grid: int = 300, tolerance: 
         q = kin.ik(geom, pts, mode, strict=False)
         maps = {
             "det A (main type II)": kin.type2_measure(geom, q, pts),
-            "det B (main type I), min over arms": np.min(np.abs(kin.type1_measure(geom, q, pts)), -1),
+            "det B (main type I), min over arms":
+                np.min(np.abs(kin.type1_measure(geom, q, pts)), -1),
             "det A* (aux type II)": kin.aux_type2_measure(geom, pts) * np.isfinite(q[..., 0]),
             "sigma_min/sigma_max of dA/dq": kin.sigma_ratio(kin.jacobian(geom, q, pts)),
             f"worst-case error (um), tol {tolerance:g}": np.log10(
@@ -114,7 +116,7 @@ def workspace_maps(p: Mapping[str, Any], out: Path, grid: int = 300, tolerance: 
     duration = law.duration or float(p.simulation.duration_s)
     path = law.sample(np.linspace(0.0, duration, 500))[0]
     fig, axes = plt.subplots(2, 3, figsize=(15, 9))
-    for ax, (name, z) in zip(axes.ravel(), maps.items()):
+    for ax, (name, z) in zip(axes.ravel(), maps.items(), strict=False):
         z = np.where(np.isfinite(q[..., 0]), z, np.nan)
         im = ax.pcolormesh(xs, ys, z, shading="auto",
                            cmap="RdBu" if "det A" in name and "min" not in name else "viridis")

@@ -174,4 +174,5 @@ def measured_from_joints(model: Model, t: float, q: Vec2, q_dot: Vec2, phi: Vec2
                                 previous_point[1])
     mp = model.maps(x, y, 0.0, 0.0)
     v = model.estimate_velocity(mp, q_dot[0], q_dot[1], phi_dot[0], phi_dot[1])
-    return Measured(t, tuple(q), tuple(q_dot), tuple(phi), tuple(phi_dot), (x, y), v)
+    return Measured(t, (q[0], q[1]), (q_dot[0], q_dot[1]), (phi[0], phi[1]),
+                    (phi_dot[0], phi_dot[1]), (x, y), v)

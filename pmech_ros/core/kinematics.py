@@ -330,7 +330,8 @@ def phi(geom: Geometry, point: ArrayLike) -> Array:
 
 
 def aux_matrices(geom: Geometry, point: ArrayLike) -> tuple[Array, Array]:
-    """A* = dF*/d(x, y), B* = dF*/dphi for F*_i = l1^2 + l2^2 - 2 l1 l2 cos phi_i - |A - base_i|^2."""
+    """A* = dF*/d(x, y), B* = dF*/dphi for
+    F*_i = l1^2 + l2^2 - 2 l1 l2 cos phi_i - |A - base_i|^2."""
     p = np.asarray(point, dtype=float)
     rho = p[..., None, :] - geom.bases
     ph = phi(geom, p)

@@ -54,20 +54,33 @@ def _spec(kind: str, default: Any, unit: str, description: str, **kw: Any) -> An
 # -- the one declaration: sections of typed, frozen fields (paper Fig. 1: D left base, C right
 # base; L1 proximal, L2 distal) ----------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class GeometryParams:
     """``geometry.*``"""
 
-    base_left: tuple[float, float] = _spec("float_array", (-0.4, 0.0), "m", "drive point D (x, y)", size=2)
-    base_right: tuple[float, float] = _spec("float_array", (0.4, 0.0), "m", "drive point C (x, y)", size=2)
+    base_left: tuple[float, float] = _spec(
+        "float_array", (-0.4, 0.0), "m", "drive point D (x, y)", size=2
+    )
+    base_right: tuple[float, float] = _spec(
+        "float_array", (0.4, 0.0), "m", "drive point C (x, y)", size=2
+    )
     l1_left: float = _spec("float", 0.5, "m", "proximal link DB (paper L1)", positive=True)
     l2_left: float = _spec("float", 0.5, "m", "distal link BA (paper L2)", positive=True)
     l1_right: float = _spec("float", 0.5, "m", "proximal link CE (paper L1)", positive=True)
     l2_right: float = _spec("float", 0.5, "m", "distal link EA (paper L2)", positive=True)
-    q_offset: tuple[float, float] = _spec("float_array", (0.0, 0.0), "rad",
-        "drive zero offsets: true q = encoder q + offset", size=2, low=-math.pi, high=math.pi)
-    laser_mirror: tuple[float, float] = _spec("float_array", (0.0, -0.3), "m",
-        "fixed mirror point F of the laser chain AF (x, y)", size=2)
+    q_offset: tuple[float, float] = _spec(
+        "float_array",
+        (0.0, 0.0),
+        "rad",
+        "drive zero offsets: true q = encoder q + offset",
+        size=2,
+        low=-math.pi,
+        high=math.pi,
+    )
+    laser_mirror: tuple[float, float] = _spec(
+        "float_array", (0.0, -0.3), "m", "fixed mirror point F of the laser chain AF (x, y)", size=2
+    )
 
 
 @dataclass(frozen=True)
@@ -76,13 +89,33 @@ class DynamicsParams:
 
     # dynamics (paper eq. 2)
     mass: float = _spec("float", 7.0, "kg", "output link mass m at A", positive=True)
-    rotor_inertia: tuple[float, float] = _spec("float_array", (0.01, 0.01), "kg m^2",
-        "J of each proximal link + rotor about its drive axis (paper gives none)", size=2,
-        low=0.0, high=100.0)
-    gravity: tuple[float, float] = _spec("float_array", (0.0, 0.0), "m/s^2",
-        "gravity in the mechanism plane (0 for a horizontal table)", size=2, low=-100, high=100)
-    viscous_friction: tuple[float, float] = _spec("float_array", (0.0, 0.0), "N m s/rad",
-        "viscous friction at each main drive", size=2, low=0.0, high=1000.0)
+    rotor_inertia: tuple[float, float] = _spec(
+        "float_array",
+        (0.01, 0.01),
+        "kg m^2",
+        "J of each proximal link + rotor about its drive axis (paper gives none)",
+        size=2,
+        low=0.0,
+        high=100.0,
+    )
+    gravity: tuple[float, float] = _spec(
+        "float_array",
+        (0.0, 0.0),
+        "m/s^2",
+        "gravity in the mechanism plane (0 for a horizontal table)",
+        size=2,
+        low=-100,
+        high=100,
+    )
+    viscous_friction: tuple[float, float] = _spec(
+        "float_array",
+        (0.0, 0.0),
+        "N m s/rad",
+        "viscous friction at each main drive",
+        size=2,
+        low=0.0,
+        high=1000.0,
+    )
 
 
 @dataclass(frozen=True)
@@ -91,13 +124,26 @@ class ControlParams:
 
     # control (paper eq. 1, 5)
     working_mode: str = _spec("str", "out-out", "", "IK branch, left arm first", choices=MODES)
-    main_law: str = _spec("str", "joint", "",
+    main_law: str = _spec(
+        "str",
+        "joint",
+        "",
         "main-drive CT: 'joint' (paper eq. 5, error in q) or 'task' (error in x, y, mapped "
-        "by K_q^-T; needed with singularity-consistent timing)", choices=("joint", "task"))
-    zeta: float = _spec("float", math.sqrt(2) / 2, "", "damping of the error dynamics",
-        low=0.05, high=5.0, runtime=True)
-    settling_time_s: float = _spec("float", 0.05, "s", "transient time t = 3 tau / zeta",
-        low=1e-3, high=10.0, runtime=True)
+        "by K_q^-T; needed with singularity-consistent timing)",
+        choices=("joint", "task"),
+    )
+    zeta: float = _spec(
+        "float",
+        math.sqrt(2) / 2,
+        "",
+        "damping of the error dynamics",
+        low=0.05,
+        high=5.0,
+        runtime=True,
+    )
+    settling_time_s: float = _spec(
+        "float", 0.05, "s", "transient time t = 3 tau / zeta", low=1e-3, high=10.0, runtime=True
+    )
 
 
 @dataclass(frozen=True)
@@ -105,35 +151,82 @@ class SupervisorParams:
     """``supervisor.*``"""
 
     # drive supervisor (paper §3, handover to the elbow drives B, E)
-    strategy: str = _spec("str", "handover", "", "drive allocation strategy",
-        choices=STRATEGIES)
-    torque_limit_nm: float = _spec("float", 60.0, "N m",
-        "main drive torque limit (saturation)", positive=True, high=1e4)
-    aux_torque_limit_nm: float = _spec("float", 20.0, "N m",
-        "auxiliary drive torque limit (saturation)", positive=True, high=1e4)
-    handover_torque_nm: float = _spec("float", 30.0, "N m",
-        "requested |M| above which authority passes to the auxiliary drives", positive=True, runtime=True)
-    return_torque_nm: float = _spec("float", 15.0, "N m",
-        "requested |M| below which authority returns to the main drives", positive=True, runtime=True)
-    min_dwell_s: float = _spec("float", 0.02, "s", "minimum time between authority changes",
-        low=0.0, high=10.0, runtime=True)
-    ramp_s: float = _spec("float", 0.005, "s", "bumpless transfer blend time",
-        low=0.0, high=1.0, runtime=True)
-    max_switch_step_nm: float = _spec("float", 10.0, "N m",
-        "largest torque change per step caused by a switch", positive=True, runtime=True)
-    aux_min_sigma: float = _spec("float", 0.05, "",
+    strategy: str = _spec("str", "handover", "", "drive allocation strategy", choices=STRATEGIES)
+    torque_limit_nm: float = _spec(
+        "float", 60.0, "N m", "main drive torque limit (saturation)", positive=True, high=1e4
+    )
+    aux_torque_limit_nm: float = _spec(
+        "float", 20.0, "N m", "auxiliary drive torque limit (saturation)", positive=True, high=1e4
+    )
+    handover_torque_nm: float = _spec(
+        "float",
+        30.0,
+        "N m",
+        "requested |M| above which authority passes to the auxiliary drives",
+        positive=True,
+        runtime=True,
+    )
+    return_torque_nm: float = _spec(
+        "float",
+        15.0,
+        "N m",
+        "requested |M| below which authority returns to the main drives",
+        positive=True,
+        runtime=True,
+    )
+    min_dwell_s: float = _spec(
+        "float",
+        0.02,
+        "s",
+        "minimum time between authority changes",
+        low=0.0,
+        high=10.0,
+        runtime=True,
+    )
+    ramp_s: float = _spec(
+        "float", 0.005, "s", "bumpless transfer blend time", low=0.0, high=1.0, runtime=True
+    )
+    max_switch_step_nm: float = _spec(
+        "float",
+        10.0,
+        "N m",
+        "largest torque change per step caused by a switch",
+        positive=True,
+        runtime=True,
+    )
+    aux_min_sigma: float = _spec(
+        "float",
+        0.05,
+        "",
         "no handover when the auxiliary Jacobian's sigma_min/sigma_max is below this",
-        low=0.0, high=1.0, runtime=True)
-    main_min_sigma: float = _spec("float", 0.2, "",
+        low=0.0,
+        high=1.0,
+        runtime=True,
+    )
+    main_min_sigma: float = _spec(
+        "float",
+        0.2,
+        "",
         "no return to the main drives while their sigma_min/sigma_max is below this",
-        low=0.0, high=1.0, runtime=True)
-    redundant_weights: tuple[float, float] = _spec("float_array", (1.0, 1.0), "",
-        "weights of main and auxiliary torques in the redundant allocation", size=2,
-        low=1e-6, high=1e6, runtime=True)
+        low=0.0,
+        high=1.0,
+        runtime=True,
+    )
+    redundant_weights: tuple[float, float] = _spec(
+        "float_array",
+        (1.0, 1.0),
+        "",
+        "weights of main and auxiliary torques in the redundant allocation",
+        size=2,
+        low=1e-6,
+        high=1e6,
+        runtime=True,
+    )
     # 50 loop periods at 1 kHz: above the worst state->command latency measured for the
     # 5-process cell on 2 cores (16 ms), so load never trips it; a dead peer is seen in 50 ms
-    watchdog_s: float = _spec("float", 0.05, "s",
-        "torque request older than this: safe state", positive=True, high=10.0)
+    watchdog_s: float = _spec(
+        "float", 0.05, "s", "torque request older than this: safe state", positive=True, high=10.0
+    )
 
 
 @dataclass(frozen=True)
@@ -142,17 +235,22 @@ class TrajectoryParams:
 
     # trajectory (paper: x = 0, y = 0.7 sin t)
     kind: str = _spec("str", "sine", "", "reference law", choices=("sine", "path"))
-    center: tuple[float, float] = _spec("float_array", (0.0, 0.0), "m", "sine: centre (x, y)", size=2)
-    amplitude: tuple[float, float] = _spec("float_array", (0.0, 0.7), "m", "sine: amplitude (x, y)",
-        size=2)
-    omega: float = _spec("float", 1.0, "rad/s", "sine: angular frequency", low=0.0,
-        high=1e3)
-    path: str = _spec("str", "", "",
-        "path: 'M x y; L x y; A cx cy angle; P x y T' (see trajectory.py)")
-    feed_rate: float = _spec("float", 0.1, "m/s", "path: feed rate on lines and arcs",
-        positive=True, high=100.0)
-    retime: bool = _spec("bool", False, "",
-        "retime so the main drives pass type-II crossings with bounded torque")
+    center: tuple[float, float] = _spec(
+        "float_array", (0.0, 0.0), "m", "sine: centre (x, y)", size=2
+    )
+    amplitude: tuple[float, float] = _spec(
+        "float_array", (0.0, 0.7), "m", "sine: amplitude (x, y)", size=2
+    )
+    omega: float = _spec("float", 1.0, "rad/s", "sine: angular frequency", low=0.0, high=1e3)
+    path: str = _spec(
+        "str", "", "", "path: 'M x y; L x y; A cx cy angle; P x y T' (see trajectory.py)"
+    )
+    feed_rate: float = _spec(
+        "float", 0.1, "m/s", "path: feed rate on lines and arcs", positive=True, high=100.0
+    )
+    retime: bool = _spec(
+        "bool", False, "", "retime so the main drives pass type-II crossings with bounded torque"
+    )
 
 
 @dataclass(frozen=True)
@@ -161,13 +259,18 @@ class SimulationParams:
 
     # simulation / cell timing
     rate_hz: float = _spec("float", 1000.0, "Hz", "loop rate", positive=True, high=1e5)
-    duration_s: float = _spec("float", math.pi, "s", "run length", positive=True,
-        high=1e6)
+    duration_s: float = _spec("float", math.pi, "s", "run length", positive=True, high=1e6)
     substeps: int = _spec("int", 1, "", "RK4 sub-steps per loop step", low=1, high=1000)
-    initial_offset: tuple[float, float] = _spec("float_array", (0.0, 0.0), "rad",
-        "initial q error of the plant against the reference", size=2, low=-1.0, high=1.0)
-    timing: str = _spec("str", "lockstep", "", "cell timing mode",
-        choices=("lockstep", "realtime"))
+    initial_offset: tuple[float, float] = _spec(
+        "float_array",
+        (0.0, 0.0),
+        "rad",
+        "initial q error of the plant against the reference",
+        size=2,
+        low=-1.0,
+        high=1.0,
+    )
+    timing: str = _spec("str", "lockstep", "", "cell timing mode", choices=("lockstep", "realtime"))
 
 
 @dataclass(frozen=True)
@@ -203,59 +306,102 @@ class Params:
 
 # -- node-level parameters (one node's own, not the cell's) ----------------------------------
 
+
 @dataclass(frozen=True)
 class NodeCommon:
     """What every node has."""
 
     realtime_priority: int = _spec(
-        "int", 0, "", "SCHED_FIFO priority of this node's process, 1 to 98; 0: the normal "
-        "scheduler (read at start)", low=0, high=98)
+        "int",
+        0,
+        "",
+        "SCHED_FIFO priority of this node's process, 1 to 98; 0: the normal "
+        "scheduler (read at start)",
+        low=0,
+        high=98,
+    )
 
 
 @dataclass(frozen=True)
 class PlantNodeParams(NodeCommon):
-    start_subscribers: int = _spec("int", 0, "", "joint_states subscribers to wait for before "
-                                   "step 0", low=0, high=1000)
+    start_subscribers: int = _spec(
+        "int", 0, "", "joint_states subscribers to wait for before step 0", low=0, high=1000
+    )
     exit_when_done: bool = _spec("bool", True, "", "exit after simulation.duration_s")
     stats_file: str = _spec("str", "", "", "write timing statistics (JSON) here at the end")
     wait_for_recorder: bool = _spec(
-        "bool", False, "", "start only after recorder/ready; lockstep: stay within half the "
-        "loop publishers' history of recorder/progress")
-    clock_rate_hz: float = _spec("float", 100.0, "Hz", "clock publication rate in simulated "
-                                 "time (0: every step)", low=0.0, high=1e5)
+        "bool",
+        False,
+        "",
+        "start only after recorder/ready; lockstep: stay within half the "
+        "loop publishers' history of recorder/progress",
+    )
+    clock_rate_hz: float = _spec(
+        "float",
+        100.0,
+        "Hz",
+        "clock publication rate in simulated time (0: every step)",
+        low=0.0,
+        high=1e5,
+    )
 
 
 @dataclass(frozen=True)
 class RecorderNodeParams(NodeCommon):
     output: str = _spec("str", "bag", "", "bag directory to create")
-    flush_period_s: float = _spec("float", 0.1, "s", "chunk flush period: bounds what a crash "
-                                  "can lose", positive=True, high=60.0)
-    nice: int = _spec("int", 0, "", "niceness of the recorder's own process, 0 to 19 (pmech run:"
-                      " 10 in lockstep)", low=0, high=19)
+    flush_period_s: float = _spec(
+        "float",
+        0.1,
+        "s",
+        "chunk flush period: bounds what a crash can lose",
+        positive=True,
+        high=60.0,
+    )
+    nice: int = _spec(
+        "int",
+        0,
+        "",
+        "niceness of the recorder's own process, 0 to 19 (pmech run: 10 in lockstep)",
+        low=0,
+        high=19,
+    )
 
 
 @dataclass(frozen=True)
 class MarkersNodeParams(NodeCommon):
-    rate_hz: float = _spec("float", 30.0, "Hz", "marker arrays per second", positive=True,
-                           high=1000.0)
+    rate_hz: float = _spec(
+        "float", 30.0, "Hz", "marker arrays per second", positive=True, high=1000.0
+    )
 
 
 NODE_PARAMS: dict[str, type[NodeCommon]] = {
-    "plant_node": PlantNodeParams, "recorder_node": RecorderNodeParams,
-    "markers_node": MarkersNodeParams}
+    "plant_node": PlantNodeParams,
+    "recorder_node": RecorderNodeParams,
+    "markers_node": MarkersNodeParams,
+}
 
 
 def _specs_of(cls: type, prefix: str = "") -> tuple[Spec, ...]:
     out = []
     for f in fields(cls):
         kind, default, unit, description, kw = f.metadata["spec"]
-        out.append(Spec(f"{prefix}{f.name}", kind, list(default) if isinstance(default, tuple)
-                        else default, unit, description, **kw))
+        out.append(
+            Spec(
+                f"{prefix}{f.name}",
+                kind,
+                list(default) if isinstance(default, tuple) else default,
+                unit,
+                description,
+                **kw,
+            )
+        )
     return tuple(out)
 
 
+SECTIONS: dict[str, type] = {sec.name: sec.type if isinstance(sec.type, type) else
+                             globals()[str(sec.type)] for sec in fields(Params)}
 SPECS: tuple[Spec, ...] = tuple(
-    s for sec in fields(Params) for s in _specs_of(sec.default_factory, f"{sec.name}."))  # type: ignore[misc]
+    s for name, cls in SECTIONS.items() for s in _specs_of(cls, f"{name}."))
 
 
 def node_specs(node: str) -> tuple[Spec, ...]:
@@ -353,8 +499,9 @@ def resolve(values: Mapping[str, Any]) -> Params:
     for name, v in out.items():
         sec, key = name.split(".", 1)
         sections[sec][key] = _typed(SPEC_BY_NAME[name], v)
-    return Params(**{sec.name: sec.default_factory(**sections[sec.name])  # type: ignore[misc]
-                     for sec in fields(Params)})
+    return Params(
+        **{name: cls(**sections[name]) for name, cls in SECTIONS.items()}
+    )
 
 
 N = TypeVar("N", bound=NodeCommon)
@@ -372,23 +519,27 @@ def _cross_checks(p: Mapping[str, Any]) -> None:
     base = math.dist(d, c)
     if base < 1e-9:
         raise ConfigError(
-            f"config keys 'geometry.base_left' = {d} and 'geometry.base_right' = {c}: D == C")
+            f"config keys 'geometry.base_left' = {d} and 'geometry.base_right' = {c}: D == C"
+        )
     reach_l = p["geometry.l1_left"] + p["geometry.l2_left"]
     reach_r = p["geometry.l1_right"] + p["geometry.l2_right"]
     if reach_l + reach_r <= base:
         raise ConfigError(
             f"config geometry has no workspace: reach {reach_l:g} m + {reach_r:g} m "
-            f"<= base distance |DC| = {base:g} m (keys geometry.l1_*, geometry.l2_*)")
+            f"<= base distance |DC| = {base:g} m (keys geometry.l1_*, geometry.l2_*)"
+        )
     if p["supervisor.return_torque_nm"] >= p["supervisor.handover_torque_nm"]:
         raise ConfigError(
             "config key 'supervisor.return_torque_nm' = "
             f"{p['supervisor.return_torque_nm']}: must be below "
-            f"'supervisor.handover_torque_nm' = {p['supervisor.handover_torque_nm']} (hysteresis)")
+            f"'supervisor.handover_torque_nm' = {p['supervisor.handover_torque_nm']} (hysteresis)"
+        )
     if p["supervisor.handover_torque_nm"] > p["supervisor.torque_limit_nm"]:
         raise ConfigError(
             "config key 'supervisor.handover_torque_nm' = "
             f"{p['supervisor.handover_torque_nm']}: must not exceed "
-            f"'supervisor.torque_limit_nm' = {p['supervisor.torque_limit_nm']}")
+            f"'supervisor.torque_limit_nm' = {p['supervisor.torque_limit_nm']}"
+        )
 
 
 def load_file(path: str | Path, node: str | None = None) -> Params:

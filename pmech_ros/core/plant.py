@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import kinematics as kin
 from .control import Vec2
@@ -87,7 +88,8 @@ class Plant:
                            (m.pd1, m.pd2), (x, y), (vx, vy), self.effort_main, self.effort_aux)
 
 
-def initial_state(params: Params, x_ref: Array, x_dot_ref: Array) -> tuple[Array, Array]:
+def initial_state(params: Params, x_ref: ArrayLike, x_dot_ref: ArrayLike
+                  ) -> tuple[Array, Array]:
     """Start on the reference, displaced by ``simulation.initial_offset`` in q."""
     geom = Geometry.from_params(params)
     mode = str(params.control.working_mode)

@@ -159,7 +159,8 @@ class Model:
         # the elbows, inline (this is the innermost call of the simulator): see ``elbow``
         hx1, hy1, hx2, hy2 = x - dx, y - dy, x - cx, y - cy
         d1, d2 = hx1 * hx1 + hy1 * hy1, hx2 * hx2 + hy2 * hy2
-        k1, k2 = (l1l * l1l - l2l * l2l + d1) / (2.0 * d1), (l1r * l1r - l2r * l2r + d2) / (2.0 * d2)
+        k1 = (l1l * l1l - l2l * l2l + d1) / (2.0 * d1)
+        k2 = (l1r * l1r - l2r * l2r + d2) / (2.0 * d2)
         e1, e2 = l1l * l1l / d1 - k1 * k1, l1r * l1r / d2 - k2 * k2
         if e1 < -1e-12 or e2 < -1e-12:
             raise UnreachableError(f"point ({x:.6g}, {y:.6g}) is unreachable")
@@ -224,9 +225,11 @@ class Model:
             h: float) -> tuple[float, float, float, float]:
         f = self.forward
         ax1, ay1 = f(x, y, vx, vy, *torques)
-        x2, y2, vx2, vy2 = x + 0.5 * h * vx, y + 0.5 * h * vy, vx + 0.5 * h * ax1, vy + 0.5 * h * ay1
+        x2, y2 = x + 0.5 * h * vx, y + 0.5 * h * vy
+        vx2, vy2 = vx + 0.5 * h * ax1, vy + 0.5 * h * ay1
         ax2, ay2 = f(x2, y2, vx2, vy2, *torques)
-        x3, y3, vx3, vy3 = x + 0.5 * h * vx2, y + 0.5 * h * vy2, vx + 0.5 * h * ax2, vy + 0.5 * h * ay2
+        x3, y3 = x + 0.5 * h * vx2, y + 0.5 * h * vy2
+        vx3, vy3 = vx + 0.5 * h * ax2, vy + 0.5 * h * ay2
         ax3, ay3 = f(x3, y3, vx3, vy3, *torques)
         x4, y4, vx4, vy4 = x + h * vx3, y + h * vy3, vx + h * ax3, vy + h * ay3
         ax4, ay4 = f(x4, y4, vx4, vy4, *torques)

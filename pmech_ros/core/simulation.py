@@ -97,7 +97,7 @@ def simulate(params: Params, progress: Callable[[int, int], None] | None = None
     return summary, series
 
 
-def handover_intervals(t: Array, authority: Array) -> list[dict[str, float]]:
+def handover_intervals(t: Array, authority: Array) -> list[dict[str, float | None]]:
     """Intervals in which the auxiliary drives held authority (from the authority column)."""
     out = []
     t = np.round(t, 9)  # k * dt: 1.003, not 1.0030000000000001, in summary.json

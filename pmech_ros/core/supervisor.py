@@ -147,17 +147,19 @@ class Supervisor:
         dt = 0.0 if self.last_t is None else max(t - self.last_t, 0.0)
         self.last_t = t
         main_sigma, aux_sigma = self.measures(meas)
+        main: Vec2
+        aux: Vec2
         if self.strategy == "redundant":
             mp = self.model.maps(meas.x[0], meas.x[1], meas.x_dot[0], meas.x_dot[1])
             k_q = np.array([[mp.kq11, mp.kq12], [mp.kq21, mp.kq22]])
             k_phi = np.array([[mp.kp11, mp.kp12], [mp.kp21, mp.kp22]])
-            main, aux = allocate(k_q, k_phi, np.asarray(req.task_force), self.weights)
+            u_main, u_aux = allocate(k_q, k_phi, np.asarray(req.task_force), self.weights)
+            main, aux = (float(u_main[0]), float(u_main[1])), (float(u_aux[0]), float(u_aux[1]))
         elif self.strategy == "main_only":
             main, aux = req.main, (0.0, 0.0)
         else:
             main, aux = self._handover(t, dt, req, main_sigma, aux_sigma)
-        main = saturate(main, self.limit)
-        aux = saturate(aux, self.aux_limit)
+        main, aux = saturate(main, self.limit), saturate(aux, self.aux_limit)
         self.last_applied = main + aux
         if self.latch.state != "armed":  # ramping back after a re-arm (bumpless)
             m1, m2, a1, a2 = self.latch.scale(self.last_applied)

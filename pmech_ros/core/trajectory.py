@@ -37,7 +37,8 @@ class PathError(ValueError):
 
 
 class Law(Protocol):
-    duration: float | None
+    @property
+    def duration(self) -> float | None: ...
 
     def sample(self, t: ArrayLike) -> tuple[Array, Array, Array]: ...
 
@@ -209,7 +210,7 @@ class RetimedSine:
         """v(s) = ds/dt and dv/ds."""
         g = np.zeros_like(s)
         gd = np.zeros_like(s)
-        for sc, k in zip(self.crossings, self.kappa):
+        for sc, k in zip(self.crossings, self.kappa, strict=False):
             u = (s - sc) / self.width
             w, wd = _bump(u)
             g += k * (s - sc) * w
@@ -229,7 +230,7 @@ class RetimedSine:
 def from_params(params: Params, start: ArrayLike | None = None) -> Law:
     """The configured reference law."""
     if params.trajectory.kind == "sine":
-        law = SineLaw(tuple(params.trajectory.center), tuple(params.trajectory.amplitude),
+        law = SineLaw(params.trajectory.center, params.trajectory.amplitude,
                       float(params.trajectory.omega))
         if params.trajectory.retime:
             geom = Geometry.from_params(params)

@@ -48,7 +48,7 @@ def stamp_ns(data: bytes) -> int | None:
     sec, nanosec = struct.unpack_from(order + "iI", data, 4)
     if nanosec >= 1_000_000_000:
         return None
-    return sec * 1_000_000_000 + nanosec
+    return int(sec) * 1_000_000_000 + int(nanosec)
 
 
 def _pad(out: bytearray, n: int) -> None:

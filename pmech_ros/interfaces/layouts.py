@@ -36,6 +36,7 @@ from . import cdr
 from .cdr import JointStateData
 from .stamps import ns_of_step, step_of_ns, time_of_step
 
+
 JOINTS = ("q1", "q2", "phi1", "phi2")
 # the reference and the torque request carry both joint sets and the output point (x, y)
 REFERENCE_NAMES = (*JOINTS, "x", "y")

@@ -197,7 +197,8 @@ class PmechNode(Node):
                                    f"({self.rejected[topic]} so far): {reason}")
 
     def publish_diagnostics(self, level: int, message: str, values: dict[str, Any]) -> None:
-        st = DiagnosticStatus(level=bytes([level]), name=f"pmech: {self.get_fully_qualified_name()}",
+        st = DiagnosticStatus(level=bytes([level]),
+                              name=f"pmech: {self.get_fully_qualified_name()}",
                               message=message, hardware_id="pmech_ros")
         kv = dict(values)
         kv.update({f"rejected {k}": v for k, v in self.rejected.items()})

@@ -31,7 +31,8 @@ class MarkersNode(PmechNode):
         self.period = 1.0 / self.node_params.rate_hz
         self.last = 0.0
         self.previous = tuple(0.5 * (a + b) for a, b in zip(self.params.geometry.base_left,
-                                                            self.params.geometry.base_right))
+                                                            self.params.geometry.base_right,
+                                                            strict=True))
         self.pub = self.create_publisher(MarkerArray, "markers", VIEW_QOS)
         self.subscribe_joints("joint_states", self.on_state, LOOP_SUB_QOS)
 

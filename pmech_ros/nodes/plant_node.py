@@ -223,7 +223,7 @@ class PlantNode(PmechNode):
             efforts = (0.0, 0.0, 0.0, 0.0)
         elif any(abs(e) > lim for e, lim in zip(efforts, (self.core.limit, self.core.limit,
                                                            self.core.aux_limit,
-                                                           self.core.aux_limit))):
+                                                           self.core.aux_limit), strict=False)):
             self.clipped += 1  # the drive amplifier saturates it; counted
         self.core.step(efforts[:2], efforts[2:], self.dt)
         self.k += 1

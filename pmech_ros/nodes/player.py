@@ -1,4 +1,5 @@
-"""The bag player behind `pmech replay BAG`: publish recorded messages with their original timing, as `ros2 bag play`.
+"""The bag player behind `pmech replay BAG`: publish recorded messages with their original
+timing, as `ros2 bag play`.
 
 Messages go out as the recorded CDR bytes (no re-serialisation), paced by their log times
 scaled by ``--rate``; ``--clock [HZ]`` publishes ``/clock`` with the bag's time; a topic whose

@@ -150,9 +150,10 @@ class SupervisorNode(PmechNode):
         self.last_msgs = self.publish(k, cmd)
         self.last_k, self.last_cmd = k, cmd
         for ev in self.core.events[n_events:]:
+            before = [round(x, 3) for x in ev.torque_before]
+            after = [round(x, 3) for x in ev.torque_after]
             self.get_logger().info(f"t = {ev.t:.3f} s: authority {ev.source} -> {ev.target} "
-                                   f"({ev.reason}); torques {[round(x, 3) for x in ev.torque_before]}"
-                                   f" -> {[round(x, 3) for x in ev.torque_after]}")
+                                   f"({ev.reason}); torques {before} -> {after}")
         self.step_times.append(time.perf_counter() - t0)
 
     def publish(self, k: int, cmd: Command) -> tuple[bytes, bytes]:

@@ -39,7 +39,7 @@ class Shifted:
         a = self.before.sample(np.minimum(t, self.t0))
         b = self.after.sample(np.maximum(t - self.t0, 0.0))
         late = (t >= self.t0)[:, None]
-        return tuple(np.where(late, y, x) for x, y in zip(a, b))
+        return tuple(np.where(late, y, x) for x, y in zip(a, b, strict=False))
 
 
 class TrajectoryNode(PmechNode):
@@ -56,7 +56,8 @@ class TrajectoryNode(PmechNode):
         self.pub = self.create_publisher(JointState, "reference", LOOP_QOS)
         self.status = self.create_publisher(String, "path_status", JOB_QOS)
         # raw: only the stamp is needed, read from the CDR bytes (no deserialisation)
-        self.create_subscription(JointState, "joint_states", self.on_state, self.loop_sub_qos, raw=True)
+        self.create_subscription(JointState, "joint_states", self.on_state, self.loop_sub_qos,
+                                 raw=True)
         self.create_subscription(String, "path", self.on_path, JOB_QOS)
         self.create_timer(0.5, self.diagnose)
         self.get_logger().info(

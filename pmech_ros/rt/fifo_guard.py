@@ -7,7 +7,8 @@ recorder and the launcher (normal scheduling) got only the kernel's real-time th
 The guard keeps a canary: a normal-priority thread of its process that wakes every 10 ms.
 When the canary cannot run for ``starved_s`` in each of ``windows`` windows in a row while
 the guarded processes have FIFO threads, normal threads are starving: the guard puts every
-thread of those processes back on normal scheduling, once, and says why (a slower loop is better than a
+thread of those processes back on normal scheduling, once, and says why (a slower loop is
+better than a
 machine nobody can stop). The guard itself runs at the highest FIFO priority (it sleeps
 between samples) so that it gets to run. Linux only, no rclpy.
 """
