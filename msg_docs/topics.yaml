@@ -1,5 +1,5 @@
 # Machine-readable topic contract of the pmech cell (names relative to the cell's
-# namespace). Generated from pmech_ros/contract.py; tests/test_cell.py checks this file
+# namespace). Generated from pmech_ros/interfaces/contract.py; tests/test_cell.py checks this file
 # and the running nodes' real publishers and subscriptions against it.
 qos_profiles:
   loop:

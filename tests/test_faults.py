@@ -235,7 +235,8 @@ def test_trajectory_killed_controller_holds_position(cell):
     assert max(xs) - min(xs) < 1e-4 and max(ys) - min(ys) < 1e-4, (  # at rest, not running away
         probe.diag_values("reference")[-3:], probe.diag_values("authority")[-3:])
     # diagnostics come at 2 Hz and the probe may lag: reported within a few seconds
-    assert wait_for(lambda: "holding last position" in probe.diag_values("reference"), 10), \
+    assert wait_for(lambda: "controlled stop: braking, then holding" in
+                    probe.diag_values("reference"), 10), \
         probe.diag_values("reference")[-5:]
     torques = [e for t, _, e in probe.log["drive_command"] if t > killed]
     assert max(abs(x) for e in torques for x in e) <= LIMIT

@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 
-from pmech_ros.core import control as ctl
 from pmech_ros.core import dynamics as dyn
 from pmech_ros.core import kinematics as kin
 from pmech_ros.core import params as P
@@ -46,7 +45,6 @@ def test_scalar_kernels_match_vectorised(mode, which, paper_params, skewed_param
         # measurement: point and velocity back from the joints alone
         est = model.estimate_point(*m.q, *m.phi, *(x + 0.01))
         assert np.allclose(est, x, atol=1e-12)
-        assert np.allclose(est, ctl.estimate_point(geom, m.q, m.phi, x + 0.01), atol=1e-12)
         assert np.allclose(model.estimate_velocity(model.maps(*x, 0, 0), *m.q_dot, *m.phi_dot), v,
                            atol=1e-10)
 

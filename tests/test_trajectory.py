@@ -62,3 +62,30 @@ def test_scalar_sine_sample_equals_vectorised():
     law = traj.SineLaw((0.1, -0.05), (0.02, 0.7), 1.3)
     for t in (0.0, 0.4, 2.9):
         assert np.allclose(np.array(law.sample1(t)), np.array(law.sample(t)), atol=1e-15)
+
+
+def test_brake_law_stops_along_the_path_within_its_deceleration(paper_params):
+    """The controlled stop: continuous position and velocity, |a| = decel until at rest
+    after |v0| / decel, stop distance |v0|^2 / (2 decel), then still; the joint-space
+    reference it gives matches finite differences of its own position."""
+    from pmech_ros.core.scalar import Model
+    law = traj.BrakeLaw(1.0, (0.1, 0.5), (0.3, -0.4), 2.0)  # |v0| = 0.5 m/s
+    assert law.stop_time() == pytest.approx(0.25)
+    stop = np.array(law.stop_point())
+    assert np.linalg.norm(stop - [0.1, 0.5]) == pytest.approx(0.5 ** 2 / 4.0)
+    t = np.linspace(0.9, 1.6, 7001)
+    x, v, a = law.sample(t)
+    assert np.allclose(x[t <= 1.0], [0.1, 0.5]) and np.allclose(v[t <= 1.0], [0.3, -0.4])
+    assert np.max(np.linalg.norm(np.diff(x, axis=0), axis=1)) < 0.5 * 1e-4 * 1.01  # continuous
+    assert np.max(np.linalg.norm(a, axis=1)) == pytest.approx(2.0)
+    assert np.allclose(x[t >= 1.25], stop) and np.allclose(v[t >= 1.25], 0.0)
+    on = t >= 1.0 + 1e-3  # the law starts at t0 (before it the caller's reference runs)
+    assert np.allclose(np.gradient(x[on, 1], t[on]), v[on, 1], atol=2e-3)
+    # direction: along v0 the whole way
+    moved = x[-1] - x[0]
+    assert np.cross(moved, [0.3, -0.4]) == pytest.approx(0.0, abs=1e-12)
+    model = Model(paper_params)
+    r0, r1 = traj.reference(model, law, 1.1), traj.reference(model, law, 1.1 + 1e-6)
+    assert np.allclose((np.array(r1.q) - r0.q) / 1e-6, r0.q_dot, rtol=1e-4, atol=1e-7)
+    still = traj.BrakeLaw(0.0, (0.0, 0.4), (0.0, 0.0), 2.0)
+    assert still.sample1(3.0) == ((0.0, 0.4), (0.0, 0.0), (0.0, 0.0))

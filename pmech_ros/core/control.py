@@ -13,14 +13,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
-import numpy as np
 
-from . import dynamics as dyn
-from . import kinematics as kin
-from .kinematics import Array, Geometry
 from .params import Params
+from .kernels import ct_acceleration
 from .scalar import Model
 
 
@@ -30,12 +26,6 @@ def gains(zeta: float, settling_time_s: float) -> tuple[float, float]:
         raise ValueError("zeta and settling time must be > 0")
     tau = zeta * settling_time_s / 3.0
     return 1.0 / tau ** 2, 2.0 * zeta / tau
-
-
-def ct_acceleration(err: Array, err_dot: Array, acc_ref: Array, gamma0: float,
-                    gamma1: float) -> Array:
-    """Commanded acceleration that makes the error obey eq. 1 (stable sign, ERRATA 1)."""
-    return acc_ref - gamma1 * err_dot - gamma0 * err
 
 
 Vec2 = tuple[float, float]
@@ -88,37 +78,6 @@ class Requests:
     aux_valid: bool
 
 
-def estimate_point(geom: Geometry, q: Array, phi: Array, previous: Array) -> Array:
-    """Output point from both encoder sets: of the main FK's and the aux FK's two assemblies,
-    the candidate that satisfies both sets of constraints best (ties: nearest to previous).
-
-    Main FK alone is ambiguous at its type II, aux FK alone at A, D, C collinear; together they
-    are not (except where both are singular at once).
-    """
-    cands = [kin.fk(geom, q, 1.0), kin.fk(geom, q, -1.0)]
-    rho = np.sqrt(geom.l1 ** 2 + geom.l2 ** 2 - 2 * geom.l1 * geom.l2 * np.cos(phi))
-    try:
-        cands += [kin.fk_from_elbows(geom.bases[0], geom.bases[1], rho, s) for s in (1.0, -1.0)]
-    except kin.UnreachableError:
-        pass
-    best, best_cost = cands[0], np.inf
-    for c in cands:
-        res_main = kin.constraints(geom, q, c)
-        res_aux = rho ** 2 - np.sum((c - geom.bases) ** 2, -1)
-        cost = float(np.sum(res_main ** 2) + np.sum(res_aux ** 2)) + 1e-12 * float(
-            np.sum((c - previous) ** 2))
-        if cost < best_cost:
-            best, best_cost = c, cost
-    return best
-
-
-def estimate_velocity(maps: dyn.JointMaps, q_dot: Array, phi_dot: Array) -> Array:
-    """X_dot from both rate sets by least squares: [K_q; K_phi] X_dot = [q_dot; phi_dot]."""
-    kq, kp = maps.k_q, maps.k_phi
-    normal = kq.T @ kq + kp.T @ kp
-    return np.linalg.solve(normal, kq.T @ q_dot + kp.T @ phi_dot)
-
-
 class Controller:
     """Computes all three torque requests from a reference and a measurement, once per step.
 
@@ -135,8 +94,8 @@ class Controller:
         g0, g1 = self.gamma0, self.gamma1
         mdl = self.model
 
-        def law(i: int, pos: Any, vel: Any, rpos: Any, rvel: Any, racc: Any) -> float:
-            return racc[i] - g1 * (vel[i] - rvel[i]) - g0 * (pos[i] - rpos[i])
+        def law(i: int, pos: Vec2, vel: Vec2, rpos: Vec2, rvel: Vec2, racc: Vec2) -> float:
+            return ct_acceleration(pos[i], vel[i], rpos[i], rvel[i], racc[i], g0, g1)
 
         mp = mdl.maps(meas.x[0], meas.x[1], meas.x_dot[0], meas.x_dot[1])
         task = mdl.task_force(mp, law(0, meas.x, meas.x_dot, ref.x, ref.x_dot, ref.x_ddot),

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from . import kernels as K
 from . import kinematics as kin
 from .kinematics import Array, Geometry, inv2
 from .params import Params
@@ -64,28 +65,35 @@ class JointMaps:
     c_phi: Array
 
 
+def links_of(geom: Geometry, mode: str) -> K.Links:
+    """The geometry and working mode as the kernels' plain floats."""
+    sl, sr = kin.mode_sigma(mode)
+    (dx, dy), (cx, cy) = geom.bases
+    return K.Links(float(dx), float(dy), float(cx), float(cy), float(geom.l1[0]),
+                   float(geom.l2[0]), float(geom.l1[1]), float(geom.l2[1]), sl, sr)
+
+
 def joint_maps(geom: Geometry, mode: str, point: ArrayLike, velocity: ArrayLike) -> JointMaps:
-    """Both joint sets as functions of the output point (in the working mode)."""
+    """Both joint sets as functions of the output point (in the working mode): the kernels of
+    the per-step path (kernels.py) applied to arrays."""
     x = np.asarray(point, dtype=float)
     v = np.asarray(velocity, dtype=float)
-    q = kin.ik(geom, x, mode)
-    b, e = kin.elbows(geom, q)
-    r = np.stack([x - b, x - e], -2)
-    t = kin.tangents(geom, q)
-    n = np.stack([np.cos(q), np.sin(q)], -1) * geom.l1[:, None]
-    rt = np.sum(r * t, -1)
-    k_q = r / rt[..., None]
-    q_dot = (k_q @ v[..., None])[..., 0]
-    r_dot = v[..., None, :] - t * q_dot[..., :, None]
-    c_q = (np.sum(r * n, -1) * q_dot ** 2 + np.sum(r_dot ** 2, -1)) / rt
-    # phi: rho . X_ddot + |X_dot|^2 = l1 l2 (sin phi phi_ddot + cos phi phi_dot^2)
-    rho = x[..., None, :] - geom.bases
-    ph = kin.phi(geom, x)
-    s = geom.l1 * geom.l2 * np.sin(ph)
-    k_phi = rho / s[..., None]
-    phi_dot = (k_phi @ v[..., None])[..., 0]
-    c_phi = (np.sum(v * v, -1)[..., None] - geom.l1 * geom.l2 * np.cos(ph) * phi_dot ** 2) / s
-    return JointMaps(q, q_dot, k_q, c_q, ph, phi_dot, k_phi, c_phi)
+    links = links_of(geom, mode)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        arms = K.arms(links, x[..., 0], x[..., 1], K.ARRAY)
+    if not np.all(np.isfinite(arms.nx1) & np.isfinite(arms.nx2)):
+        kin.ik(geom, x, mode)  # raises UnreachableError naming the point and why
+    q1, q2 = K.angles(arms, K.ARRAY)
+    phi1, phi2, s1, s2 = K.phi_sines(arms, K.ARRAY)
+    vx, vy = v[..., 0], v[..., 1]
+    m = K.main_rates(arms, vx, vy)
+    p = K.aux_rates(links, arms, s1, s2, vx, vy)
+
+    def rows(r: K.Rates) -> Array:
+        return np.stack([np.stack([r.k11, r.k12], -1), np.stack([r.k21, r.k22], -1)], -2)
+    return JointMaps(np.stack([q1, q2], -1), np.stack([m.qd1, m.qd2], -1), rows(m),
+                     np.stack([m.cq1, m.cq2], -1), np.stack([phi1, phi2], -1),
+                     np.stack([p.qd1, p.qd2], -1), rows(p), np.stack([p.cq1, p.cq2], -1))
 
 
 def _t(m: Array) -> Array:

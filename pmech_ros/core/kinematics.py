@@ -37,6 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .kernels import ARRAY, circle_intersection
+from .kernels import UnreachableError as UnreachableError  # re-exported: IK and FK raise it
 from .params import MODES, Params
 
 Array = NDArray[np.float64]
@@ -48,10 +50,6 @@ _MODE_SIGMA = {
     "out-in": (1.0, 1.0),
     "in-out": (-1.0, -1.0),
 }
-
-
-class UnreachableError(ValueError):
-    """A point or joint configuration outside the workspace (message says where, how far)."""
 
 
 @dataclass(frozen=True)
@@ -87,14 +85,14 @@ def _cross(ax: Array, ay: Array, bx: Array, by: Array) -> Array:
 
 def _elbow(base: Array, l1: float, l2: float, px: Array, py: Array, sigma: float,
            strict: bool, arm: str) -> tuple[Array, Array]:
-    """Elbow of one arm for output point p: intersection of two circles, no trig."""
+    """Elbow of one arm for output point p: circle(base, l1) meets circle(p, l2)."""
     wx, wy = px - base[0], py - base[1]
-    d2 = wx * wx + wy * wy
     with np.errstate(divide="ignore", invalid="ignore"):
-        k = (l1 * l1 - l2 * l2 + d2) / (2.0 * d2)
-        h2 = l1 * l1 / d2 - k * k
-    bad = ~(h2 >= -1e-12)  # also catches NaN (d2 == 0)
+        bx, by = circle_intersection(base[0], base[1], wx, wy, l1 * l1, l2 * l2, sigma,
+                                     ARRAY.root)
+    bad = ~np.isfinite(bx)  # no intersection, or A on the base
     if strict and np.any(bad):
+        d2 = wx * wx + wy * wy
         i = int(np.flatnonzero(np.ravel(bad))[0])
         x, y = float(np.ravel(px * np.ones_like(d2))[i]), float(np.ravel(py * np.ones_like(d2))[i])
         d = float(np.sqrt(np.ravel(d2)[i]))
@@ -105,10 +103,6 @@ def _elbow(base: Array, l1: float, l2: float, px: Array, py: Array, sigma: float
             why = f"{inner - d:.6g} m inside the {arm} arm's dead zone (radius {inner:g} m)"
         raise UnreachableError(f"point ({x:.6g}, {y:.6g}) is unreachable: {why} "
                                f"(distance to its base {d:.6g} m)")
-    h = np.sqrt(np.maximum(h2, 0.0))
-    h = np.where(bad, np.nan, h)
-    bx = base[0] + k * wx - sigma * h * wy
-    by = base[1] + k * wy + sigma * h * wx
     return bx, by
 
 
@@ -158,30 +152,26 @@ def elbows(geom: Geometry, q: ArrayLike) -> tuple[Array, Array]:
 
 def fk_from_elbows(b: Array, e: Array, l2: Array, assembly: ArrayLike = 1.0,
                    strict: bool = True) -> Array:
-    """Output point from the elbows: circle intersection on the side ``assembly`` of BE.
+    """Output point from the elbows: circle(B, l2_left) meets circle(E, l2_right), on the side
+    ``assembly`` of BE: (A - B) x (A - E) has the sign of (E - B) x (A - B) = +h d^2.
 
     ``strict=False`` returns NaN where no assembly exists (for maps) instead of raising."""
     wx, wy = e[..., 0] - b[..., 0], e[..., 1] - b[..., 1]
-    d2 = wx * wx + wy * wy
     l2l, l2r = l2[..., 0], l2[..., 1]
     with np.errstate(divide="ignore", invalid="ignore"):
-        k = (l2l * l2l - l2r * l2r + d2) / (2.0 * d2)
-        h2 = l2l * l2l / d2 - k * k
-    bad = ~(h2 >= -1e-12)
+        ax, ay = circle_intersection(b[..., 0], b[..., 1], wx, wy, l2l * l2l, l2r * l2r,
+                                     np.asarray(assembly, dtype=float), ARRAY.root)
+    bad = ~np.isfinite(ax)
     if strict and np.any(bad):
+        d2 = wx * wx + wy * wy
         i = int(np.flatnonzero(np.ravel(bad))[0])
-        d = float(np.sqrt(np.ravel(d2 * np.ones_like(h2))[i]))
+        d = float(np.sqrt(np.ravel(d2 * np.ones_like(ax))[i]))
         lsum = np.ravel(l2l + l2r + 0 * d2)[i]
         ldiff = np.ravel(np.abs(l2l - l2r) + 0 * d2)[i]
         why = (f"elbow distance |BE| = {d:.6g} m > {lsum:g} m (distal links too short by "
                f"{d - lsum:.6g} m)" if d > lsum else
                f"elbow distance |BE| = {d:.6g} m < {ldiff:g} m")
         raise UnreachableError(f"no assembly for these drive angles: {why}")
-    h = np.where(bad, np.nan, np.sqrt(np.maximum(h2, 0.0)))
-    s = np.asarray(assembly, dtype=float)
-    # (A - B) x (A - E) has the sign of (E - B) x (A - B) = +h d^2 for A = B + k w + h w_perp
-    ax = b[..., 0] + k * wx - s * h * wy
-    ay = b[..., 1] + k * wy + s * h * wx
     return np.stack([ax, ay], -1)
 
 

@@ -227,6 +227,11 @@ class SupervisorParams:
     watchdog_s: float = _spec(
         "float", 0.05, "s", "torque request older than this: safe state", positive=True, high=10.0
     )
+    # a braking stop from 0.7 m/s (the paper's peak speed) takes 0.35 s and 0.12 m; the
+    # torque it needs at the paper's mass is ~14 N m, far inside the drives' limits
+    stop_deceleration_m_s2: float = _spec(
+        "float", 2.0, "m/s^2", "controlled stop (trajectory lost): deceleration of the output "
+        "point along its path until at rest, then hold", positive=True, high=1000.0)
 
 
 @dataclass(frozen=True)

@@ -38,11 +38,10 @@ class JointSample:
 
 def saturate(values: Any, limit: float) -> Vec2:
     """Clip to +-limit; a non-finite command becomes 0 (torque-free), never a held torque."""
-    out = []
-    for v in values:
-        v = float(v)
-        out.append(0.0 if not math.isfinite(v) else max(-limit, min(limit, v)))
-    return out[0], out[1]
+    a, b = float(values[0]), float(values[1])
+    a = (limit if a > limit else (-limit if a < -limit else a)) if math.isfinite(a) else 0.0
+    b = (limit if b > limit else (-limit if b < -limit else b)) if math.isfinite(b) else 0.0
+    return a, b
 
 
 class Plant:

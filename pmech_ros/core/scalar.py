@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from . import kernels as K
 from .kinematics import UnreachableError, mode_sigma
 from .params import Params
 
@@ -52,6 +53,18 @@ def _solve2_t(a11: float, a12: float, a21: float, a22: float, b1: float, b2: flo
     return _solve2(a11, a21, a12, a22, b1, b2)
 
 
+# arms, q1, q2, phi1, phi2, sin phi1, sin phi2 of one output point
+Geo = tuple[K.Arms, float, float, float, float, float, float]
+MEMO_POINTS = 8
+
+
+def _strict_root(h2: float) -> float:
+    """The fast path of ``estimate_point`` wants two distinct assemblies (h^2 > 0)."""
+    if not h2 > 0.0:
+        raise UnreachableError("tangent")
+    return math.sqrt(h2)
+
+
 class Model:
     """Geometry, inertia and working mode as plain floats."""
 
@@ -66,76 +79,57 @@ class Model:
         self.j1, self.j2 = (float(v) for v in params.dynamics.rotor_inertia)
         self.gx, self.gy = (float(v) for v in params.dynamics.gravity)
         self.b1, self.b2 = (float(v) for v in params.dynamics.viscous_friction)
-        self._memo_key: tuple[float, float] | None = None
-        self._memo: tuple[float, ...] = ()
+        self.links = K.Links(self.dx, self.dy, self.cx, self.cy, self.l1l, self.l2l, self.l1r,
+                             self.l2r, self.sl, self.sr)
+        # the last few points' geometry: one step asks for the reference point, the measured
+        # one (the controller, the supervisor) and the plant's state (its sample and the
+        # first RK4 stage), each more than once
+        self._memo: dict[tuple[float, float], Geo] = {}
 
     # -- kinematics ------------------------------------------------------------------------
     def elbow(self, px: float, py: float, x: float, y: float, l1: float, l2: float,
               sigma: float) -> tuple[float, float]:
+        """One arm's elbow for output point (x, y): circle(base, l1) meets circle(A, l2)."""
         wx, wy = x - px, y - py
-        d2 = wx * wx + wy * wy
-        if d2 == 0.0:
+        if wx == 0.0 and wy == 0.0:
             raise UnreachableError(f"point ({x:.6g}, {y:.6g}) is unreachable: on a drive axis")
-        k = (l1 * l1 - l2 * l2 + d2) / (2.0 * d2)
-        h2 = l1 * l1 / d2 - k * k
-        if h2 < -1e-12:
-            raise UnreachableError(f"point ({x:.6g}, {y:.6g}) is unreachable "
-                                   f"(distance {math.sqrt(d2):.6g} m to base ({px:g}, {py:g}))")
-        h = math.sqrt(h2) if h2 > 0.0 else 0.0
-        return px + k * wx - sigma * h * wy, py + k * wy + sigma * h * wx
+        try:
+            return K.circle_intersection(px, py, wx, wy, l1 * l1, l2 * l2, sigma, K.SCALAR.root)
+        except UnreachableError:
+            raise UnreachableError(f"point ({x:.6g}, {y:.6g}) is unreachable (distance "
+                                   f"{math.hypot(wx, wy):.6g} m to base ({px:g}, {py:g}))"
+                                   ) from None
 
-    def _geometry(self, x: float, y: float) -> tuple[float, ...]:
+    def _geometry(self, x: float, y: float) -> Geo:
         """The velocity-free part of ``maps`` (memoised: the measurement, the controller and
-        the supervisor of one step all ask for the same point)."""
-        if (x, y) == self._memo_key:
-            return self._memo
-        dx, dy, cx, cy = self.dx, self.dy, self.cx, self.cy
-        bx, by = self.elbow(dx, dy, x, y, self.l1l, self.l2l, self.sl)
-        ex, ey = self.elbow(cx, cy, x, y, self.l1r, self.l2r, self.sr)
-        nx1, ny1 = bx - dx, by - dy  # n = l1 (cos q, sin q); t = l1 (-sin q, cos q)
-        nx2, ny2 = ex - cx, ey - cy
-        rx1, ry1 = x - bx, y - by
-        rx2, ry2 = x - ex, y - ey
-        rt1 = -rx1 * ny1 + ry1 * nx1
-        rt2 = -rx2 * ny2 + ry2 * nx2
-        hx1, hy1 = x - dx, y - dy
-        hx2, hy2 = x - cx, y - cy
-        ll1, ll2 = self.l1l * self.l2l, self.l1r * self.l2r
-        c1 = (self.l1l ** 2 + self.l2l ** 2 - hx1 * hx1 - hy1 * hy1) / (2.0 * ll1)
-        c2 = (self.l1r ** 2 + self.l2r ** 2 - hx2 * hx2 - hy2 * hy2) / (2.0 * ll2)
-        c1 = 1.0 if c1 > 1.0 else (-1.0 if c1 < -1.0 else c1)
-        c2 = 1.0 if c2 > 1.0 else (-1.0 if c2 < -1.0 else c2)
-        phi1, phi2 = math.acos(c1), math.acos(c2)
-        s1, s2 = ll1 * math.sin(phi1), ll2 * math.sin(phi2)
-        geo = (nx1, ny1, nx2, ny2, rx1, ry1, rx2, ry2, rt1, rt2, hx1 / s1, hy1 / s1, hx2 / s2,
-               hy2 / s2, ll1 * c1 / s1, ll2 * c2 / s2, 1.0 / s1, 1.0 / s2,
-               math.atan2(ny1, nx1), math.atan2(ny2, nx2), phi1, phi2)
-        self._memo_key, self._memo = (x, y), geo
+        the supervisor of one step all ask for the same point): arms, q1, q2, phi1, phi2 and
+        sin phi1, sin phi2."""
+        geo = self._memo.get((x, y))
+        if geo is not None:
+            return geo
+        if (x == self.dx and y == self.dy) or (x == self.cx and y == self.cy):
+            raise UnreachableError(f"point ({x:.6g}, {y:.6g}) is unreachable: on a drive axis")
+        arms = K.arms(self.links, x, y, K.SCALAR)
+        q1, q2 = K.angles(arms, K.SCALAR)
+        phi1, phi2, s1, s2 = K.phi_sines(arms, K.SCALAR)
+        if len(self._memo) >= MEMO_POINTS:
+            self._memo.clear()
+        geo = self._memo[(x, y)] = (arms, q1, q2, phi1, phi2, s1, s2)
         return geo
 
     def maps(self, x: float, y: float, vx: float, vy: float) -> Maps:
-        (nx1, ny1, nx2, ny2, rx1, ry1, rx2, ry2, rt1, rt2, p11, p12, p21, p22, cot1, cot2,
-         inv1, inv2, q1, q2, phi1, phi2) = self._geometry(x, y)
-        k11, k12 = rx1 / rt1, ry1 / rt1
-        k21, k22 = rx2 / rt2, ry2 / rt2
-        qd1 = k11 * vx + k12 * vy
-        qd2 = k21 * vx + k22 * vy
-        ux1, uy1 = vx + ny1 * qd1, vy - nx1 * qd1  # r_dot = v - t q_dot
-        ux2, uy2 = vx + ny2 * qd2, vy - nx2 * qd2
-        cq1 = ((rx1 * nx1 + ry1 * ny1) * qd1 * qd1 + ux1 * ux1 + uy1 * uy1) / rt1
-        cq2 = ((rx2 * nx2 + ry2 * ny2) * qd2 * qd2 + ux2 * ux2 + uy2 * uy2) / rt2
-        v2 = vx * vx + vy * vy
-        pd1 = p11 * vx + p12 * vy
-        pd2 = p21 * vx + p22 * vy
-        cp1 = v2 * inv1 - cot1 * pd1 * pd1
-        cp2 = v2 * inv2 - cot2 * pd2 * pd2
-        return Maps(q1, q2, qd1, qd2, k11, k12, k21, k22, cq1, cq2, phi1, phi2, pd1, pd2,
-                    p11, p12, p21, p22, cp1, cp2)
+        arms, q1, q2, phi1, phi2, s1, s2 = self._geometry(x, y)
+        m = K.main_rates(arms, vx, vy)
+        p = K.aux_rates(self.links, arms, s1, s2, vx, vy)
+        k11, k12, k21, k22, qd1, qd2, cq1, cq2 = m
+        p11, p12, p21, p22, pd1, pd2, cp1, cp2 = p
+        return tuple.__new__(Maps, (q1, q2, qd1, qd2, k11, k12, k21, k22, cq1, cq2, phi1, phi2,
+                                    pd1, pd2, p11, p12, p21, p22, cp1, cp2))
 
     def det_a(self, x: float, y: float) -> float:
         """det A = 4 (A - B) x (A - E) (kinematics.det_a), at a point of the working mode."""
-        g = self._geometry(x, y)
-        return 4.0 * (g[4] * g[7] - g[5] * g[6])
+        a = self._geometry(x, y)[0]
+        return 4.0 * (a.rx1 * a.ry2 - a.ry1 * a.rx2)
 
     def det_a_aux(self, x: float, y: float) -> float:
         """det A* = 4 (A - D) x (A - C)."""
@@ -143,55 +137,37 @@ class Model:
 
     # -- dynamics --------------------------------------------------------------------------
     def task_mass(self, mp: Maps) -> tuple[float, float, float]:
+        """M_X = m I + K_q^T J K_q as (xx, xy, yy)."""
+        return self._task_mass(mp.kq11, mp.kq12, mp.kq21, mp.kq22)
+
+    def _task_mass(self, k11: float, k12: float, k21: float, k22: float
+                   ) -> tuple[float, float, float]:
         j1, j2 = self.j1, self.j2
-        return (self.m + j1 * mp.kq11 ** 2 + j2 * mp.kq21 ** 2,
-                j1 * mp.kq11 * mp.kq12 + j2 * mp.kq21 * mp.kq22,
-                self.m + j1 * mp.kq12 ** 2 + j2 * mp.kq22 ** 2)
+        return (self.m + j1 * k11 ** 2 + j2 * k21 ** 2, j1 * k11 * k12 + j2 * k21 * k22,
+                self.m + j1 * k12 ** 2 + j2 * k22 ** 2)
 
     def forward(self, x: float, y: float, vx: float, vy: float, m1: float, m2: float,
                 a1: float, a2: float) -> tuple[float, float]:
         """X_ddot for main torques (m1, m2) and auxiliary torques (a1, a2).
 
         The lean form of ``task_mass`` / ``task_force`` over ``maps``: no angles (atan2, acos)
-        are needed, only the maps, and sin(acos c) = sqrt(1 - c^2); 4 calls per RK4 step."""
-        dx, dy, cx, cy = self.dx, self.dy, self.cx, self.cy
-        l1l, l2l, l1r, l2r = self.l1l, self.l2l, self.l1r, self.l2r
-        # the elbows, inline (this is the innermost call of the simulator): see ``elbow``
-        hx1, hy1, hx2, hy2 = x - dx, y - dy, x - cx, y - cy
-        d1, d2 = hx1 * hx1 + hy1 * hy1, hx2 * hx2 + hy2 * hy2
-        k1 = (l1l * l1l - l2l * l2l + d1) / (2.0 * d1)
-        k2 = (l1r * l1r - l2r * l2r + d2) / (2.0 * d2)
-        e1, e2 = l1l * l1l / d1 - k1 * k1, l1r * l1r / d2 - k2 * k2
-        if e1 < -1e-12 or e2 < -1e-12:
-            raise UnreachableError(f"point ({x:.6g}, {y:.6g}) is unreachable")
-        g1 = self.sl * math.sqrt(e1) if e1 > 0.0 else 0.0
-        g2 = self.sr * math.sqrt(e2) if e2 > 0.0 else 0.0
-        nx1, ny1 = k1 * hx1 - g1 * hy1, k1 * hy1 + g1 * hx1  # B - D
-        nx2, ny2 = k2 * hx2 - g2 * hy2, k2 * hy2 + g2 * hx2  # E - C
-        bx, by, ex, ey = dx + nx1, dy + ny1, cx + nx2, cy + ny2
-        rx1, ry1, rx2, ry2 = x - bx, y - by, x - ex, y - ey
-        rt1 = -rx1 * ny1 + ry1 * nx1
-        rt2 = -rx2 * ny2 + ry2 * nx2
-        k11, k12, k21, k22 = rx1 / rt1, ry1 / rt1, rx2 / rt2, ry2 / rt2
-        qd1 = k11 * vx + k12 * vy
-        qd2 = k21 * vx + k22 * vy
-        ux1, uy1 = vx + ny1 * qd1, vy - nx1 * qd1
-        ux2, uy2 = vx + ny2 * qd2, vy - nx2 * qd2
-        cq1 = ((rx1 * nx1 + ry1 * ny1) * qd1 * qd1 + ux1 * ux1 + uy1 * uy1) / rt1
-        cq2 = ((rx2 * nx2 + ry2 * ny2) * qd2 * qd2 + ux2 * ux2 + uy2 * uy2) / rt2
-        ll1, ll2 = l1l * l2l, l1r * l2r
-        c1 = (l1l * l1l + l2l * l2l - d1) / (2.0 * ll1)
-        c2 = (l1r * l1r + l2r * l2r - d2) / (2.0 * ll2)
-        s1 = ll1 * math.sqrt(max(1.0 - c1 * c1, 0.0))
-        s2 = ll2 * math.sqrt(max(1.0 - c2 * c2, 0.0))
-        j1, j2 = self.j1, self.j2
-        r1 = m1 - self.b1 * qd1 - j1 * cq1
-        r2 = m2 - self.b2 * qd2 - j2 * cq2
-        fx = self.m * self.gx + k11 * r1 + k21 * r2 + hx1 / s1 * a1 + hx2 / s2 * a2
-        fy = self.m * self.gy + k12 * r1 + k22 * r2 + hy1 / s1 * a1 + hy2 / s2 * a2
-        mxx = self.m + j1 * k11 * k11 + j2 * k21 * k21
-        mxy = j1 * k11 * k12 + j2 * k21 * k22
-        myy = self.m + j1 * k12 * k12 + j2 * k22 * k22
+        are needed, only the maps, and sin phi = sqrt(1 - cos^2 phi); 4 calls per RK4 step."""
+        geo = self._memo.get((x, y))
+        arms = geo[0] if geo is not None else K.arms(self.links, x, y, K.SCALAR)
+        k11, k12, k21, k22, qd1, qd2, cq1, cq2 = K.main_rates(arms, vx, vy)
+        r1 = m1 - self.b1 * qd1 - self.j1 * cq1
+        r2 = m2 - self.b2 * qd2 - self.j2 * cq2
+        fx = self.m * self.gx + k11 * r1 + k21 * r2
+        fy = self.m * self.gy + k12 * r1 + k22 * r2
+        if a1 or a2:  # the auxiliary drives act (zero torque adds exactly nothing)
+            if geo is not None:
+                s1, s2 = geo[5], geo[6]
+            else:
+                s1, s2 = K.SCALAR.sine(arms.c1), K.SCALAR.sine(arms.c2)
+            p11, p12, p21, p22 = K.aux_rows(self.links, arms, s1, s2)
+            fx += p11 * a1 + p21 * a2
+            fy += p12 * a1 + p22 * a2
+        mxx, mxy, myy = self._task_mass(k11, k12, k21, k22)
         det = mxx * myy - mxy * mxy
         return (myy * fx - mxy * fy) / det, (mxx * fy - mxy * fx) / det
 
@@ -240,48 +216,48 @@ class Model:
     # -- measurement -----------------------------------------------------------------------
     def estimate_point(self, q1: float, q2: float, phi1: float, phi2: float, prev_x: float,
                        prev_y: float) -> tuple[float, float]:
-        """Output point from both encoder sets (see control.estimate_point)."""
+        """Output point from both encoder sets: of the main FK's and the aux FK's two
+        assemblies, the candidate that satisfies both sets of constraints best (ties: nearest
+        to the previous point). Main FK alone is ambiguous at its type II, aux FK alone at A,
+        D, C collinear; together they are not (except where both are singular at once)."""
         bx, by = self.dx + self.l1l * math.cos(q1), self.dy + self.l1l * math.sin(q1)
         ex, ey = self.cx + self.l1r * math.cos(q2), self.cy + self.l1r * math.sin(q2)
         rho1_2 = self.l1l ** 2 + self.l2l ** 2 - 2 * self.l1l * self.l2l * math.cos(phi1)
         rho2_2 = self.l1r ** 2 + self.l2r ** 2 - 2 * self.l1r * self.l2r * math.cos(phi2)
-        dx, dy, cx, cy = self.dx, self.dy, self.cx, self.cy
         # fast path: the main FK assembly nearest the previous point, if the elbow readings
         # agree with it (they do except within ~1e-7 m of the main type II)
+        l2l2, l2r2 = self.l2l ** 2, self.l2r ** 2
         wx, wy = ex - bx, ey - by
-        d2 = wx * wx + wy * wy
-        k = (self.l2l ** 2 - self.l2r ** 2 + d2) / (2.0 * d2) if d2 > 0 else 0.0
-        h2 = self.l2l ** 2 / d2 - k * k if d2 > 0 else -1.0
-        if h2 > 0.0:
-            h = math.sqrt(h2)
-            up = (bx + k * wx - h * wy, by + k * wy + h * wx)
-            down = (bx + k * wx + h * wy, by + k * wy - h * wx)
-            if ((up[0] - prev_x) ** 2 + (up[1] - prev_y) ** 2
-                    > (down[0] - prev_x) ** 2 + (down[1] - prev_y) ** 2):
-                up, down = down, up
-            x, y = up
-            g1 = rho1_2 - (x - dx) ** 2 - (y - dy) ** 2
-            g2 = rho2_2 - (x - cx) ** 2 - (y - cy) ** 2
-            x2, y2 = down
-            f1 = rho1_2 - (x2 - dx) ** 2 - (y2 - dy) ** 2
-            f2 = rho2_2 - (x2 - cx) ** 2 - (y2 - cy) ** 2
-            if g1 * g1 + g2 * g2 < 1e-20 < f1 * f1 + f2 * f2:
-                return up
+        if wx != 0.0 or wy != 0.0:
+            pair: tuple[tuple[float, float], tuple[float, float]] | None
+            try:
+                pair = (K.circle_intersection(bx, by, wx, wy, l2l2, l2r2, 1.0, _strict_root),
+                        K.circle_intersection(bx, by, wx, wy, l2l2, l2r2, -1.0, _strict_root))
+            except UnreachableError:
+                pair = None  # tangent or apart: the general case below decides
+            if pair is not None:
+                up, down = pair
+                if ((up[0] - prev_x) ** 2 + (up[1] - prev_y) ** 2
+                        > (down[0] - prev_x) ** 2 + (down[1] - prev_y) ** 2):
+                    up, down = down, up
+                if (self._aux_residual(up, rho1_2, rho2_2) < 1e-20
+                        < self._aux_residual(down, rho1_2, rho2_2)):
+                    return up
+        # both FKs (main: from the elbows; aux: from the bases and the elbow angles), both
+        # assemblies each: the candidate that satisfies both constraint sets best
         cands = []
         for s in (1.0, -1.0):
-            for (ax_, ay_, l_a, bx_, by_, l_b) in (
-                    (bx, by, self.l2l ** 2, ex, ey, self.l2r ** 2),
-                    (self.dx, self.dy, rho1_2, self.cx, self.cy, rho2_2)):
-                wx, wy = bx_ - ax_, by_ - ay_
-                d2 = wx * wx + wy * wy
-                if d2 == 0.0:
+            for (px, py, ra2, qx, qy, rb2) in ((bx, by, l2l2, ex, ey, l2r2),
+                                               (self.dx, self.dy, rho1_2, self.cx, self.cy,
+                                                rho2_2)):
+                wx, wy = qx - px, qy - py
+                if wx == 0.0 and wy == 0.0:
                     continue
-                k = (l_a - l_b + d2) / (2.0 * d2)
-                h2 = l_a / d2 - k * k
-                if h2 < -1e-12:
+                try:
+                    cands.append(K.circle_intersection(px, py, wx, wy, ra2, rb2, s,
+                                                       K.SCALAR.root))
+                except UnreachableError:
                     continue
-                h = math.sqrt(h2) if h2 > 0 else 0.0
-                cands.append((ax_ + k * wx - s * h * wy, ay_ + k * wy + s * h * wx))
         if not cands:
             raise UnreachableError("no output point is consistent with the joint readings")
         best, best_cost = cands[0], math.inf
@@ -295,6 +271,12 @@ class Model:
             if cost < best_cost:
                 best, best_cost = (x, y), cost
         return best
+
+    def _aux_residual(self, p: tuple[float, float], rho1_2: float, rho2_2: float) -> float:
+        """Squared residual of the elbow-angle constraints |A - base_i|^2 = rho_i^2 at p."""
+        g1 = rho1_2 - (p[0] - self.dx) ** 2 - (p[1] - self.dy) ** 2
+        g2 = rho2_2 - (p[0] - self.cx) ** 2 - (p[1] - self.cy) ** 2
+        return g1 * g1 + g2 * g2
 
     def estimate_velocity(self, mp: Maps, qd1: float, qd2: float, pd1: float, pd2: float
                           ) -> tuple[float, float]:

@@ -65,6 +65,46 @@ class SineLaw:
         return center + amp * s, amp * self.omega * c, -amp * self.omega ** 2 * s
 
 
+@dataclass(frozen=True)
+class BrakeLaw:
+    """A controlled stop (IEC 60204-1 category 2): from position x0 and velocity v0 at t0, a
+    constant deceleration ``decel`` along the direction of motion until at rest, then hold
+    there. Replaces a step to zero velocity, which at speed asks the drives for a torque
+    impulse (and near type II hands the stop to the weaker auxiliary drives)."""
+
+    t0: float
+    x0: Vec2
+    v0: Vec2
+    decel: float
+    duration: float | None = None
+
+    def stop_time(self) -> float:
+        return math.hypot(*self.v0) / self.decel
+
+    def stop_point(self) -> Vec2:
+        speed = math.hypot(*self.v0)
+        if speed == 0.0:
+            return self.x0
+        d = speed / (2.0 * self.decel)
+        return (self.x0[0] + self.v0[0] * d, self.x0[1] + self.v0[1] * d)
+
+    def sample1(self, t: float) -> tuple[Vec2, Vec2, Vec2]:
+        speed = math.hypot(*self.v0)
+        tau = max(t - self.t0, 0.0)
+        if speed == 0.0 or tau >= speed / self.decel:
+            return self.stop_point(), (0.0, 0.0), (0.0, 0.0)
+        ux, uy = self.v0[0] / speed, self.v0[1] / speed
+        s = speed * tau - 0.5 * self.decel * tau * tau  # distance travelled
+        v = speed - self.decel * tau
+        return ((self.x0[0] + ux * s, self.x0[1] + uy * s), (ux * v, uy * v),
+                (-ux * self.decel, -uy * self.decel))
+
+    def sample(self, t: ArrayLike) -> tuple[Array, Array, Array]:
+        ts = np.atleast_1d(np.asarray(t, dtype=float))
+        out = [self.sample1(float(x)) for x in ts]
+        return tuple(np.array([o[i] for o in out]) for i in range(3))  # type: ignore[return-value]
+
+
 def _quintic(tau: Array) -> tuple[Array, Array, Array]:
     tau = np.clip(tau, 0.0, 1.0)
     return (tau ** 3 * (10 - 15 * tau + 6 * tau ** 2), 30 * tau ** 2 * (1 - tau) ** 2,

@@ -5,10 +5,12 @@ with step k have both arrived (keyed on header.stamp, never on the node clock). 
 on each joint state, with the newest reference at or before it (a missing one is counted).
 A duplicate state (the plant's start-up heartbeat) gets the same request again.
 
-If the reference goes stale (trajectory node gone), the controller holds the last reference
-*position* with zero rate and acceleration: no run-away, no extrapolation; diagnostics say
-so. A reference outside the workspace, or whose joint values do not belong to its point, is
-rejected. Without joint states it computes nothing (and reports the plant stale).
+If the reference goes stale (trajectory node gone), the controller stops in a controlled
+way: from the last reference's position and velocity it brakes along the path at
+``supervisor.stop_deceleration_m_s2`` until at rest, then holds there (core.trajectory.
+BrakeLaw); no run-away, no extrapolation; diagnostics say so. A reference outside the
+workspace, or whose joint values do not belong to its point, is rejected. Without joint
+states it computes nothing (and reports the plant stale).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from typing import Any
 
 from sensor_msgs.msg import JointState
 
+from ..core import trajectory as traj
 from ..core.control import Controller, Reference, measured_from_joints
 from ..core.kinematics import UnreachableError
 from ..core.params import Params
@@ -42,6 +45,7 @@ class ControllerNode(PmechNode):
         self.last_msg: bytes | None = None
         self.missing_reference = 0
         self.holding: Reference | None = None
+        self.brake: traj.BrakeLaw | None = None
         self.last_ref: Reference | None = None
         self.stale_s = stale_after(self.params)
         self.last_ref_wall = self.last_state_wall = None
@@ -117,17 +121,25 @@ class ControllerNode(PmechNode):
                 if age > self.stale_s:  # the trajectory is gone: hold, do not extrapolate
                     if self.holding is None:
                         self.holding = self.refs[newest]
-                        self.get_logger().warn("reference stale: holding the last position")
+                        self.get_logger().warn("reference stale: braking to a stop, then "
+                                               "holding")
                     self.refs[k] = self.hold_at(k)
                 else:
                     self.refs[k] = self.refs[newest]  # one late sample: the newest one
         self.try_step(k)
 
     def hold_at(self, k: int) -> Reference:
+        """Step k of the controlled stop from ``holding`` (the last reference)."""
         h = self.holding
         assert h is not None
-        z = (0.0, 0.0)
-        return Reference(k * self.dt, h.x, z, z, h.q, z, z, h.phi, z, z)
+        if self.brake is None or self.brake.t0 != h.t:
+            self.brake = traj.BrakeLaw(h.t, h.x, h.x_dot,
+                                       self.params.supervisor.stop_deceleration_m_s2)
+        try:
+            return traj.reference(self.core.model, self.brake, k * self.dt)
+        except UnreachableError:  # the braking path left the workspace: hold where it was
+            z = (0.0, 0.0)
+            return Reference(k * self.dt, h.x, z, z, h.q, z, z, h.phi, z, z)
 
     def watchdog(self) -> None:
         """A state waiting for its reference longer than the stale time: hold position."""
@@ -141,7 +153,7 @@ class ControllerNode(PmechNode):
             if newest is None:
                 return  # never had a reference: nothing to hold
             self.holding = newest
-            self.get_logger().warn("reference stale: holding the last reference position")
+            self.get_logger().warn("reference stale: braking to a stop, then holding")
         for k in sorted(waiting):
             self.refs[k] = self.hold_at(k)
             self.try_step(k)
@@ -172,8 +184,8 @@ class ControllerNode(PmechNode):
         values: dict[str, Any] = {"step": self.last_k, "gamma0": self.core.gamma0,
                                   "gamma1": self.core.gamma1,
                                   "missing reference": self.missing_reference,
-                                  "reference": "holding last position" if self.holding
-                                  else "tracking"}
+                                  "reference": "controlled stop: braking, then holding"
+                                  if self.holding else "tracking"}
         level = WARN if self.holding else OK
         if self.last_state_wall is not None and now - self.last_state_wall > self.stale_s:
             values["plant"] = "stale (plant or drive driver gone?): not commanding"
