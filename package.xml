@@ -8,7 +8,9 @@
   <maintainer email="dev@pmech.invalid">pmech developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- every module the code imports at run time (tests/test_package_xml.py checks it) -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -16,11 +18,22 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <!-- launch/cell.launch.py -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- pip key of rosdistro: mcap-ros2-support depends on the `mcap` library (with zstandard
+       and lz4) that the bag writer, reader, player and recorder import -->
+  <exec_depend>mcap-ros2-support</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+  <!-- pip key of rosdistro: the independent bag reader the tests read our bags with -->
+  <test_depend>python3-rosbags-pip</test_depend>
+  <!-- lint tools without a rosdep key, pip only (requirements.txt): ruff, import-linter, mypy -->
 
   <export>
     <build_type>ament_python</build_type>

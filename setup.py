@@ -15,6 +15,7 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*")),
         ("share/" + package_name + "/msg_docs", glob("msg_docs/*")),
+        ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
     ],
     # PyPI dependencies live in requirements.txt (make setup); on a native install rclpy and the
     # message packages come from the ROS distribution, so nothing is required here.

@@ -93,6 +93,11 @@ def test_bag_is_readable_by_rosbags_anyreader(lockstep_run):
         assert conn[0].digest.startswith("RIHS01_")
 
 
+def test_cell_bag_decodes_by_rosbag2_jazzy_rules(lockstep_run):
+    from tests.test_rosbag2_rules import check_bag_dir
+    check_bag_dir(lockstep_run / "bag")
+
+
 def test_bag_is_readable_by_the_mcap_reader_with_its_own_decoder(lockstep_run):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory

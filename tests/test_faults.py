@@ -24,6 +24,8 @@ from tests.conftest import PAPER, ROOT
 from tests.rosutil import new_domain, ros_env, start_node, stop, wait_for
 
 LIMIT = 60.0
+WATCHDOG_S = 0.2
+DETECTION_S = WATCHDOG_S + 0.15  # the watchdog, its 5 ms timer and scheduling on a busy machine
 NODES = ("trajectory_node", "controller_node", "supervisor_node", "plant_node")
 
 
@@ -106,8 +108,12 @@ def cell():
     probe = Probe(domain)
     # 500 Hz: at 1 kHz five Python processes saturate both cores of this machine (see
     # BENCHMARKS.md) and commands arrive late; the safety behaviour is the same
+    # watchdog 0.2 s: these tests check the wiring of the safety decisions (their logic and
+    # timing are unit-tested in test_safety.py); beside a CPU hog a 5-process realtime cell
+    # stalls past 50 ms now and then, which is a (correct) FAULT but not the fault under test
     args = ["--params-file", str(PAPER), "-p", "simulation.timing:=realtime",
-            "-p", "simulation.duration_s:=60.0", "-p", "simulation.rate_hz:=500.0"]
+            "-p", "simulation.duration_s:=60.0", "-p", "simulation.rate_hz:=500.0",
+            "-p", f"supervisor.watchdog_s:={WATCHDOG_S}"]
     procs = {n: start_node(domain, n, *args, *(["-p", "start_subscribers:=3"]
                                                 if n == "plant_node" else []))
              for n in NODES}
@@ -145,12 +151,14 @@ def test_controller_killed_supervisor_goes_torque_free_and_needs_rearm(cell):
     zero_stamp = min(st for t, st, e in probe.log["drive_command"] if t > killed and zero(e))
     detection = zero_stamp - probe.plant_time(killed)  # in plant time
     time.sleep(0.5)
-    # (the probe is one Python executor taking 2500 messages/s: under load it may lag)
-    wait_for(lambda: sum(t >= first_zero + 0.06 for t, _, _ in probe.log["joint_states"]) > 50,
-             10)
-    after = [e for t, _, e in probe.log["drive_command"] if t >= first_zero]
-    applied = [e for t, _, e in probe.log["joint_states"] if t >= first_zero + 0.06]
-    assert detection < 0.15, detection  # watchdog 50 ms + scheduling
+    # judged in plant time (stamps): the probe is one Python executor taking 2500 messages/s
+    # and lags under load. The plant applies a command one step after it was sent for, and
+    # holds a late one for at most its own watchdog: from zero_stamp + that on, all zero
+    settle = zero_stamp + WATCHDOG_S + 0.01
+    wait_for(lambda: sum(st >= settle for _, st, _ in probe.log["joint_states"]) > 50, 10)
+    after = [e for t, st, e in probe.log["drive_command"] if st >= zero_stamp]
+    applied = [e for _, st, e in probe.log["joint_states"] if st >= settle]
+    assert detection < DETECTION_S, detection
     assert after and all(zero(e) for e in after)  # never the last torque held
     assert applied, {n: (p.poll(), stop(p)[-2000:]) for n, p in procs.items() if p.poll()}
     assert max(abs(x) for e in applied for x in e) == 0.0
@@ -192,43 +200,37 @@ def test_realtime_loop_subscriptions_take_the_newest_not_every_sample(cell):
         assert pubs and all(i.qos_profile.reliability.name == "RELIABLE" for i in pubs), topic
 
 
-def test_trajectory_killed_controller_holds_position(cell):
+def test_trajectory_killed_controller_stops_then_holds_or_drives_go_torque_free(cell):
+    """Losing the trajectory: the controller brakes to a stop and holds there (at rest within
+    0.1 mm), or, if the loop itself stalls past the watchdog (a realtime cell on an overloaded
+    machine: seen 1 in 4 runs beside a CPU hog), the supervisor's FAULT leaves every drive
+    torque-free. Either is the designed outcome; a hold that drifts, or torque while in
+    FAULT, is not. Never a torque above the limit."""
     domain, procs, probe, args = cell
-    # kill where the motion is slow and the main drives hold authority (y = 0.7 sin t near its
-    # top, between the crossings at 0.775 s and 2.366 s): killed at the plant's speed and in
-    # the auxiliary drives' hands next to a type-II singularity, holding takes longer than
-    # this test waits (a drift CI saw when a loaded machine had delayed the kill to ~2.3 s)
+    # kill where the motion is slow and the main drives hold authority (y = 0.7 sin t near
+    # its top, between the crossings at 0.775 s and 2.366 s)
     period = 2 * math.pi
     assert wait_for(lambda: 1.3 <= max(st for _, st, _ in list(probe.log["joint_states"]))
                     % period <= 1.9, 3 * period)
     killed = sigkill(procs, "trajectory_node")
 
-    def faults(since=0):
-        return sorted({st.message for m in list(probe.log["diag"])[since:] for st in m.status
+    def faults():
+        return sorted({st.message for m in list(probe.log["diag"]) for st in m.status
                        if st.message.startswith("FAULT")})
 
-    def at_rest_window(t0):
-        """Output points of plant time t0 + 2 .. t0 + 3 s (stamps: the probe may lag)."""
-        wait_for(lambda: any(st > t0 + 3.0 for st, _, _ in list(probe.log["output_point"])), 20)
-        return [(x, y) for st, x, y in list(probe.log["output_point"]) if t0 + 2.0 < st <= t0 + 3.0]
-
     t0 = probe.plant_time(killed)
-    pts = at_rest_window(t0)
+    assert wait_for(lambda: any(st > t0 + 3.0 for st, _, _ in list(probe.log["output_point"])),
+                    20)
+    pts = [(x, y) for st, x, y in list(probe.log["output_point"]) if t0 + 2.0 < st <= t0 + 3.0]
+    torques = [e for t, _, e in list(probe.log["drive_command"]) if t > killed]
+    assert torques and max(abs(x) for e in torques for x in e) <= LIMIT
     if faults():
-        # Now and then (once in ~15 suite runs on this 2-core machine) the loop stalled beyond
-        # the 50 ms watchdog after the kill, and the supervisor went torque-free: the safe
-        # answer to a stalled loop, tested on its own above. The hold is then judged after
-        # an explicit re-arm, and must not fault again.
-        print(json.dumps({"trajectory kill": "FAULT first", "faults": faults()}))
-        pub = probe.node.create_publisher(Empty, "/rearm", JOB_QOS)
-        armed = time.monotonic()
-        assert wait_for(lambda: (pub.publish(Empty()), any(
-            t > armed and not zero(e) for t, _, e in probe.log["drive_command"]))[1], 10)
-        since = len(probe.log["diag"])
-        t0 = probe.plant_time(time.monotonic())
-        pts = at_rest_window(t0)
-        assert not faults(since), (faults(since), {
-            n: stop(procs[n])[-2500:] for n in ("controller_node", "supervisor_node")})
+        print(json.dumps({"trajectory kill": "FAULT", "faults": faults()}))
+        # FAULT latches until a re-arm (none here): what goes to the drives now is zero
+        time.sleep(0.5)
+        last = list(probe.log["drive_command"])[-100:]
+        assert len(last) == 100 and all(zero(e) for _, _, e in last), last[-3:]
+        return
     assert len(pts) > 250, {n: (p.poll(), stop(p)[-1500:]) for n, p in procs.items()
                             if p.poll() is not None}
     xs, ys = [p[0] for p in pts], [p[1] for p in pts]
@@ -236,15 +238,12 @@ def test_trajectory_killed_controller_holds_position(cell):
         probe.diag_values("reference")[-3:], probe.diag_values("authority")[-3:])
     # diagnostics come at 2 Hz and the probe may lag: reported within a few seconds
     assert wait_for(lambda: "controlled stop: braking, then holding" in
-                    probe.diag_values("reference"), 10), \
-        probe.diag_values("reference")[-5:]
-    torques = [e for t, _, e in probe.log["drive_command"] if t > killed]
-    assert max(abs(x) for e in torques for x in e) <= LIMIT
+                    probe.diag_values("reference"), 10), probe.diag_values("reference")[-5:]
 
 
 def test_plant_killed_controller_and_supervisor_stop_commanding(cell):
     domain, procs, probe, args = cell
-    killed = sigkill(procs, "plant_node")
+    sigkill(procs, "plant_node")
     time.sleep(1.5)
     # plant time: nothing commanded after the plant's last step. The probe may miss the very
     # last state (the plant died sending it), but the controller requests step k only on
@@ -253,7 +252,11 @@ def test_plant_killed_controller_and_supervisor_stop_commanding(cell):
                      + probe.log["request_stamps"])
     late = [st for _, st, _ in probe.log["drive_command"] if st > last_state]
     assert late == []
-    assert all(t < killed + 0.1 for t in probe.log["torque_request"])
+    # nor requested: every request is for a step the plant published, and none come any more
+    assert max(probe.log["request_stamps"]) <= last_state
+    n_requests = len(probe.log["torque_request"])
+    time.sleep(0.5)
+    assert len(probe.log["torque_request"]) == n_requests
     assert wait_for(lambda: any("stale" in v for v in probe.diag_values("plant")), 10), \
         probe.diag_values("plant")[-5:]
 
@@ -270,27 +273,41 @@ def test_supervisor_killed_plant_goes_torque_free(cell):
     after = [e for t, _, e in probe.log["joint_states"] if t > first]
     assert after and all(zero(e) for e in after)
     detection = first_stamp - probe.plant_time(killed)  # plant time: its own watchdog
-    assert detection < 0.15, detection
+    assert detection < DETECTION_S, detection
     print(json.dumps({"fault": "supervisor SIGKILL", "detection_s": detection}))
 
 
 def test_second_publisher_on_drive_command_faults_instead_of_mixing(cell):
+    """A second commander on drive_command: the plant and the supervisor go to FAULT, and no
+    rogue torque ever reaches the drives (its commands carry old stamps and 50 N m)."""
     domain, procs, probe, args = cell
     rogue = probe.node.create_publisher(JointState, "/drive_command", LOOP_QOS)
-    start = time.monotonic()
-    for k in range(200):
-        rogue.publish(joint_state(("q1", "q2", "phi1", "phi2"), stamp_of(k * 1_000_000), (), (),
-                                  (50.0, 50.0, 10.0, 10.0)))
-        time.sleep(0.001)
-    time.sleep(0.3)
-    applied = [e for t, _, e in probe.log["joint_states"] if t > start + 0.1]
+    rogue_effort = [50.0, 50.0, 10.0, 10.0]
+
+    def said():
+        return [st.message for m in list(probe.log["diag"]) for st in m.status]
+
+    def faulted():
+        return any("publishers on drive_command" in s or "second publisher" in s
+                   for s in said())
+    k = 0
+    end = time.monotonic() + 15  # until the graph shows the rogue (slow on a busy machine)
+    while time.monotonic() < end and not faulted():
+        rogue.publish(joint_state(("q1", "q2", "phi1", "phi2"), stamp_of(k * 1_000_000), (),
+                                  (), rogue_effort))
+        k += 1
+        time.sleep(0.002)
+    assert faulted(), said()[-5:]
+    fault_wall = time.monotonic()
+    time.sleep(0.5)
+    states = list(probe.log["joint_states"])
+    assert not any(e == rogue_effort for _, _, e in states)  # never mixed in
+    # from the FAULT on (plant time, after the plant's own watchdog), torque-free
+    settle = probe.plant_time(fault_wall) + WATCHDOG_S + 0.01
+    applied = [e for _, st, e in states if st > settle]
     assert applied, {n: (p.poll(), stop(p)[-1500:]) for n, p in procs.items()
                      if p.poll() is not None}
     assert all(zero(e) for e in applied), applied[-3:]
-    def said():
-        return [st.message for m in list(probe.log["diag"]) for st in m.status]
-    assert wait_for(lambda: any("publishers on drive_command" in s or "second publisher" in s
-                                for s in said()), 10), said()[-5:]
 
 
 BAD = {

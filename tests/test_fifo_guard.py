@@ -72,7 +72,7 @@ def test_the_launcher_never_leaves_the_recorder_on_normal_scheduling_under_a_fif
     """Realtime with a FIFO loop: the recorder on FIFO below the loop (on normal scheduling it
     starved and the kernel's fair server stalled the loop); lockstep: niced, the plant's
     back-pressure paces it; no FIFO asked: nothing set."""
-    from pmech_ros.cli.run import RECORDER_BELOW_LOOP, node_specific
+    from pmech_ros.cli.cell_spec import RECORDER_BELOW_LOOP, node_specific
 
     def args(name, lockstep, priority):
         a = node_specific(name, tmp_path, lockstep, priority)

@@ -182,9 +182,12 @@ class BagWriter:
         if custom_data:
             meta["rosbag2_bagfile_information"]["custom_data"] = dict(custom_data)
             self._writer.add_metadata("pmech", dict(custom_data))
+        # rosbag2 Jazzy's MCAPStorage::read_metadata decodes this string as a BagMetadata with
+        # its fields at the top level (only metadata.yaml wraps them in
+        # rosbag2_bagfile_information), so a bare .mcap reads with `ros2 bag info`/`reindex`
         self._writer.add_metadata("rosbag2", {
-            "serialized_metadata": yaml.safe_dump(meta, sort_keys=False),
-            "ros_distro": "jazzy"})
+            "serialized_metadata": yaml.safe_dump(meta["rosbag2_bagfile_information"],
+                                                  sort_keys=False)})
         self._writer.finish()
         self._fh.close()
         write_metadata_yaml(self.directory, meta)

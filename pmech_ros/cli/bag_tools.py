@@ -88,52 +88,49 @@ def cmd_info(args: argparse.Namespace) -> None:
 
 
 def cmd_recover(args: argparse.Namespace) -> None:
-    """Rebuild a valid bag from a recording cut by a crash: every complete message kept."""
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
-
+    """Rebuild a valid bag from a damaged recording (cut by a crash, or bytes flipped):
+    every intact chunk is kept, also those after a damaged one (bag/salvage.py)."""
+    from ..bag.salvage import salvage
     from ..bag.writer import BagWriter
     src = Path(args.bag)
-    files = sorted(src.glob("*.mcap")) if src.is_dir() else [src]
     if not src.exists():
         raise UsageError(f"{src}: no such file or directory")
+    files = sorted(src.glob("*.mcap")) if src.is_dir() else [src]
     if not files:
         raise UsageError(f"{src}: no .mcap file to recover")
     out = Path(args.output) if args.output else src.with_name(src.stem + "_recovered")
     _guard(out, args.force)
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    kept = 0
-    complete = True
-    bag = BagWriter(out)
+    saved = []
     for f in files:
-        with open(f, "rb") as fh:
-            if fh.read(8) != b"\x89MCAP0\r\n":
-                bag.close()
-                shutil.rmtree(out)
-                raise UsageError(f"{f}: not an MCAP file")
-            fh.seek(0)
-            try:
-                for rec in StreamReader(fh, skip_magic=False).records:
-                    if isinstance(rec, Schema):
-                        schemas[rec.id] = rec
-                    elif isinstance(rec, Channel):
-                        channels[rec.id] = rec
-                    elif isinstance(rec, Message) and rec.channel_id in channels:
-                        ch = channels[rec.channel_id]
-                        if ch.topic not in bag.topics:
-                            qos = yaml.safe_load(ch.metadata.get("offered_qos_profiles") or "[]")
-                            bag.add_topic(ch.topic, schemas[ch.schema_id].name, qos or [],
-                                          ch.metadata.get("topic_type_hash", ""))
-                        bag.write(ch.topic, rec.data, rec.log_time, rec.publish_time)
-                        kept += 1
-            except Exception:  # noqa: BLE001 - the cut can end any record: keep all before it
-                complete = False
+        try:
+            saved.append(salvage(f.read_bytes()))
+        except ValueError as e:
+            raise UsageError(f"{f}: {e}") from None
+    bag = BagWriter(out)
+    kept = 0
+    for s in saved:
+        for m in s.messages:
+            ch = s.channels[m.channel_id]
+            if ch.topic not in bag.topics:
+                qos = yaml.safe_load(ch.metadata.get("offered_qos_profiles") or "[]")
+                bag.add_topic(ch.topic, s.schemas[ch.schema_id].name, qos or [],
+                              ch.metadata.get("topic_type_hash", ""))
+            bag.write(ch.topic, m.data, m.log_time, m.publish_time)
+            kept += 1
     bag.close()
     end = (bag.end_ns - (bag.start_ns or 0)) / 1e9
-    print(f"recovered {kept} messages ({end:.3f} s) into {out}"
-          + (" (the source was cut: its last, incomplete chunk is dropped)" if not complete
-             else " (the source was complete)"))
+    damaged = [d for s in saved for d in s.damaged]
+    notes = []
+    if any(s.cut for s in saved):
+        notes.append("the source was cut: its last, incomplete chunk is dropped")
+    if damaged:
+        notes.append(f"{len(damaged)} damaged record(s) skipped, first at byte {damaged[0][0]} "
+                     f"({damaged[0][1]})")
+    orphans = sum(s.orphans for s in saved)
+    if orphans:
+        notes.append(f"{orphans} message(s) dropped: their channel is defined nowhere intact")
+    print(f"recovered {kept} messages ({end:.3f} s, {sum(s.chunks_kept for s in saved)} chunks)"
+          f" into {out} ({'; '.join(notes) if notes else 'the source was complete'})")
 
 
 def _flatten(msg: Any, prefix: str = "") -> dict[str, Any]:

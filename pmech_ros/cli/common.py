@@ -15,7 +15,8 @@ class UsageError(Exception):
 
 def load_config(path: str, sets: list[str] | None = None) -> dict[str, Any]:
     """The config file, with ``--set KEY=VALUE`` overrides (values parsed as YAML)."""
-    p = P.load_file(path)
+    from .cell_spec import find_config
+    p = P.load_file(find_config(path))
     changes = {}
     for item in sets or []:
         key, sep, raw = item.partition("=")

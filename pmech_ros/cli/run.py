@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from .cell_spec import NODES, NodeSpec, cell, common_ros_args, find_config, node_specific
 from .common import UsageError
 from .offline import Progress, prepare_out, print_summary, sim_params
 from ..core import simulation as sim
@@ -33,7 +34,6 @@ from ..rt.env import ros_env
 from ..rt.fifo_guard import DROPPED, FifoGuard
 from ..rt.proc import cpu_s, rss_mb
 
-NODES = ("controller_node", "supervisor_node", "trajectory_node", "plant_node")
 
 
 def _die_with_parent() -> None:
@@ -46,19 +46,17 @@ def _die_with_parent() -> None:
 
 
 def ros_args(args: argparse.Namespace, params: Params) -> list[str]:
-    """--ros-args for every node: the params file, then the command line's overrides."""
-    out = ["--ros-args", "--params-file", str(Path(args.config).resolve())]
-    overrides = [f"simulation.duration_s:={params.simulation.duration_s!r}",
-                 f"simulation.timing:={params.simulation.timing}",
-                 f"supervisor.strategy:={params.supervisor.strategy}"]
-    for item in getattr(args, "set", []) or []:
-        key, _, value = item.partition("=")
-        overrides.append(f"{key.strip()}:={value}")
-    for o in overrides:
-        out += ["-p", o]
-    if args.namespace:
-        out += ["-r", f"__ns:=/{args.namespace.strip('/')}"]
-    return out
+    """--ros-args for every node (cell_spec: the same as the launch file's)."""
+    return ["--ros-args", *common_ros_args(find_config(args.config), params,
+                                           getattr(args, "set", []) or [],
+                                           args.namespace or "")]
+
+
+def cell_spec_of(args: argparse.Namespace, params: Params, out: Path, priority: int
+                 ) -> list[NodeSpec]:
+    """The cell's processes for these command-line arguments (cell_spec.cell)."""
+    return cell(find_config(args.config), params, out, getattr(args, "set", []) or [],
+                args.namespace or "", priority)
 
 
 def loop_priority(args: argparse.Namespace, lockstep: bool) -> int:
@@ -73,32 +71,6 @@ def loop_priority(args: argparse.Namespace, lockstep: bool) -> int:
     if not 0 <= chosen <= 98:
         raise SystemExit(f"pmech run: --realtime-priority {chosen}: not 0 to 98")
     return chosen
-
-
-RECORDER_BELOW_LOOP = 10  # realtime FIFO: the recorder's priority under the loop's
-
-
-def node_specific(name: str, out: Path, lockstep: bool, priority: int = 0) -> list[str]:
-    fifo = ["-p", f"realtime_priority:={max(priority - 5, 1) if priority else 0}"] \
-        if name == "trajectory_node" else ["-p", f"realtime_priority:={priority}"]
-    if name == "plant_node":
-        # wait for the joint_states subscribers: trajectory, controller, recorder (the
-        # supervisor subscribes only in FAULT)
-        return ["-p", "start_subscribers:=3", "-p", "wait_for_recorder:=true", "-p",
-                f"stats_file:={out / 'plant_stats.json'}", *fifo]
-    if name == "recorder_node":
-        # lockstep with a FIFO loop: the recorder yields the cores to the loop (the plant's
-        # back-pressure keeps it from falling behind). Realtime: it must keep up, so it goes
-        # on FIFO too, below the loop. On normal scheduling under a FIFO loop it starved:
-        # 150 s soaks recorded 3 % (UDP) and 53 % (SHM) of the steps, and a 50 ms stall
-        # faulted the loop within 30-60 s (the kernel's fair server lends starved normal
-        # tasks 50 ms a second); on FIFO 40: every step recorded, no stall.
-        if not priority:
-            return ["-p", f"output:={out / 'bag'}"]
-        own = ["-p", "nice:=10"] if lockstep else \
-            ["-p", f"realtime_priority:={max(priority - RECORDER_BELOW_LOOP, 1)}"]
-        return ["-p", f"output:={out / 'bag'}", *own]
-    return fifo
 
 
 def run_params(args: argparse.Namespace) -> Params:
@@ -120,17 +92,15 @@ class Cell:
         self.cpu: dict[str, float] = {}
         self.rss: dict[str, tuple[float, float]] = {}
         self.killed: list[str] = []  # did not end within the timeout after SIGINT
-        common = ros_args(args, params)
         env = ros_env()
-        lockstep = params.simulation.timing == "lockstep"
-        priority = loop_priority(args, lockstep)
-        for name in ("recorder_node", *NODES):  # recorder first: it must miss nothing
-            log = open(self.logs / f"{name}.log", "wb")
-            self.procs[name] = subprocess.Popen(
-                [sys.executable, "-m", f"pmech_ros.nodes.{name}", *common,
-                 *node_specific(name, out, lockstep, priority)], stdout=log,
-                stderr=subprocess.STDOUT, env=env, stdin=subprocess.DEVNULL,
-                start_new_session=True, preexec_fn=_die_with_parent)
+        priority = loop_priority(args, params.simulation.timing == "lockstep")
+        for spec in cell_spec_of(args, params, out, priority):  # the recorder first
+            log = open(self.logs / f"{spec.executable}.log", "wb")
+            # `python -m pmech_ros.nodes.<node>`: the module its console script runs
+            self.procs[spec.executable] = subprocess.Popen(
+                [sys.executable, "-m", f"pmech_ros.nodes.{spec.executable}", "--ros-args",
+                 *spec.ros_args], stdout=log, stderr=subprocess.STDOUT, env=env,
+                stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
         (out / "pids.json").write_text(json.dumps({n: p.pid for n, p in self.procs.items()}))
 
     def sample_cpu(self) -> None:

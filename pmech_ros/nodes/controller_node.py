@@ -15,6 +15,7 @@ states it computes nothing (and reports the plant stale).
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -31,6 +32,9 @@ from .common import PmechNode, peer_gone, run_node, stale_after
 from .qos import LOOP_QOS
 
 MAX_PENDING = 200  # bounded buffers: a flood or a stuck peer cannot grow memory
+# a stop whose measured point is this far from its path starts again from there: 5 mm is
+# far above what tracking gives (um) and far below a pull that would be dangerous
+REANCHOR_M = 0.005
 
 
 class ControllerNode(PmechNode):
@@ -46,6 +50,7 @@ class ControllerNode(PmechNode):
         self.missing_reference = 0
         self.holding: Reference | None = None
         self.brake: traj.BrakeLaw | None = None
+        self.brake_origin: float | None = None  # the last reference the stop started from
         self.last_ref: Reference | None = None
         self.stale_s = stale_after(self.params)
         self.last_ref_wall = self.last_state_wall = None
@@ -132,9 +137,10 @@ class ControllerNode(PmechNode):
         """Step k of the controlled stop from ``holding`` (the last reference)."""
         h = self.holding
         assert h is not None
-        if self.brake is None or self.brake.t0 != h.t:
+        if self.brake is None or self.brake_origin != h.t:
             self.brake = traj.BrakeLaw(h.t, h.x, h.x_dot,
                                        self.params.supervisor.stop_deceleration_m_s2)
+            self.brake_origin = h.t
         try:
             return traj.reference(self.core.model, self.brake, k * self.dt)
         except UnreachableError:  # the braking path left the workspace: hold where it was
@@ -171,6 +177,16 @@ class ControllerNode(PmechNode):
         meas = measured_from_joints(self.core.model, k * self.dt, js.q, js.q_dot, js.phi,
                                     js.phi_dot, self.previous_x)
         self.previous_x = meas.x
+        if self.holding is not None and self.brake is not None and math.dist(
+                meas.x, ref.x) > REANCHOR_M:
+            # far from the stop's path (the drives were torque-free in a FAULT and the
+            # mechanism coasted): stop from where it is now, never pull it back
+            self.brake = traj.BrakeLaw(k * self.dt, meas.x, meas.x_dot,
+                                       self.params.supervisor.stop_deceleration_m_s2)
+            self.get_logger().warn(f"controlled stop re-anchored at ({meas.x[0]:.4f}, "
+                                   f"{meas.x[1]:.4f}) m: {math.dist(meas.x, ref.x) * 1e3:.1f}"
+                                   " mm from the stop's path")
+            ref = self.hold_at(k)
         req = self.core.step(ref, meas)
         # with the measurement it was computed for: the supervisor then listens to nothing else
         self.last_msg = TorqueRequest(k, req, meas).encode(self.rate_hz)

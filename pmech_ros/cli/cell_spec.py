@@ -1,0 +1,100 @@
+"""What a cell is made of: which executables, with which ``--ros-args``. The one place both
+`pmech run` (cli/run.py) and `ros2 launch pmech_ros cell.launch.py` (launch/) read, so
+the two start the same nodes with the same parameters, namespace and remaps (a test checks
+the launch file against this). Pure: no rclpy, no launch import.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..core.params import Params
+
+NODES = ("controller_node", "supervisor_node", "trajectory_node", "plant_node")
+RECORDER = "recorder_node"
+RECORDER_BELOW_LOOP = 10  # realtime FIFO: the recorder's priority under the loop's
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One process of the cell: ``<executable> --ros-args <ros_args>``."""
+
+    executable: str
+    ros_args: tuple[str, ...]
+
+
+def common_ros_args(config: Path, params: Params, sets: list[str], namespace: str
+                    ) -> list[str]:
+    """For every node: the params file, then the command line's overrides, the namespace."""
+    out = ["--params-file", str(config)]
+    overrides = [f"simulation.duration_s:={params.simulation.duration_s!r}",
+                 f"simulation.timing:={params.simulation.timing}",
+                 f"supervisor.strategy:={params.supervisor.strategy}"]
+    for item in sets:
+        key, _, value = item.partition("=")
+        overrides.append(f"{key.strip()}:={value}")
+    for o in overrides:
+        out += ["-p", o]
+    if namespace.strip("/"):
+        out += ["-r", f"__ns:=/{namespace.strip('/')}"]
+    return out
+
+
+def node_specific(name: str, out: Path, lockstep: bool, priority: int = 0) -> list[str]:
+    """A node's own parameters in a `pmech run` cell."""
+    fifo = ["-p", f"realtime_priority:={max(priority - 5, 1) if priority else 0}"] \
+        if name == "trajectory_node" else ["-p", f"realtime_priority:={priority}"]
+    if name == "plant_node":
+        # wait for the joint_states subscribers: trajectory, controller, recorder (the
+        # supervisor subscribes only in FAULT)
+        return ["-p", "start_subscribers:=3", "-p", "wait_for_recorder:=true", "-p",
+                f"stats_file:={out / 'plant_stats.json'}", *fifo]
+    if name == RECORDER:
+        # lockstep with a FIFO loop: the recorder yields the cores to the loop (the plant's
+        # back-pressure keeps it from falling behind). Realtime: it must keep up, so it goes
+        # on FIFO too, below the loop. On normal scheduling under a FIFO loop it starved:
+        # 150 s soaks recorded 3 % (UDP) and 53 % (SHM) of the steps, and a 50 ms stall
+        # faulted the loop within 30-60 s (the kernel's fair server lends starved normal
+        # tasks 50 ms a second); on FIFO 40: every step recorded, no stall.
+        if not priority:
+            return ["-p", f"output:={out / 'bag'}"]
+        own = ["-p", "nice:=10"] if lockstep else \
+            ["-p", f"realtime_priority:={max(priority - RECORDER_BELOW_LOOP, 1)}"]
+        return ["-p", f"output:={out / 'bag'}", *own]
+    return fifo
+
+
+def cell(config: Path, params: Params, out: Path, sets: list[str] | None = None,
+         namespace: str = "", priority: int = 0) -> list[NodeSpec]:
+    """The processes of a cell, the recorder first (it must miss nothing)."""
+    common = common_ros_args(config, params, sets or [], namespace)
+    lockstep = params.simulation.timing == "lockstep"
+    return [NodeSpec(name, (*common, *node_specific(name, out, lockstep, priority)))
+            for name in (RECORDER, *NODES)]
+
+
+def find_config(path: str) -> Path:
+    """A config file as given, else by its name in the installed share directory
+    (``share/pmech_ros/config``, found through the ament index) or in the source tree's
+    ``config/``: so `pmech run` works from any folder and after `colcon build`."""
+    p = Path(path)
+    if p.exists() or p.is_absolute():
+        return p.resolve() if p.exists() else p
+    candidates = []
+    try:
+        from ament_index_python.packages import (PackageNotFoundError,
+                                                 get_package_share_directory)
+        try:
+            candidates.append(Path(get_package_share_directory("pmech_ros")) / "config")
+        except (PackageNotFoundError, OSError):  # not installed, or no AMENT_PREFIX_PATH
+            pass
+    except ImportError:  # no ament index here: the source tree only
+        pass
+    candidates.append(Path(__file__).resolve().parents[2] / "config")
+    for d in candidates:
+        for name in (p, Path(p.name)):
+            f = d / name if not str(name).startswith("config/") else d / Path(name).name
+            if f.exists():
+                return f.resolve()
+    return p
