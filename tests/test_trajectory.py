@@ -83,7 +83,7 @@ def test_brake_law_stops_along_the_path_within_its_deceleration(paper_params):
     assert np.allclose(np.gradient(x[on, 1], t[on]), v[on, 1], atol=2e-3)
     # direction: along v0 the whole way
     moved = x[-1] - x[0]
-    assert np.cross(moved, [0.3, -0.4]) == pytest.approx(0.0, abs=1e-12)
+    assert moved[0] * -0.4 - moved[1] * 0.3 == pytest.approx(0.0, abs=1e-12)  # parallel
     model = Model(paper_params)
     r0, r1 = traj.reference(model, law, 1.1), traj.reference(model, law, 1.1 + 1e-6)
     assert np.allclose((np.array(r1.q) - r0.q) / 1e-6, r0.q_dot, rtol=1e-4, atol=1e-7)
