@@ -14,8 +14,12 @@ _counter = itertools.count()
 
 
 def new_domain() -> int:
-    """A ROS_DOMAIN_ID of this test's own (0..101 are valid with the default port map)."""
-    return 10 + (os.getpid() * 7 + next(_counter)) % 90
+    """A ROS_DOMAIN_ID of this test's own: 10..99 by default (0..101 keep Fast DDS's ports out
+    of Linux's ephemeral range); PMECH_TEST_DOMAINS=LO-HI gives a second suite running on the
+    same machine a range of its own (two suites in one domain would talk to each other)."""
+    lo, _, hi = os.environ.get("PMECH_TEST_DOMAINS", "10-99").partition("-")
+    first, last = int(lo), int(hi)
+    return first + (os.getpid() * 7 + next(_counter)) % (last - first + 1)
 
 
 def ros_env(domain: int) -> dict:

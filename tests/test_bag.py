@@ -13,7 +13,7 @@ import pytest
 from pmech_ros.bag.reader import iter_raw
 from pmech_ros.core import simulation as sim
 from tests.conftest import PAPER, ROOT
-from tests.rosutil import finish, new_domain, pmech, ros_env, start_node, stop
+from tests.rosutil import finish, new_domain, pmech, ros_env, start_node, stop, wait_for
 
 SAMPLE = ROOT / "bags" / "paper_sample"
 
@@ -309,3 +309,127 @@ def test_recorder_frontier_waits_for_repairs_but_passes_gaps_beyond_the_history(
         f.add(k)
         assert len(f.beyond) <= 10
     assert f.k == 9_999 and f.skipped == 2
+
+
+def call_trigger(node, name, timeout=20.0):
+    """Call a std_srvs/Trigger service; its response message."""
+    import rclpy
+    from std_srvs.srv import Trigger
+    client = node.create_client(Trigger, name)
+    assert client.wait_for_service(timeout_sec=timeout), name
+    future = client.call_async(Trigger.Request())
+    rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
+    assert future.done(), name
+    return future.result().message
+
+
+def test_recorder_pause_resume_and_split_services(tmp_path):
+    """As `ros2 bag record`'s services: paused, nothing is written; ~/split_bagfile starts
+    the next file; the bag is complete and rosbag2-readable with several files."""
+    import rclpy
+    from rclpy.node import Node
+    from std_msgs.msg import String
+
+    from pmech_ros.nodes.qos import JOB_QOS
+    from tests.test_rosbag2_rules import check_bag_dir
+    domain = new_domain()
+    out = tmp_path / "bag"
+    rec = start_node(domain, "recorder_node", "-p", f"output:={out}")
+    rclpy.init(domain_id=domain)
+    node = Node("recorder_client")
+    pub = node.create_publisher(String, "/path_status", JOB_QOS)
+    try:
+        def send(texts):
+            for t in texts:
+                pub.publish(String(data=t))
+                time.sleep(0.05)
+            time.sleep(0.5)
+        assert call_trigger(node, "/recorder_node/is_paused") == "recording"
+        wait_for(lambda: pub.get_subscription_count() > 0, 20)
+        send(["a1", "a2"])
+        assert call_trigger(node, "/recorder_node/pause") == "paused"
+        send(["p1", "p2", "p3"])
+        assert call_trigger(node, "/recorder_node/resume") == "recording"
+        assert "now writing bag_1.mcap" in call_trigger(node, "/recorder_node/split_bagfile")
+        send(["b1"])
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+        log = stop(rec)
+    got = [bytes(d) for topic, _, _, d in iter_raw(out) if topic == "/path_status"]
+    # CDR: encapsulation, uint32 length with the NUL, the text
+    texts = [d[8:8 + int.from_bytes(d[4:8], "little") - 1].decode() for d in got]
+    assert texts == ["a1", "a2", "b1"], (texts, log[-1500:])
+    assert len(list(out.glob("*.mcap"))) == 2
+    check_bag_dir(out)
+
+
+def test_replay_pause_resume_and_rate_while_playing(tmp_path):
+    """`pmech replay --start-paused`: nothing until ~/resume; the rate parameter changes the
+    pace while playing (as `ros2 bag play`'s services)."""
+    import rclpy
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    domain = new_domain()
+    rclpy.init(domain_id=domain)
+    node = Node("replay_client")
+    got = []
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    node.create_subscription(JointState, "/joint_states", lambda m: got.append(
+        m.header.stamp.sec + m.header.stamp.nanosec * 1e-9), qos)
+    proc = subprocess.Popen([sys.executable, "-m", "pmech_ros.cli.main", "replay", str(SAMPLE),
+                             "--topics", "/joint_states", "--start-paused", "--quiet"], cwd=ROOT,
+                            env=ros_env(domain), stderr=subprocess.PIPE, text=True)
+    try:
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        assert got == []  # started paused: nothing
+        assert call_trigger(node, "/pmech_replay/toggle_paused") == "playing"
+        assert call_trigger(node, "/pmech_replay/pause") == "paused"
+        end = time.monotonic() + 0.3  # what was in flight
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        mark = len(got)
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        assert len(got) == mark  # paused again: nothing more
+        assert call_trigger(node, "/pmech_replay/resume") == "playing"
+        end = time.monotonic() + 0.3
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.02)
+        start = got[-1]
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.02)
+        fast = got[-1] - start  # bag time played in 1 s of wall time at rate 1
+        assert fast > 0.2, fast
+        # rate 0.1: ten times slower
+        client = node.create_client(SetParameters, "/pmech_replay/set_parameters")
+        assert client.wait_for_service(timeout_sec=10)
+        req = SetParameters.Request(parameters=[Parameter(name="rate", value=ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE, double_value=0.1))])
+        f = client.call_async(req)
+        rclpy.spin_until_future_complete(node, f, timeout_sec=10)
+        assert f.result().results[0].successful
+        end = time.monotonic() + 0.3  # what was already sent
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.02)
+        mark = got[-1]
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.02)
+        slow = got[-1] - mark  # the same at rate 0.1
+        assert 0.0 < slow < 0.5 * fast, (slow, fast)  # ~0.1 x fast (bounded for load)
+    finally:
+        proc.send_signal(signal.SIGINT)  # Ctrl-C: one line on what was done, no traceback
+        _, err = proc.communicate(timeout=20)
+        node.destroy_node()
+        rclpy.shutdown()
+    assert proc.returncode == 130, err
+    assert "pmech: interrupted: replayed" in err and "Traceback" not in err, err

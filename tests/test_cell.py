@@ -1,6 +1,8 @@
 """The ROS 2 cell with real processes and real DDS on loopback (each test its own domain)."""
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -311,3 +313,31 @@ def test_safety_parameters_are_read_only_and_others_range_checked(graph_node):
         assert r.successful
     finally:
         stop(proc)
+
+
+@pytest.mark.parametrize("content, words", [
+    ("/**:\n  ros__parameters:\n    dynamics:\n      mas: 50.0\n",
+     ["unknown config key 'dynamics.mas'", "did you mean 'dynamics.mass'"]),
+    ("/**:\n  ros__parameters:\n    control:\n      zeta: nan\n",
+     ["control.zeta", "must be a finite number"]),
+])
+def test_a_node_refuses_a_params_file_the_cli_refuses_with_the_same_message(
+        tmp_path, content, words):
+    f = tmp_path / "bad.yaml"
+    f.write_text(content)
+    code, out = finish(start_node(new_domain(), "controller_node", "--params-file", str(f)), 30)
+    cli = subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", "simulate", "--config",
+                          str(f), "--out", str(tmp_path / "o")], capture_output=True, text=True,
+                         cwd=ROOT, timeout=60)
+    assert code == 2 and cli.returncode == 2, (out, cli.stderr)
+    node_msg = out.strip().splitlines()[-1].split("bad parameter: ", 1)[1]
+    assert node_msg == cli.stderr.strip().split("pmech: error: ", 1)[1]
+    assert all(w in node_msg for w in words) and "Traceback" not in out
+
+
+def test_a_missing_params_file_is_one_line_exit_2(tmp_path):
+    code, out = finish(start_node(new_domain(), "plant_node", "--params-file",
+                                  str(tmp_path / "nope.yaml")), 30)
+    assert code == 2 and "Traceback" not in out
+    assert out.strip() == f"plant_node: bad parameter: config file {tmp_path / 'nope.yaml'}: " \
+        "No such file or directory"

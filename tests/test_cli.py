@@ -63,9 +63,12 @@ def test_user_errors_are_one_line_with_exit_2(args, words):
 def test_simulate_writes_summary_and_csv_and_refuses_to_overwrite(tmp_path):
     out = tmp_path / "run"
     r = pmech("simulate", "--config", str(PAPER), "--out", str(out), "--duration", "0.5",
-              "--quiet")
+              "--quiet", "--json")
     summary = json.loads((out / "summary.json").read_text())
-    assert json.loads(r.stdout)["max_tracking_error_m"] == summary["max_tracking_error_m"]
+    assert json.loads(r.stdout) == summary  # --json: one document, the summary
+    human = pmech("simulate", "--out", str(out), "--duration", "0.5", "--quiet", "--force")
+    assert human.stdout.startswith("simulate: out-out, handover, 1000 Hz, 0.500 s (500 steps)")
+    assert f"max {summary['max_tracking_error_m'] * 1e6:.3g} um" in human.stdout
     for key in ("working_mode", "strategy", "rate_hz", "duration_s", "torque_limit_nm",
                 "max_tracking_error_m", "rms_tracking_error_m", "peak_main_torque_nm",
                 "peak_aux_torque_nm", "handovers", "singular_crossings"):

@@ -84,6 +84,18 @@ class Probe:
             self.node.destroy_node()
         rclpy.shutdown(context=self.context)
 
+    def trigger(self, service, timeout=20.0):
+        """Call a std_srvs/Trigger service: (success, message)."""
+        from std_srvs.srv import Trigger
+        client = self.node.create_client(Trigger, service)
+        assert client.wait_for_service(timeout_sec=timeout), service
+        future = client.call_async(Trigger.Request())
+        end = time.monotonic() + timeout
+        while not future.done() and time.monotonic() < end:
+            time.sleep(0.02)  # the probe's own thread spins the node
+        assert future.done(), service
+        return future.result().success, future.result().message
+
     def diag_values(self, key):
         """Every value reported under ``key`` on /diagnostics so far."""
         return [kv.value for m in list(self.log["diag"]) for st in m.status for kv in st.values
@@ -165,6 +177,9 @@ def test_controller_killed_supervisor_goes_torque_free_and_needs_rearm(cell):
     n_states = len(probe.log["joint_states"])
     time.sleep(0.3)
     assert len(probe.log["joint_states"]) > n_states + 100  # the plant keeps publishing
+    # the re-arm service says why it refuses while the controller is gone
+    ok, why = probe.trigger("/supervisor_node/rearm")
+    assert not ok and why == "re-arm refused: requests not fresh", why
     # a restarted controller does not resume control by itself ...
     procs["controller_node"] = start_node(domain, "controller_node", *args)
     assert wait_for(lambda: any(t > first_zero + 0.5 for t in probe.log["torque_request"]), 20)
@@ -172,11 +187,14 @@ def test_controller_killed_supervisor_goes_torque_free_and_needs_rearm(cell):
     mark = time.monotonic()
     time.sleep(0.3)
     assert all(zero(e) for t, _, e in probe.log["drive_command"] if t > mark)
-    # ... only an explicit re-arm does, ramped
+    # ... only an explicit re-arm does (the rearm topic; the service does the same), ramped
     pub = probe.node.create_publisher(Empty, "/rearm", JOB_QOS)
     armed = time.monotonic()
     assert wait_for(lambda: (pub.publish(Empty()), any(
-        t > armed and not zero(e) for t, _, e in probe.log["drive_command"]))[1], 10)
+        t > armed and not zero(e) for t, _, e in probe.log["drive_command"]))[1], 10), \
+        stop(procs["supervisor_node"])[-3000:]
+    ok, why = probe.trigger("/supervisor_node/rearm")
+    assert not ok and why == "not in FAULT: nothing to re-arm", why
     print(json.dumps({"fault": "controller SIGKILL", "detection_s": detection,
                       "max_torque_after_nm": 0.0}))
 

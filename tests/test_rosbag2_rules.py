@@ -10,6 +10,8 @@ rosbag2_storage_mcap's MCAPStorage::read_metadata (jazzy branch), not by our own
   ``offered_qos_profiles`` the same list as a YAML string.
 """
 
+import random
+
 import pytest
 import yaml
 from mcap.reader import make_reader
@@ -85,24 +87,48 @@ def written(tmp_path_factory):
 
 
 def check_bag_dir(d):
-    """metadata.yaml, the record and every channel's QoS of bag directory ``d``."""
+    """metadata.yaml, each file's record and every channel's QoS of bag directory ``d``."""
     doc = yaml.safe_load((d / "metadata.yaml").read_text())
-    check_bag_metadata(doc["rosbag2_bagfile_information"])
-    mcap_file = d / doc["rosbag2_bagfile_information"]["relative_file_paths"][0]
-    with open(mcap_file, "rb") as fh:
-        reader = make_reader(fh)
-        records = [m for m in reader.iter_metadata() if m.name == "rosbag2"]
-        channels = list(reader.get_summary().channels.values())
-    assert len(records) == 1
-    record = yaml.safe_load(records[0].metadata["serialized_metadata"])
-    assert "rosbag2_bagfile_information" not in record  # the fields at the top level
-    check_bag_metadata(record)
-    assert record["topics_with_message_count"] == \
-        doc["rosbag2_bagfile_information"]["topics_with_message_count"]
-    for ch in channels:
-        for q in yaml.safe_load(ch.metadata["offered_qos_profiles"]) or []:
-            check_qos(q)
+    info = doc["rosbag2_bagfile_information"]
+    check_bag_metadata(info)
+    assert [f["path"] for f in info["files"]] == info["relative_file_paths"]
+    assert sum(f["message_count"] for f in info["files"]) == info["message_count"]
+    for name in info["relative_file_paths"]:
+        with open(d / name, "rb") as fh:
+            reader = make_reader(fh)
+            records = [m for m in reader.iter_metadata() if m.name == "rosbag2"]
+            summary = reader.get_summary()
+        assert len(records) == 1, name
+        record = yaml.safe_load(records[0].metadata["serialized_metadata"])
+        assert "rosbag2_bagfile_information" not in record  # the fields at the top level
+        check_bag_metadata(record)
+        assert record["relative_file_paths"] == [name]
+        assert record["message_count"] == sum(summary.statistics.channel_message_counts.values())
+        for ch in summary.channels.values():
+            for q in yaml.safe_load(ch.metadata["offered_qos_profiles"]) or []:
+                check_qos(q)
 
 
 def test_metadata_yaml_and_record_decode_by_rosbag2_jazzy_rules(written):
     check_bag_dir(written)
+
+
+def test_a_split_bag_is_several_complete_files_read_in_order(tmp_path):
+    from pmech_ros.bag.reader import iter_raw
+    d = tmp_path / "split"
+    w = BagWriter(d, chunk_size=4096, max_bytes=20_000)
+    w.add_topic("/chatter", "std_msgs/msg/String")
+    payloads = []
+    rng = random.Random(1)
+    for i in range(600):
+        data = b"\x00\x01\x00\x00" + rng.randbytes(200)  # incompressible: the size grows
+        payloads.append(data)
+        w.write("/chatter", data, 1_000_000 + i * 1000)
+    w.split()  # and on request
+    w.write("/chatter", payloads[0], 2_000_000)
+    w.close()
+    files = sorted(d.glob("*.mcap"))
+    assert len(files) >= 4
+    check_bag_dir(d)
+    got = [bytes(data) for _, _, _, data in iter_raw(d)]
+    assert got == payloads + [payloads[0]]

@@ -72,7 +72,9 @@ def iter_raw(bag: str | Path, topics: set[str] | None = None
                     yield channel.topic, schema.name if schema else "", message.log_time, \
                         message.data
             except Exception as e:  # the mcap library raises several kinds on bad files
-                raise BagError(f"{f}: unreadable ({type(e).__name__}: {e})") from None
+                why = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+                raise BagError(f"{f}: unreadable ({why}); a cut or damaged recording? "
+                               "`pmech bag recover` rebuilds what is intact") from None
 
 
 def bag_params(bag: str | Path) -> Params:

@@ -114,73 +114,60 @@ class Topic:
 
 
 @dataclass
+class FilePart:
+    """One MCAP file of a (possibly split) bag."""
+
+    path: Path
+    start_ns: int | None = None
+    end_ns: int = 0
+    count: int = 0
+
+
+@dataclass
 class BagWriter:
-    """Open a new bag directory for writing; ``close()`` finalises it."""
+    """Open a new bag directory for writing; ``close()`` finalises it.
+
+    ``max_bytes`` / ``max_duration_s`` (0: never) split it into ``<name>_0.mcap``,
+    ``<name>_1.mcap``, ... as ``ros2 bag record --max-bag-size / --max-bag-duration`` does;
+    ``split()`` starts the next file now. Every file is a complete MCAP (its own schemas,
+    channels, summary and rosbag2 record); metadata.yaml lists them all."""
 
     directory: Path
     chunk_size: int = 256 * 1024
     topics: dict[str, Topic] = field(default_factory=dict)
+    max_bytes: int = 0
+    max_duration_s: float = 0.0
 
     def __post_init__(self) -> None:
         self.directory = Path(self.directory)
         if self.directory.exists() and any(self.directory.iterdir()):
             raise FileExistsError(f"{self.directory} exists and is not empty")
         self.directory.mkdir(parents=True, exist_ok=True)
-        self.file = self.directory / f"{self.directory.name}_0.mcap"
-        self._fh = open(self.file, "wb")
+        self.parts: list[FilePart] = []
+        self.start_ns: int | None = None
+        self.end_ns = 0
+        self.closed = False
+        self._open_part()
+
+    @property
+    def file(self) -> Path:
+        """The file being written."""
+        return self.parts[-1].path
+
+    def _open_part(self) -> None:
+        part = FilePart(self.directory / f"{self.directory.name}_{len(self.parts)}.mcap")
+        self.parts.append(part)
+        self._fh = open(part.path, "wb")
         self._writer = Writer(self._fh, chunk_size=self.chunk_size,
                               compression=CompressionType.ZSTD)
         self._writer.start(profile="ros2", library=f"pmech_ros {__version__}")
         self._schemas: dict[str, int] = {}
-        self.start_ns: int | None = None
-        self.end_ns = 0
-        self.closed = False
+        self._channels: dict[str, int] = {}
 
-    def add_topic(self, name: str, msgtype: str, qos: list[dict[str, Any]] | None = None,
-                  type_hash: str = "") -> Topic:
-        if name in self.topics:
-            return self.topics[name]
-        if msgtype not in self._schemas:
-            self._schemas[msgtype] = self._writer.register_schema(
-                name=msgtype, encoding="ros2msg", data=ros2msg_definition(msgtype).encode())
-        qos = qos or []
-        meta = {"offered_qos_profiles": yaml.safe_dump(qos, sort_keys=False) if qos else "",
-                "topic_type_hash": type_hash}
-        channel = self._writer.register_channel(topic=name, message_encoding="cdr",
-                                                schema_id=self._schemas[msgtype], metadata=meta)
-        self.topics[name] = Topic(name, msgtype, qos, type_hash, channel)
-        return self.topics[name]
-
-    def write(self, topic: str, data: bytes, log_time_ns: int,
-              publish_time_ns: int | None = None) -> None:
-        t = self.topics[topic]
-        self._writer.add_message(channel_id=t.channel, log_time=log_time_ns, data=data,
-                                 publish_time=publish_time_ns if publish_time_ns is not None
-                                 else log_time_ns, sequence=t.count)
-        t.count += 1
-        self.start_ns = log_time_ns if self.start_ns is None else min(self.start_ns, log_time_ns)
-        self.end_ns = max(self.end_ns, log_time_ns)
-
-    def flush(self) -> None:
-        """End the open chunk and push it to the file (bounds what a crash can lose)."""
-        self._writer.flush()
-        self._fh.flush()
-
-    def metadata(self) -> dict[str, Any]:
-        return metadata_dict(self.file.name, self.start_ns or 0,
-                             max(0, self.end_ns - (self.start_ns or 0)),
-                             list(self.topics.values()))
-
-    def close(self, custom_data: dict[str, str] | None = None) -> None:
-        """Finalise: summary, footer, the rosbag2 metadata record and metadata.yaml.
-
-        ``custom_data`` lands in metadata.yaml (as rosbag2's) and in a ``pmech`` record."""
-        if self.closed:
-            return
-        self.closed = True
-        meta = self.metadata()
+    def _finish_part(self, custom_data: dict[str, str] | None) -> None:
+        part = self.parts[-1]
+        meta = metadata_dict([part], list(self.topics.values()), per_part=True)
         if custom_data:
-            meta["rosbag2_bagfile_information"]["custom_data"] = dict(custom_data)
             self._writer.add_metadata("pmech", dict(custom_data))
         # rosbag2 Jazzy's MCAPStorage::read_metadata decodes this string as a BagMetadata with
         # its fields at the top level (only metadata.yaml wraps them in
@@ -190,18 +177,100 @@ class BagWriter:
                                                   sort_keys=False)})
         self._writer.finish()
         self._fh.close()
+
+    def split(self) -> None:
+        """Close the current file and go on in the next one (topics carry over)."""
+        self._finish_part(None)
+        self._open_part()
+
+    def _channel(self, t: Topic) -> int:
+        """The topic's channel in the current file (registered on first use there)."""
+        if t.name not in self._channels:
+            if t.msgtype not in self._schemas:
+                self._schemas[t.msgtype] = self._writer.register_schema(
+                    name=t.msgtype, encoding="ros2msg",
+                    data=ros2msg_definition(t.msgtype).encode())
+            meta = {"offered_qos_profiles": yaml.safe_dump(t.qos, sort_keys=False)
+                    if t.qos else "", "topic_type_hash": t.type_hash}
+            self._channels[t.name] = self._writer.register_channel(
+                topic=t.name, message_encoding="cdr", schema_id=self._schemas[t.msgtype],
+                metadata=meta)
+        return self._channels[t.name]
+
+    def add_topic(self, name: str, msgtype: str, qos: list[dict[str, Any]] | None = None,
+                  type_hash: str = "") -> Topic:
+        if name in self.topics:
+            return self.topics[name]
+        t = Topic(name, msgtype, qos or [], type_hash, 0)
+        t.channel = self._channel(t)
+        self.topics[name] = t
+        return t
+
+    def _due_split(self, log_time_ns: int) -> bool:
+        part = self.parts[-1]
+        if not part.count:
+            return False
+        if self.max_bytes and self._fh.tell() >= self.max_bytes:
+            return True
+        return bool(self.max_duration_s) and part.start_ns is not None and \
+            log_time_ns - part.start_ns >= self.max_duration_s * 1e9
+
+    def write(self, topic: str, data: bytes, log_time_ns: int,
+              publish_time_ns: int | None = None) -> None:
+        if self._due_split(log_time_ns):
+            self.split()
+        t = self.topics[topic]
+        part = self.parts[-1]
+        self._writer.add_message(channel_id=self._channel(t), log_time=log_time_ns, data=data,
+                                 publish_time=publish_time_ns if publish_time_ns is not None
+                                 else log_time_ns, sequence=t.count)
+        t.count += 1
+        part.count += 1
+        part.start_ns = log_time_ns if part.start_ns is None else min(part.start_ns,
+                                                                       log_time_ns)
+        part.end_ns = max(part.end_ns, log_time_ns)
+        self.start_ns = log_time_ns if self.start_ns is None else min(self.start_ns, log_time_ns)
+        self.end_ns = max(self.end_ns, log_time_ns)
+
+    def flush(self) -> None:
+        """End the open chunk and push it to the file (bounds what a crash can lose)."""
+        self._writer.flush()
+        self._fh.flush()
+
+    def metadata(self) -> dict[str, Any]:
+        return metadata_dict(self.parts, list(self.topics.values()))
+
+    def close(self, custom_data: dict[str, str] | None = None) -> None:
+        """Finalise: summary, footer, the rosbag2 metadata record and metadata.yaml.
+
+        ``custom_data`` lands in metadata.yaml (as rosbag2's) and in a ``pmech`` record of
+        every file."""
+        if self.closed:
+            return
+        self.closed = True
+        self._finish_part(custom_data)
+        meta = self.metadata()
+        if custom_data:
+            meta["rosbag2_bagfile_information"]["custom_data"] = dict(custom_data)
         write_metadata_yaml(self.directory, meta)
 
 
-def metadata_dict(file_name: str, start_ns: int, duration_ns: int, topics: list[Any]
+def metadata_dict(parts: list[FilePart], topics: list[Any], per_part: bool = False
                   ) -> dict[str, Any]:
-    total = sum(t.count for t in topics)
+    """rosbag2 v9 BagMetadata of the files ``parts`` (``per_part``: of the last file alone,
+    for its own record; topic counts are then the whole bag's so far)."""
+    if per_part:
+        parts = parts[-1:]
+    starts = [p.start_ns for p in parts if p.start_ns is not None]
+    start = min(starts) if starts else 0
+    end = max((p.end_ns for p in parts), default=0)
+    total = sum(p.count for p in parts)
     return {"rosbag2_bagfile_information": {
         "version": 9,
         "storage_identifier": "mcap",
-        "relative_file_paths": [file_name],
-        "duration": {"nanoseconds": duration_ns},
-        "starting_time": {"nanoseconds_since_epoch": start_ns},
+        "relative_file_paths": [p.path.name for p in parts],
+        "duration": {"nanoseconds": max(0, end - start)},
+        "starting_time": {"nanoseconds_since_epoch": start},
         "message_count": total,
         "topics_with_message_count": [
             {"topic_metadata": {"name": t.name, "type": t.msgtype, "serialization_format": "cdr",
@@ -210,8 +279,10 @@ def metadata_dict(file_name: str, start_ns: int, duration_ns: int, topics: list[
              "message_count": t.count} for t in topics],
         "compression_format": "",
         "compression_mode": "",
-        "files": [{"path": file_name, "starting_time": {"nanoseconds_since_epoch": start_ns},
-                   "duration": {"nanoseconds": duration_ns}, "message_count": total}],
+        "files": [{"path": p.path.name,
+                   "starting_time": {"nanoseconds_since_epoch": p.start_ns or 0},
+                   "duration": {"nanoseconds": max(0, p.end_ns - (p.start_ns or p.end_ns))},
+                   "message_count": p.count} for p in parts],
         "custom_data": None,
         "ros_distro": "jazzy",
     }}

@@ -17,7 +17,7 @@ from typing import Any
 
 import yaml
 
-from .common import UsageError
+from .common import Interrupted, UsageError
 from ..bag.reader import BagError, bag_params, iter_raw, mcap_files
 
 
@@ -180,11 +180,36 @@ def cmd_export(args: argparse.Namespace) -> None:
 
 
 def cmd_replay(args: argparse.Namespace) -> None:
-    from ..nodes.player import PlayError, replay
+    from ..nodes.player import PlayError, PlayInterrupted, replay
+    from .offline import Progress
+    progress = Progress("replay", args.quiet)
     try:
-        replay(args)
+        progress.total = message_count(args.bag, set(args.topics) if args.topics else None)
+        replay(args, progress)
     except (PlayError, BagError) as e:
         raise UsageError(str(e)) from None
+    except PlayInterrupted as e:
+        raise Interrupted(str(e)) from None
+    progress(progress.total, progress.total)
+
+
+def message_count(bag: str | Path, topics: set[str] | None = None) -> int:
+    """Messages in a bag (of ``topics``), from the MCAP statistics."""
+    from mcap.reader import make_reader
+    total = 0
+    for f in mcap_files(bag):
+        with open(f, "rb") as fh:
+            try:
+                summary = make_reader(fh).get_summary()
+            except Exception as e:  # noqa: BLE001 - the mcap library raises several kinds
+                raise BagError(f"{f}: unreadable ({type(e).__name__}: {e}); a cut or damaged "
+                               "recording? `pmech bag recover` rebuilds it") from None
+        if summary is None or summary.statistics is None:
+            raise BagError(f"{f}: no summary (a cut recording? `pmech bag recover` rebuilds it)")
+        names = {cid: ch.topic for cid, ch in summary.channels.items()}
+        total += sum(n for cid, n in summary.statistics.channel_message_counts.items()
+                     if topics is None or names.get(cid) in topics)
+    return total
 
 
 def cmd_plot(args: argparse.Namespace) -> None:
@@ -200,7 +225,12 @@ def cmd_plot(args: argparse.Namespace) -> None:
     except BagError as e:
         raise UsageError(str(e)) from None
     if len(series) == 0:
-        raise UsageError(f"{args.bag}: no complete loop step to plot (per topic: {counts})")
+        lacking = sorted(t for t, n in counts.items() if not n)
+        raise UsageError(f"{args.bag}: no complete loop step to plot: "
+                         + (f"no {', '.join(lacking)} messages" if lacking else
+                            "its loop topics share no step")
+                         + f" (namespace '{namespace or '/'}'; `pmech bag info` lists what "
+                           "it has)")
     ranges = plots.run_figure(series, out, f"{args.bag}: {params.control.working_mode}, "
                               f"{params.supervisor.strategy}",
                               params.supervisor.torque_limit_nm)

@@ -13,6 +13,10 @@ class UsageError(Exception):
     """A bad argument or file: printed as one line, exit code 2."""
 
 
+class Interrupted(Exception):
+    """Ctrl-C: the message says what was kept (exit code 130)."""
+
+
 def load_config(path: str, sets: list[str] | None = None) -> dict[str, Any]:
     """The config file, with ``--set KEY=VALUE`` overrides (values parsed as YAML)."""
     from .cell_spec import find_config

@@ -5,18 +5,61 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NoReturn
 
 from ..core import params as P
-from .common import UsageError, load_config
+from .common import Interrupted, UsageError, load_config
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with its errors as one line: `pmech: error: ...` and exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        sub = self.prog.split(" ", 1)[1] + ": " if " " in self.prog else ""
+        self.exit(2, f"pmech: error: {sub}{message} (see {self.prog} --help)\n")
+
+
+def _number(kind: type, low: float | None = None, low_open: bool = False,
+            high: float | None = None) -> Callable[[str], Any]:
+    """An argparse type: a finite number (int or float) within bounds, or a clear error."""
+    def parse(text: str) -> Any:
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is not {'an integer' if kind is int else 'a number'}") from None
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{text!r}: must be a finite number")
+        if low is not None and (v <= low if low_open else v < low):
+            raise argparse.ArgumentTypeError(f"{text}: must be {'>' if low_open else '>='} "
+                                             f"{low:g}")
+        if high is not None and v > high:
+            raise argparse.ArgumentTypeError(f"{text}: must be <= {high:g}")
+        return v
+    parse.__name__ = kind.__name__  # argparse names the type in its messages
+    return parse
+
+
+FINITE = _number(float)
+POSITIVE = _number(float, 0.0, low_open=True)
+NONNEGATIVE = _number(float, 0.0)
+COUNT = _number(int, 1)
+PRIORITY = _number(int, 0, high=98)
 
 
 def _common_config(sp: argparse.ArgumentParser) -> None:
-    sp.add_argument("--config", default="config/paper.yaml", help="ROS params YAML file")
+    sp.add_argument("--config", default="paper.yaml",
+                    help="ROS params YAML file: a path, or a name in the installed "
+                    "share/pmech_ros/config (default paper.yaml)")
     sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a parameter, e.g. --set dynamics.mass=5 (repeatable)")
+
+
+def _json(sp: argparse.ArgumentParser, what: str = "the result") -> None:
+    sp.add_argument("--json", action="store_true", help=f"print {what} as one JSON document")
 
 
 def _emit(args: argparse.Namespace, data: dict[str, Any], text: str) -> None:
@@ -94,113 +137,167 @@ def _lazy(module: str, func: str) -> Callable[[argparse.Namespace], None]:
     return run
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="pmech", description=__doc__)
-    sub = ap.add_subparsers(dest="command", required=True)
+DESCRIPTION = """Simulation and control of the five-bar laser-beam steering mechanism.
 
-    sp = sub.add_parser("ik", help="inverse position problem")
+Position problems (ik, fk), accuracy, the offline closed loop (simulate, analyze), the ROS 2
+cell (run), bags (replay, plot, bag), benchmarks (bench). `pmech <command> --help` for each.
+Errors are one line on stderr and exit code 2; Ctrl-C says what was kept (exit code 130)."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = Parser(prog="pmech", description=DESCRIPTION,
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                            parser_class=Parser, help="what to do")
+    mode_help = "working mode, left arm first (default: control.working_mode)"
+
+    sp = sub.add_parser("ik", help="inverse position problem: q for a point",
+                        description="Drive angles q for an output point in a working mode.")
     _common_config(sp)
-    sp.add_argument("--mode", choices=P.MODES)
-    sp.add_argument("--point", nargs=2, type=float, required=True, metavar=("X", "Y"))
-    sp.add_argument("--json", action="store_true")
+    sp.add_argument("--mode", choices=P.MODES, help=mode_help)
+    sp.add_argument("--point", nargs=2, type=FINITE, required=True, metavar=("X", "Y"),
+                    help="output point A, m")
+    _json(sp)
     sp.set_defaults(func=cmd_ik)
 
-    sp = sub.add_parser("fk", help="forward position problem")
+    sp = sub.add_parser("fk", help="forward position problem: the point for q",
+                        description="Output point A for drive angles q in an assembly mode.")
     _common_config(sp)
-    sp.add_argument("--q", nargs=2, type=float, required=True, metavar=("Q1", "Q2"))
+    sp.add_argument("--q", nargs=2, type=FINITE, required=True, metavar=("Q1", "Q2"),
+                    help="drive angles, rad, counter-clockwise from +x")
     sp.add_argument("--assembly", type=int, choices=(1, -1), default=1,
                     help="+1: A on the left of B->E (sign of det A)")
-    sp.add_argument("--json", action="store_true")
+    _json(sp)
     sp.set_defaults(func=cmd_fk)
 
-    sp = sub.add_parser("accuracy", help="output-point error from link errors")
+    sp = sub.add_parser("accuracy", help="output-point error from link errors",
+                        description="How manufacturing errors of the links move A: linear, "
+                        "exact, worst case, RSS and Monte Carlo.")
     _common_config(sp)
-    sp.add_argument("--mode", choices=P.MODES)
-    sp.add_argument("--point", nargs=2, type=float, required=True, metavar=("X", "Y"))
-    sp.add_argument("--tolerance", type=float, default=1e-4)
-    sp.add_argument("--samples", type=int, default=100_000)
-    sp.add_argument("--json", action="store_true")
+    sp.add_argument("--mode", choices=P.MODES, help=mode_help)
+    sp.add_argument("--point", nargs=2, type=FINITE, required=True, metavar=("X", "Y"),
+                    help="output point A, m")
+    sp.add_argument("--tolerance", type=POSITIVE, default=1e-4,
+                    help="tolerance of every parameter, m or rad (default 1e-4)")
+    sp.add_argument("--samples", type=COUNT, default=100_000,
+                    help="Monte Carlo samples (default 100000)")
+    _json(sp)
     sp.set_defaults(func=cmd_accuracy)
 
-    sp = sub.add_parser("simulate", help="offline closed loop (no ROS)")
+    sp = sub.add_parser("simulate", help="offline closed loop (no ROS)",
+                        description="The paper's closed loop offline: summary.json, "
+                        "timeseries.csv and, with --plot, the figures.")
     _common_config(sp)
-    sp.add_argument("--out", required=True)
-    sp.add_argument("--strategy", choices=P.STRATEGIES)
-    sp.add_argument("--duration", type=float)
-    sp.add_argument("--rate", type=float)
-    sp.add_argument("--plot", action="store_true")
+    sp.add_argument("--out", required=True, help="output folder")
+    sp.add_argument("--strategy", choices=P.STRATEGIES,
+                    help="drive allocation (default: supervisor.strategy)")
+    sp.add_argument("--duration", type=POSITIVE, help="run length, s")
+    sp.add_argument("--rate", type=POSITIVE, help="loop rate, Hz")
+    sp.add_argument("--plot", action="store_true", help="also draw the figures")
     sp.add_argument("--force", action="store_true", help="overwrite an existing output")
-    sp.add_argument("--quiet", action="store_true")
+    sp.add_argument("--quiet", action="store_true", help="no progress bar")
+    _json(sp, "the summary")
     sp.set_defaults(func=cmd_simulate)
 
-    sp = sub.add_parser("analyze", help="workspace maps of singularity and accuracy")
+    sp = sub.add_parser("analyze", help="workspace maps of singularity and accuracy",
+                        description="Maps over the workspace: det A, det B, det A*, accuracy.")
     _common_config(sp)
-    sp.add_argument("--out", required=True)
-    sp.add_argument("--grid", type=int, default=300)
-    sp.add_argument("--tolerance", type=float, default=1e-4)
-    sp.add_argument("--force", action="store_true")
+    sp.add_argument("--out", required=True, help="output folder")
+    sp.add_argument("--grid", type=COUNT, default=300, help="grid points per axis (default 300)")
+    sp.add_argument("--tolerance", type=POSITIVE, default=1e-4,
+                    help="link tolerance for the accuracy map, m or rad (default 1e-4)")
+    sp.add_argument("--force", action="store_true", help="overwrite an existing output")
+    sp.add_argument("--quiet", action="store_true", help="no progress bar")
+    _json(sp, "the figures written")
     sp.set_defaults(func=cmd_analyze)
 
-    sp = sub.add_parser("run", help="the ROS 2 cell: four nodes + recorder")
+    sp = sub.add_parser("run", help="the ROS 2 cell: four nodes + recorder",
+                        description="The cell over Fast DDS (loopback unless "
+                        "ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise): bag, summary.json.")
     _common_config(sp)
-    sp.add_argument("--out", required=True)
-    sp.add_argument("--mode", choices=("lockstep", "realtime"))
-    sp.add_argument("--duration", type=float)
-    sp.add_argument("--rate", type=float, help="loop rate, Hz")
-    sp.add_argument("--strategy", choices=P.STRATEGIES)
-    sp.add_argument("--namespace", default="")
-    sp.add_argument("--single-process", action="store_true")
-    sp.add_argument("--realtime-priority", type=int, metavar="N",
-                    help="SCHED_FIFO priority of the loop nodes (trajectory N-5), 0 = normal "
-                    "scheduling (the default; see README, Scheduling)")
-    sp.add_argument("--plot", action="store_true")
-    sp.add_argument("--force", action="store_true")
-    sp.add_argument("--quiet", action="store_true")
+    sp.add_argument("--out", required=True, help="output folder (bag, summary, logs)")
+    sp.add_argument("--mode", choices=("lockstep", "realtime"),
+                    help="lockstep (deterministic, default) or realtime (wall clock)")
+    sp.add_argument("--duration", type=POSITIVE, help="run length, s")
+    sp.add_argument("--rate", type=POSITIVE, help="loop rate, Hz")
+    sp.add_argument("--strategy", choices=P.STRATEGIES,
+                    help="drive allocation (default: supervisor.strategy)")
+    sp.add_argument("--namespace", default="", help="namespace of the cell (default: root)")
+    sp.add_argument("--single-process", action="store_true",
+                    help="all nodes in this process on one executor")
+    sp.add_argument("--realtime-priority", type=PRIORITY, metavar="N",
+                    help="SCHED_FIFO priority of the loop nodes, 0 to 98 (trajectory N-5); 0 "
+                    "= normal scheduling (the default; see README, Scheduling)")
+    sp.add_argument("--plot", action="store_true", help="also draw the figures")
+    sp.add_argument("--force", action="store_true", help="overwrite an existing output")
+    sp.add_argument("--quiet", action="store_true", help="no progress bar")
+    _json(sp, "the summary (with the cell's figures)")
     sp.set_defaults(func=_lazy("cli.run", "cmd_run"))
 
-    sp = sub.add_parser("replay", help="publish a recorded bag")
-    sp.add_argument("bag")
-    sp.add_argument("--rate", type=float, default=1.0)
-    sp.add_argument("--loop", action="store_true")
-    sp.add_argument("--topics", nargs="+")
-    sp.add_argument("--remap", nargs="+", default=[], metavar="FROM:=TO")
-    sp.add_argument("--clock", nargs="?", type=float, const=100.0, default=None, metavar="HZ")
-    sp.add_argument("--start-offset", type=float, default=0.0)
-    sp.add_argument("--qos-from-bag", action="store_true")
-    sp.add_argument("--wait-for-all-acked", type=float, default=5000.0, metavar="MS",
+    sp = sub.add_parser("replay", help="publish a recorded bag",
+                        description="Publish a bag's messages with their recorded timing, as "
+                        "`ros2 bag play`. Services on the player node: ~/pause, ~/resume, "
+                        "~/toggle_paused (std_srvs); parameter ~rate changes the rate.")
+    sp.add_argument("bag", help="bag directory or .mcap file")
+    sp.add_argument("--rate", type=POSITIVE, default=1.0, help="playback rate (default 1)")
+    sp.add_argument("--loop", action="store_true", help="play again and again (Ctrl-C stops)")
+    sp.add_argument("--topics", nargs="+", help="only these topics")
+    sp.add_argument("--remap", nargs="+", default=[], metavar="FROM:=TO",
+                    help="publish a topic under another name")
+    sp.add_argument("--clock", nargs="?", type=POSITIVE, const=100.0, default=None,
+                    metavar="HZ", help="publish /clock with the bag's time at HZ (default "
+                    "100); a recorded /clock is then not played")
+    sp.add_argument("--start-offset", type=NONNEGATIVE, default=0.0,
+                    help="start this many s into the bag")
+    sp.add_argument("--duration", type=POSITIVE, help="play only this many s of the bag")
+    sp.add_argument("--start-paused", action="store_true", help="wait for ~/resume")
+    sp.add_argument("--qos-from-bag", action="store_true",
+                    help="offer exactly the recorded QoS (default: reliable, transient local)")
+    sp.add_argument("--wait-for-all-acked", type=FINITE, default=5000.0, metavar="MS",
                     help="at the end, wait up to MS ms for every subscriber to acknowledge "
                          "what it was sent (as ros2 bag play; 0: for ever, < 0: not at all; "
                          "default 5000, longer than Fast DDS's 3 s repair period)")
+    sp.add_argument("--quiet", action="store_true", help="no progress bar")
     sp.set_defaults(func=_lazy("cli.bag_tools", "cmd_replay"))
 
-    sp = sub.add_parser("plot", help="Fig. 3 / Fig. 4 from a bag")
-    sp.add_argument("bag")
-    sp.add_argument("-o", "--output", required=True)
-    sp.add_argument("--force", action="store_true")
+    sp = sub.add_parser("plot", help="Fig. 3 / Fig. 4 from a bag",
+                        description="The run's figure from a pmech bag.")
+    sp.add_argument("bag", help="bag directory or .mcap file")
+    sp.add_argument("-o", "--output", required=True, help="image file to write (.png)")
+    sp.add_argument("--force", action="store_true", help="overwrite an existing output")
     sp.add_argument("--json", action="store_true", help="also print the panels' axis ranges")
     sp.set_defaults(func=_lazy("cli.bag_tools", "cmd_plot"))
 
-    sp = sub.add_parser("bag", help="bag tools: info, recover, export")
-    bsub = sp.add_subparsers(dest="bag_command", required=True)
-    b = bsub.add_parser("info")
-    b.add_argument("bag")
+    sp = sub.add_parser("bag", help="bag tools: info, recover, export",
+                        description="Inspect, repair and export bags.")
+    bsub = sp.add_subparsers(dest="bag_command", required=True, metavar="TOOL",
+                             parser_class=Parser, help="which tool")
+    b = bsub.add_parser("info", help="topics, counts, rates, checks",
+                        description="Topics, types, counts and rates of a bag, and checks.")
+    b.add_argument("bag", help="bag directory or .mcap file")
     b.set_defaults(func=_lazy("cli.bag_tools", "cmd_info"))
-    b = bsub.add_parser("recover")
-    b.add_argument("bag")
-    b.add_argument("-o", "--output")
-    b.add_argument("--force", action="store_true")
+    b = bsub.add_parser("recover", help="rebuild a damaged bag",
+                        description="Rebuild a bag cut by a crash or with damaged bytes: "
+                        "every intact chunk is kept.")
+    b.add_argument("bag", help="bag directory or .mcap file")
+    b.add_argument("-o", "--output", help="new bag directory (default: <bag>_recovered)")
+    b.add_argument("--force", action="store_true", help="overwrite an existing output")
     b.set_defaults(func=_lazy("cli.bag_tools", "cmd_recover"))
-    b = bsub.add_parser("export")
-    b.add_argument("bag")
-    b.add_argument("--csv", required=True, metavar="DIR")
-    b.add_argument("--force", action="store_true")
+    b = bsub.add_parser("export", help="one CSV per topic",
+                        description="Every message as CSV rows, one file per topic.")
+    b.add_argument("bag", help="bag directory or .mcap file")
+    b.add_argument("--csv", required=True, metavar="DIR", help="folder to write")
+    b.add_argument("--force", action="store_true", help="overwrite an existing output")
     b.set_defaults(func=_lazy("cli.bag_tools", "cmd_export"))
 
-    sp = sub.add_parser("bench", help="benchmarks that print figures")
-    sp.add_argument("what", choices=("kinematics", "simulate", "cell", "bag", "soak", "all"))
+    sp = sub.add_parser("bench", help="benchmarks that print figures",
+                        description="Speed figures with baselines measured in the same run.")
+    sp.add_argument("what", choices=("kinematics", "simulate", "cell", "bag", "soak", "all"),
+                    help="which benchmark")
     sp.add_argument("--out", help="write a markdown report")
-    sp.add_argument("--duration", type=float, default=600.0, help="soak length, s")
-    sp.add_argument("--points", type=int, default=1_000_000)
+    sp.add_argument("--duration", type=POSITIVE, default=600.0, help="soak length, s")
+    sp.add_argument("--points", type=COUNT, default=1_000_000,
+                    help="points of the kinematics benchmark")
     sp.set_defaults(func=_lazy("bench.micro", "cmd_bench"))
     return ap
 
@@ -216,7 +313,13 @@ def main(argv: list[str] | None = None) -> int:
     except (P.ConfigError, UnreachableError, PathError, UsageError) as e:
         print(f"pmech: error: {e}", file=sys.stderr)
         return 2
+    except Interrupted as e:
+        print(f"pmech: interrupted: {e}", file=sys.stderr)
+        return 130
     except KeyboardInterrupt:
+        what = {"simulate": "nothing was written (summary and figures come at the end)",
+                "analyze": "nothing was written", "bench": "no report was written"}
+        print(f"pmech: interrupted: {what.get(args.command, 'stopped')}", file=sys.stderr)
         return 130
     return 0
 

@@ -26,8 +26,9 @@ def prepare_out(path: str, force: bool, names: tuple[str, ...]) -> Path:
 class Progress:
     """A one-line progress bar on stderr (silent when not a terminal or --quiet)."""
 
-    def __init__(self, label: str, quiet: bool = False):
+    def __init__(self, label: str, quiet: bool = False, total: int = 0):
         self.label = label
+        self.total = total
         self.on = not quiet and sys.stderr.isatty()
         self.last = -1
 
@@ -64,20 +65,64 @@ def simulate(args: argparse.Namespace) -> None:
     if args.plot:
         from . import plots
         plots.run_figures(series, summary, out)
-    print_summary(summary)
+    report(args, summary, "simulate", out)
 
 
-def print_summary(s: dict[str, Any]) -> None:
-    keys = ("working_mode", "strategy", "rate_hz", "duration_s", "torque_limit_nm",
-            "max_tracking_error_m", "rms_tracking_error_m", "peak_main_torque_nm",
-            "peak_aux_torque_nm", "peak_requested_main_torque_nm", "handovers",
-            "singular_crossings")
-    print(json.dumps({k: s[k] for k in keys if k in s}, indent=2))
+SUMMARY_KEYS = ("working_mode", "strategy", "rate_hz", "duration_s", "steps",
+                "torque_limit_nm", "max_tracking_error_m", "rms_tracking_error_m",
+                "peak_main_torque_nm", "peak_aux_torque_nm", "peak_requested_main_torque_nm",
+                "handovers", "singular_crossings")
+
+
+def summary_text(s: dict[str, Any], what: str, out: Path) -> str:
+    """The human summary of a run (simulate or cell): a few lines, SI units."""
+    def peak(v: list[float]) -> str:
+        return " / ".join(f"{x:.3g}" for x in v)
+    hand = ", ".join(f"{h['t_on']:.3f}-{h['t_off']:.3f} s" for h in s["handovers"]) or "none"
+    cross = ", ".join(f"{c['kind']} at {c['t']:.3f} s" for c in s["singular_crossings"])
+    lines = [f"{what}: {s['working_mode']}, {s['strategy']}, {s['rate_hz']:g} Hz, "
+             f"{s['duration_s']:.3f} s ({s['steps']} steps) -> {out}",
+             f"  tracking error   max {s['max_tracking_error_m'] * 1e6:.3g} um, "
+             f"rms {s['rms_tracking_error_m'] * 1e6:.3g} um",
+             f"  main torque      peak {peak(s['peak_main_torque_nm'])} N m (limit "
+             f"{s['torque_limit_nm']:g}), requested up to "
+             f"{max(s['peak_requested_main_torque_nm']):.3g}",
+             f"  aux torque       peak {peak(s['peak_aux_torque_nm'])} N m",
+             f"  handovers        {hand}",
+             f"  singular         {cross or 'no crossing'}"]
+    cell = s.get("cell")
+    if cell:
+        lines.append(f"  cell             {cell['processes']} process(es), {cell['timing']}, "
+                     f"{cell['steps_recorded']} of {cell['steps_expected']} steps recorded, "
+                     f"{cell['wall_s']:.2f} s wall")
+        plant = cell.get("plant")
+        if plant:
+            lat = plant["latency_ms"]
+            lines.append(f"  loop             latency p50 {lat['p50']:.2f} / p99 {lat['p99']:.2f}"
+                         f" / max {lat['max']:.2f} ms, late {plant['late_fraction']:.1%}, "
+                         f"missed {plant['missed_fraction']:.1%}")
+        faults = cell.get("supervisor_faults") or []
+        lines.append(f"  faults           {len(faults)}" + (
+            f", first {faults[0]['t_s']:.2f} s in: {faults[0]['reason']}" if faults else ""))
+    lines.append(f"  files            {out / 'summary.json'}, {out / 'timeseries.csv'}")
+    return "\n".join(lines)
+
+
+def report(args: argparse.Namespace, summary: dict[str, Any], what: str, out: Path) -> None:
+    """--json: the summary as one document; else the human summary."""
+    if getattr(args, "json", False):
+        print(json.dumps(summary, indent=2))
+    else:
+        print(summary_text(summary, what, out))
 
 
 def analyze(args: argparse.Namespace) -> None:
     from . import plots
     p = load_config(args.config, args.set)
     out = prepare_out(args.out, args.force, ("maps.png",))
-    files = plots.workspace_maps(p, out, grid=args.grid, tolerance=args.tolerance)
-    print(json.dumps({"figures": [str(f) for f in files]}, indent=2))
+    files = plots.workspace_maps(p, out, grid=args.grid, tolerance=args.tolerance,
+                                 progress=Progress("analyze", args.quiet))
+    if args.json:
+        print(json.dumps({"figures": [str(f) for f in files]}, indent=2))
+    else:
+        print("analyze: wrote " + ", ".join(str(f) for f in files))

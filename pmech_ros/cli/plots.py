@@ -3,7 +3,7 @@ det A, with the authority bands shaded; and workspace maps. Headless (Agg)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -92,8 +92,8 @@ def run_figures(series: np.ndarray, summary: Mapping[str, Any], out: Path) -> li
     return files + [out / "run.png"]
 
 
-def workspace_maps(p: Mapping[str, Any], out: Path, grid: int = 300, tolerance: float = 1e-4
-                   ) -> list[Path]:
+def workspace_maps(p: Any, out: Path, grid: int = 300, tolerance: float = 1e-4,
+                   progress: Callable[[int, int], None] | None = None) -> list[Path]:
     geom = kin.Geometry.from_params(p)
     mode = p.control.working_mode
     reach = float(max(geom.l1 + geom.l2))
@@ -101,17 +101,24 @@ def workspace_maps(p: Mapping[str, Any], out: Path, grid: int = 300, tolerance: 
     hi = geom.bases.max(0) + reach
     xs, ys = np.linspace(lo[0], hi[0], grid), np.linspace(lo[1], hi[1], grid)
     pts = np.stack(np.meshgrid(xs, ys), -1)
+    tick = progress or (lambda k, n: None)
     with np.errstate(all="ignore"):
         q = kin.ik(geom, pts, mode, strict=False)
-        maps = {
-            "det A (main type II)": kin.type2_measure(geom, q, pts),
+        makers: dict[str, Callable[[], Any]] = {
+            "det A (main type II)": lambda: kin.type2_measure(geom, q, pts),
             "det B (main type I), min over arms":
-                np.min(np.abs(kin.type1_measure(geom, q, pts)), -1),
-            "det A* (aux type II)": kin.aux_type2_measure(geom, pts) * np.isfinite(q[..., 0]),
-            "sigma_min/sigma_max of dA/dq": kin.sigma_ratio(kin.jacobian(geom, q, pts)),
-            f"worst-case error (um), tol {tolerance:g}": np.log10(
+                lambda: np.min(np.abs(kin.type1_measure(geom, q, pts)), -1),
+            "det A* (aux type II)":
+                lambda: kin.aux_type2_measure(geom, pts) * np.isfinite(q[..., 0]),
+            "sigma_min/sigma_max of dA/dq":
+                lambda: kin.sigma_ratio(kin.jacobian(geom, q, pts)),
+            f"worst-case error (um), tol {tolerance:g}": lambda: np.log10(
                 acc.worst_case_map(geom, mode, pts, tolerance) * 1e6),
         }
+        maps = {}
+        for i, (name, make) in enumerate(makers.items()):
+            tick(i, len(makers) + 1)
+            maps[name] = make()
     law = traj.from_params(p)
     duration = law.duration or float(p.simulation.duration_s)
     path = law.sample(np.linspace(0.0, duration, 500))[0]
@@ -129,4 +136,5 @@ def workspace_maps(p: Mapping[str, Any], out: Path, grid: int = 300, tolerance: 
     fig.tight_layout()
     fig.savefig(out / "maps.png", dpi=80)
     plt.close(fig)
+    tick(1, 1)
     return [out / "maps.png"]

@@ -23,8 +23,8 @@ from pathlib import Path
 from typing import Any
 
 from .cell_spec import NODES, NodeSpec, cell, common_ros_args, find_config, node_specific
-from .common import UsageError
-from .offline import Progress, prepare_out, print_summary, sim_params
+from .common import Interrupted, UsageError
+from .offline import Progress, prepare_out, report, sim_params
 from ..core import simulation as sim
 from ..core import trajectory as traj
 from ..core.kinematics import Geometry
@@ -262,8 +262,8 @@ def cmd_run(args: argparse.Namespace) -> None:
     loop_law = traj.from_params(params)
     n_steps, dt = sim.steps_for(params, loop_law)
     geom = Geometry.from_params(params)
-    report = traj.check_path(geom, params.control.working_mode, loop_law, n_steps * dt,
-                             float(params.simulation.rate_hz))
+    path_report = traj.check_path(geom, params.control.working_mode, loop_law, n_steps * dt,
+                                  float(params.simulation.rate_hz))
     t0 = time.monotonic()
     try:
         if args.single_process:
@@ -277,6 +277,10 @@ def cmd_run(args: argparse.Namespace) -> None:
             cpu, rss, launcher_dropped, hung = run_multi(args, params, out, n_steps)
     except RuntimeError as e:
         raise UsageError(f"the cell failed: {e}") from None
+    except KeyboardInterrupt:
+        raise Interrupted(f"the cell was stopped (every node ended by SIGINT, the recorder "
+                          f"last); the bag so far is in {out / 'bag'}: `pmech bag info` reads "
+                          "it, `pmech bag recover` rebuilds it if it was cut") from None
     wall = time.monotonic() - t0
     if args.single_process:
         from ..nodes.common import fifo_dropped
@@ -292,7 +296,7 @@ def cmd_run(args: argparse.Namespace) -> None:
     series, counts = series_from_bag(out / "bag", params, args.namespace)
     if len(series) == 0:
         raise UsageError(f"the bag {out / 'bag'} holds no complete step ({counts})")
-    summary = sim.summarize(params, series, report["singular_crossings"])
+    summary = sim.summarize(params, series, path_report["singular_crossings"])
     summary["cell"] = {"processes": 1 if args.single_process else 5, "wall_s": wall,
                        "rss_mb": rss,
                        "steps_recorded": len(series), "steps_expected": n_steps + 1,
@@ -312,5 +316,4 @@ def cmd_run(args: argparse.Namespace) -> None:
     if args.plot:
         from . import plots
         plots.run_figures(series, summary, out)
-    print_summary(summary)
-    print(json.dumps(summary["cell"], indent=2))
+    report(args, summary, "run", out)

@@ -370,6 +370,13 @@ class RecorderNodeParams(NodeCommon):
         low=0,
         high=19,
     )
+    max_bag_size_bytes: int = _spec(
+        "int", 0, "B", "split the bag into a new file when one reaches this size (0: never)",
+        low=0, high=2**62)
+    max_bag_duration_s: float = _spec(
+        "float", 0.0, "s", "split the bag into a new file after this much log time (0: never)",
+        low=0.0, high=1e9)
+    start_paused: bool = _spec("bool", False, "", "start paused (~/resume starts recording)")
 
 
 @dataclass(frozen=True)
@@ -429,6 +436,13 @@ def check_value(spec: Spec, value: Any) -> Any:
         return ConfigError(f"config key '{key}' = {value!r}: {why}")
 
     def check_number(v: Any) -> float:
+        if isinstance(v, str):
+            try:
+                parsed = float(v)
+            except ValueError:
+                raise fail(f"expected a number, got the text {v!r}") from None
+            raise fail("must be a finite number" if not math.isfinite(parsed) else
+                       "expected a number, got it quoted as text")
         if not _is_number(v):
             raise fail(f"expected a number, got {type(v).__name__}")
         f = float(v)
@@ -565,13 +579,22 @@ def load_file(path: str | Path, node: str | None = None) -> Params:
     if not isinstance(doc, dict):
         raise ConfigError(f"config file {path}: expected a map with '/**: ros__parameters:'")
     values: dict[str, Any] = {}
-    for section in ["/**"] + ([node] if node else []):
-        body = doc.get(section)
-        if body is None:
+    node_classes: list[type] = [NodeCommon, *NODE_PARAMS.values()]
+    node_level = {s.name for cls in node_classes for s in _specs_of(cls)}
+    own = {s.name for s in node_specs(node)} if node else set()
+    for section, body in doc.items():
+        # "/**" applies to every node; "name", "/name", "/ns/name", "/**/name" to one
+        last = str(section).rstrip("/").rsplit("/", 1)[-1]
+        if section != "/**" and (node is None or last != node):
             continue
         if not isinstance(body, dict) or "ros__parameters" not in body:
             raise ConfigError(f"config file {path}: section '{section}' needs 'ros__parameters'")
-        values.update(flatten(body["ros__parameters"] or {}))
+        for key, value in flatten(body["ros__parameters"] or {}).items():
+            # a node's own parameters (and rclpy's use_sim_time) are the node's to check;
+            # under "/**" those of any pmech node may appear
+            if key == "use_sim_time" or key in (node_level if section == "/**" else own):
+                continue
+            values[key] = value
     if not values and "/**" not in doc:
         raise ConfigError(f"config file {path}: no '/**: ros__parameters:' section")
     try:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import faulthandler
 import math
 import os
+import re
 import signal
 import sys
 import time
@@ -92,6 +93,20 @@ def take_joints(data: bytes) -> JointStateData:
                           tuple(m.position), tuple(m.velocity), tuple(m.effort))
 
 
+def params_files(argv: Sequence[str]) -> list[str]:
+    """The ``--params-file`` arguments of a ROS command line (inside ``--ros-args``)."""
+    out, in_ros = [], False
+    items = iter(argv)
+    for a in items:
+        if a == "--ros-args":
+            in_ros = True
+        elif a == "--":
+            in_ros = False
+        elif in_ros and a == "--params-file":
+            out.append(next(items, ""))
+    return out
+
+
 def descriptor(spec: P.Spec) -> ParameterDescriptor:
     unit = f" [{spec.unit}]" if spec.unit else ""
     extra = f" one of {', '.join(spec.choices)}" if spec.choices else ""
@@ -111,6 +126,13 @@ class PmechNode(Node):
     """
 
     def __init__(self, name: str, **kw: Any):
+        # rcl ignores keys of a params file that no node declares: check them as the CLI does
+        # (a typo'd `mas: 50.0` would otherwise leave dynamics.mass at 7.0 without a word)
+        argv = list(kw.get("cli_args") or [])
+        if kw.get("use_global_arguments", True):
+            argv += sys.argv
+        for path in params_files(argv):
+            P.load_file(path, node=name)
         super().__init__(name, **kw)
         for spec in P.SPECS:
             self.declare_parameter(spec.name, spec.default, descriptor(spec))
@@ -321,13 +343,19 @@ TEARDOWN_DUMP_S = 5.0  # the launcher waits 10 s after SIGINT before SIGKILL
 
 def run_node(factory: Callable[[], Node], drain_s: float = 0.0) -> int:
     """Console-script main: start one node, spin it, report a bad config as exit code 2."""
+    cls = getattr(factory, "__name__", getattr(factory, "func", factory).__name__)
+    name = re.sub(r"(?<!^)(?=[A-Z])", "_", cls).lower()  # ControllerNode -> controller_node
+    for path in params_files(sys.argv):  # rcl would raise an RCLError with a traceback
+        if not os.path.isfile(path):
+            print(f"{name}: bad parameter: config file {path}: No such file or directory",
+                  file=sys.stderr)
+            return 2
     rclpy.init(args=sys.argv)
     node = None
     try:
         try:
             node = factory()
         except P.ConfigError as e:
-            name = getattr(factory, "__name__", getattr(factory, "func", factory).__name__)
             print(f"{name}: bad parameter: {e}", file=sys.stderr)
             return 2
         done = getattr(node, "done", None)

@@ -19,6 +19,7 @@ from geometry_msgs.msg import PointStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Empty, Int64
+from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from ..core import kinematics as kin
@@ -86,6 +87,7 @@ class PlantNode(PmechNode):
         self.create_subscription(Int64, "recorder/progress", self.on_recorder_progress,
                                  VIEW_QOS)
         self.create_subscription(Empty, "rearm", self.on_rearm, JOB_QOS)
+        self.create_service(Trigger, "~/rearm", self.on_rearm_service)
         self.clipped = 0
         self.create_timer(0.005, self.check_publishers)
         self.create_timer(0.2, self.heartbeat)
@@ -132,8 +134,21 @@ class PlantNode(PmechNode):
 
     def on_rearm(self, msg: Empty) -> None:
         if self.guard.latch.faulted:
-            accepted, what = self.guard.rearm(self.count_publishers("drive_command"))
-            (self.get_logger().info if accepted else self.get_logger().warn)(what)
+            self.rearm()
+
+    def on_rearm_service(self, request: Trigger.Request, response: Trigger.Response
+                         ) -> Trigger.Response:
+        response.success, response.message = self.rearm()
+        return response
+
+    def rearm(self) -> tuple[bool, str]:
+        accepted, what = self.guard.rearm(self.count_publishers("drive_command"))
+        # (two calls: rclpy refuses one call site logging at two severities)
+        if accepted:
+            self.get_logger().info(what)
+        else:
+            self.get_logger().warn(what)
+        return accepted, what
 
     def on_recorder_ready(self, msg: Bool) -> None:
         self.recorder_ready = self.recorder_ready or msg.data

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import threading
 import time
 from typing import Any
 
@@ -61,13 +62,46 @@ def _qos(profiles: list[dict[str, Any]], from_bag: bool) -> Any:
     return q
 
 
-def replay(args: argparse.Namespace) -> None:
-    if args.rate <= 0:
-        raise PlayError(f"--rate {args.rate:g}: must be > 0")
-    if args.start_offset < 0:
-        raise PlayError(f"--start-offset {args.start_offset:g}: must be >= 0")
-    if args.clock is not None and args.clock <= 0:
-        raise PlayError(f"--clock {args.clock:g}: must be > 0 Hz")
+class PlayInterrupted(Exception):
+    """Ctrl-C while playing: the message says how far it got."""
+
+
+class Pacer:
+    """When each message is due, in wall time, from its log time: the bag's time runs at
+    ``rate`` from an anchor, and stops while paused. Pausing, resuming and a new rate move
+    the anchor, so playback goes on from where it was, never jumps."""
+
+    def __init__(self, rate: float, paused: bool):
+        self.rate = rate
+        self.paused = paused
+        self.anchor_bag: int | None = None  # bag time (ns) at the anchor
+        self.anchor_wall = 0.0
+
+    def bag_now(self, wall: float) -> int:
+        """The bag time playback has reached at ``wall``."""
+        assert self.anchor_bag is not None
+        if self.paused:
+            return self.anchor_bag
+        return self.anchor_bag + int((wall - self.anchor_wall) * self.rate * 1e9)
+
+    def due(self, t: int) -> float:
+        assert self.anchor_bag is not None
+        return self.anchor_wall + (t - self.anchor_bag) / 1e9 / self.rate
+
+    def start(self, t: int, wall: float) -> None:
+        self.anchor_bag, self.anchor_wall = t, wall
+
+    def set(self, wall: float, rate: float | None = None, paused: bool | None = None) -> None:
+        if self.anchor_bag is not None:
+            self.anchor_bag, self.anchor_wall = self.bag_now(wall), wall
+        if rate is not None:
+            self.rate = rate
+        if paused is not None:
+            self.paused = paused
+
+
+def replay(args: argparse.Namespace, progress: Any = None) -> None:
+    """Play a bag (see the module docstring); PlayError on bad options or a bad bag."""
     remap: dict[str, str] = {}
     for item in args.remap:
         src, sep, dst = item.partition(":=")
@@ -82,16 +116,29 @@ def replay(args: argparse.Namespace) -> None:
         unknown = [t for t in args.topics if t not in topics]
         if unknown:
             raise PlayError(f"--topics: {unknown[0]} is not in {args.bag} "
-                             f"(it has {', '.join(sorted(topics))})")
+                            f"(it has {', '.join(sorted(topics))})")
         topics = {t: topics[t] for t in args.topics}
+    skipped_clock = bool(args.clock) and "/clock" in topics
+    if skipped_clock:  # one /clock only: the synthetic one follows pause and rate
+        del topics["/clock"]
     localhost_here()
     import rclpy
+    from rcl_interfaces.msg import SetParametersResult
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
+    from rclpy.signals import SignalHandlerOptions
     from rosgraph_msgs.msg import Clock
+    from std_srvs.srv import Trigger
 
     from .common import message_class, stamp_of
-    rclpy.init(args=[])
+    # no rclpy signal handler: Ctrl-C is a KeyboardInterrupt here, caught below, and the
+    # context stays valid until the end (rclpy's handler shut it down mid-publish: two
+    # "publisher's context is invalid" tracebacks)
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     node = Node("pmech_replay")
+    if skipped_clock:
+        node.get_logger().info("the recorded /clock is not played: --clock publishes the bag's "
+                               "time (one /clock only)")
     pubs: dict[str, Any] = {}
     for topic, (msgtype, qos) in topics.items():
         cls = message_class(msgtype) if msgtype.count("/") == 2 else None
@@ -101,9 +148,35 @@ def replay(args: argparse.Namespace) -> None:
         pubs[topic] = node.create_publisher(cls, remap.get(topic, topic),
                                             _qos(qos, args.qos_from_bag))
     clock_pub = node.create_publisher(Clock, "/clock", 10) if args.clock else None
-    sent = 0
+    pacer = Pacer(args.rate, args.start_paused)
+
+    def service(paused: bool | None) -> Any:
+        def call(request: Any, response: Any) -> Any:
+            pacer.set(time.monotonic(), paused=not pacer.paused if paused is None else paused)
+            response.success, response.message = True, "paused" if pacer.paused else "playing"
+            return response
+        return call
+    node.create_service(Trigger, "~/pause", service(True))
+    node.create_service(Trigger, "~/resume", service(False))
+    node.create_service(Trigger, "~/toggle_paused", service(None))
+    node.declare_parameter("rate", float(args.rate))
+
+    def on_rate(changes: list[Any]) -> Any:
+        for p in changes:
+            if p.name == "rate":
+                if not isinstance(p.value, float) or not p.value > 0:
+                    return SetParametersResult(successful=False, reason="rate must be > 0")
+                pacer.set(time.monotonic(), rate=p.value)
+        return SetParametersResult(successful=True)
+    node.add_on_set_parameters_callback(on_rate)
+    executor = SingleThreadedExecutor()  # services and parameters, beside the playback
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    sent = [0]
     t_play = 0.0
     late = [0.0]  # worst lateness of a publish against its due time, s
+    interrupted = False
     try:
         # let subscribers discover the new publishers: up to 2 s for one on every topic
         end = time.monotonic() + 2.0
@@ -114,25 +187,33 @@ def replay(args: argparse.Namespace) -> None:
         tame_gc()  # a full collection mid-bag stalls the pacing by 10-25 ms
         t0 = time.monotonic()
         while True:
-            sent += _play(args, pubs, clock_pub, stamp_of, late)
+            _play(args, pubs, clock_pub, stamp_of, late, pacer, sent, progress)
             if not args.loop:
                 break
+            pacer.anchor_bag = None
         t_play = time.monotonic() - t0
     except KeyboardInterrupt:
-        pass
+        interrupted = True
     except BagError as e:
         raise PlayError(str(e)) from None
     finally:
-        unacked = _wait_for_acks(pubs, args.wait_for_all_acked)
-        if unacked:
+        # after Ctrl-C a short wait: the user asked to stop
+        wait = min(args.wait_for_all_acked, 500.0) if interrupted else args.wait_for_all_acked
+        unacked = _wait_for_acks(pubs, wait)
+        if unacked and not interrupted:
             node.get_logger().warn(f"not acknowledged by every subscriber within "
                                    f"{args.wait_for_all_acked:g} ms: {', '.join(unacked)} "
                                    "(a subscriber may be missing messages)")
+        executor.shutdown()
+        spinner.join(2.0)
         node.destroy_node()
         rclpy.shutdown()
-    rate = (f" in {t_play:.3f} s ({sent / t_play:,.0f} msg/s, at most "
+    if interrupted:
+        raise PlayInterrupted(f"replayed {sent[0]} messages on {len(pubs)} topics before the "
+                              "stop; nothing else was changed")
+    rate = (f" in {t_play:.3f} s ({sent[0] / t_play:,.0f} msg/s, at most "
             f"{late[0] * 1e3:.1f} ms late)" if t_play > 0 else "")
-    print(f"replayed {sent} messages on {len(pubs)} topics{rate}", file=sys.stderr)
+    print(f"replayed {sent[0]} messages on {len(pubs)} topics{rate}", file=sys.stderr)
 
 
 # A reliable sample that a busy subscriber's transport dropped is sent again only when the
@@ -153,31 +234,37 @@ def _wait_for_acks(pubs: dict[str, Any], wait_ms: float) -> list[str]:
 
 
 def _play(args: argparse.Namespace, pubs: dict[str, Any], clock_pub: Any, stamp_of: Any,
-          late: list[float]) -> int:
+          late: list[float], pacer: Pacer, sent: list[int], progress: Any) -> None:
     from rosgraph_msgs.msg import Clock
-    start_wall = 0.0
-    t0: int | None = None
+    first: int | None = None
     next_clock = 0.0
-    count = 0
     offset_ns = int(args.start_offset * 1e9)
+    end_ns: int | None = None
+    total = progress.total if progress is not None else 0
     for topic, _, t, data in iter_raw(args.bag, set(pubs)):
-        if t0 is None:
-            t0 = t + offset_ns
-        if t < t0:
+        if first is None:
+            first = t + offset_ns
+            end_ns = first + int(args.duration * 1e9) if args.duration else None
+        if t < first:
             continue
-        if not start_wall:  # the clock starts at the first message played, not at the open
-            start_wall = time.monotonic()  # (opening a bag takes ~10 ms)
-        due = start_wall + (t - t0) / 1e9 / args.rate
+        if end_ns is not None and t > end_ns:
+            break
+        if pacer.anchor_bag is None:  # the clock starts at the first message played, not at
+            pacer.start(first, time.monotonic())  # the open (opening a bag takes ~10 ms)
         while True:
             now = time.monotonic()
             if clock_pub is not None and now >= next_clock:
-                bag_ns = t0 + int((now - start_wall) * args.rate * 1e9)
-                clock_pub.publish(Clock(clock=stamp_of(bag_ns)))
+                clock_pub.publish(Clock(clock=stamp_of(pacer.bag_now(now))))
                 next_clock = now + 1.0 / args.clock
+            if pacer.paused:
+                time.sleep(0.01)
+                continue
+            due = pacer.due(t)
             if now >= due:
                 break
             time.sleep(min(due - now, 0.002))
         late[0] = max(late[0], now - due)
         pubs[topic].publish(bytes(data))
-        count += 1
-    return count
+        sent[0] += 1
+        if progress is not None and sent[0] % 100 == 0:
+            progress(min(sent[0], total), total)

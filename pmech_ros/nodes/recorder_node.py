@@ -16,6 +16,7 @@ from typing import Any
 
 from rclpy.qos import HistoryPolicy, QoSProfile
 from std_msgs.msg import Bool, Int64
+from std_srvs.srv import Trigger
 
 from ..bag.writer import BagWriter, qos_dicts
 from ..core.params import RecorderNodeParams
@@ -77,7 +78,15 @@ class RecorderNode(PmechNode):
             # Off the loop's critical path: yield the cores to the loop's nodes and catch up
             # from the publishers' history (woken less often, it also batches its takes).
             os.nice(nice)
-        self.bag = BagWriter(own.output)
+        self.bag = BagWriter(own.output, max_bytes=own.max_bag_size_bytes,
+                             max_duration_s=own.max_bag_duration_s)
+        # as `ros2 bag record`'s services (std_srvs here): paused, messages are not written,
+        # but the per-step frontier still advances (the plant's back-pressure must not stall)
+        self.paused = own.start_paused
+        self.dropped_paused = 0
+        for service, action in (("~/pause", True), ("~/resume", False), ("~/is_paused", None),
+                                ("~/split_bagfile", "split")):
+            self.create_service(Trigger, service, self._service(action))
         self.received = 0
         self.topics = {n: i for n, i in resolved(self.get_namespace()).items()
                        if i.recorded}
@@ -118,6 +127,9 @@ class RecorderNode(PmechNode):
                 stamp = cdr.stamp_ns(data)
                 if stamp is not None:
                     self.frontier[name].add(step_of_ns(stamp, self.rate_hz))
+            if self.paused:
+                self.dropped_paused += 1
+                return
             if name not in self.bag.topics:
                 infos = self.get_publishers_info_by_topic(name)
                 self.bag.add_topic(name, msgtype, qos_dicts([i.qos_profile for i in infos]),
@@ -125,6 +137,20 @@ class RecorderNode(PmechNode):
             self.bag.write(name, data, time.time_ns())
             self.received += 1
         return on_message
+
+    def _service(self, action: bool | str | None) -> Any:
+        def call(request: Any, response: Any) -> Any:
+            if action == "split":
+                self.bag.split()
+                response.message = f"now writing {self.bag.file.name}"
+            elif isinstance(action, bool) and action != self.paused:
+                self.paused = action
+                self.get_logger().info("recording paused" if action else "recording resumed")
+            if action != "split":
+                response.message = "paused" if self.paused else "recording"
+            response.success = True
+            return response
+        return call
 
     def finish(self) -> None:
         # the run's parameters travel with the bag: plots and summaries need rate and geometry

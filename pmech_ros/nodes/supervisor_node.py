@@ -10,7 +10,8 @@ the controller has left the ROS graph, since a slow lockstep peer moves nothing)
 publisher appears on ``drive_command``, the supervisor enters the safe state FAULT: it
 subscribes to ``joint_states`` (from then on) and commands zero torque (torque-free drives,
 never a held torque) for every joint state the plant sends, and stays there until an
-explicit re-arm (``rearm``, std_msgs/Empty) arrives while requests are fresh again; then
+explicit re-arm (``rearm``, std_msgs/Empty, or the service ``~/rearm``, std_srvs/Trigger,
+which answers why a re-arm is refused) arrives while requests are fresh again; then
 torque comes back ramped at ``supervisor.max_switch_step_nm`` per step. Outside FAULT it
 reads only the requests (they carry the measurement they were computed for).
 """
@@ -23,6 +24,7 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Empty
+from std_srvs.srv import Trigger
 
 from ..core import simulation as sim
 from ..core import trajectory as traj
@@ -61,6 +63,8 @@ class SupervisorNode(PmechNode):
         self.request_topic = self.subscribe_joints("torque_request", self.on_request).topic_name
         self.state_topic = self.resolve_topic_name("joint_states")
         self.create_subscription(Empty, "rearm", self.on_rearm, JOB_QOS)
+        # the same as a service, which answers whether it worked and why not
+        self.create_service(Trigger, "~/rearm", self.on_rearm_service)
         self.create_timer(0.005, self.watchdog)
         self.create_timer(0.5, self.diagnose)
         self.get_logger().info(f"strategy {self.core.strategy}, main limit {self.core.limit} N m")
@@ -101,11 +105,21 @@ class SupervisorNode(PmechNode):
     def on_rearm(self, msg: Empty) -> None:
         if self.core.fault is None:
             return
+        self.rearm()
+
+    def on_rearm_service(self, request: Trigger.Request, response: Trigger.Response
+                         ) -> Trigger.Response:
+        response.success, response.message = self.rearm()
+        return response
+
+    def rearm(self) -> tuple[bool, str]:
         accepted, what = self.core.rearm(self.graph(), self.request_age())
+        # (two calls: rclpy refuses one call site logging at two severities)
         if accepted:
             self.get_logger().info(what)
         else:
             self.get_logger().warn(what)
+        return accepted, what
 
     def on_state(self, data: bytes) -> None:
         stamp = cdr.stamp_ns(data)
