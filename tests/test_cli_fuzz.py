@@ -75,15 +75,28 @@ CASES += [("bag recover", ["{bad}/text.mcap"]), ("bag recover", ["{bad}/empty_di
 
 
 @pytest.mark.parametrize("cmd, args", CASES, ids=[f"{c} {' '.join(a)}" for c, a in CASES])
-def test_bad_input_is_one_error_line_and_exit_2(cmd, args, tmp_path, bad_bags):
+def test_bad_input_is_one_error_line_and_exit_2(cmd, args, tmp_path, bad_bags, capfd,
+                                                monkeypatch):
+    """In this process (the console script's main): an exception that main() does not turn
+    into its one line would fail the test here as it would print a traceback there."""
+    from pmech_ros.cli.main import main
+    monkeypatch.chdir(ROOT)
     fill = {"tmp": str(tmp_path), "bad": str(bad_bags)}
     argv = [w.format(**fill) for w in cmd.split()] + [a.format(**fill) for a in args]
-    r = subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", *argv], cwd=ROOT,
-                       capture_output=True, text=True, timeout=120)
-    lines = r.stderr.strip().splitlines()
-    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
-    assert "Traceback" not in r.stderr and len(lines) == 1, r.stderr[-2000:]
-    assert lines[0].startswith("pmech: error: "), lines
+    try:
+        code = main(argv)
+    except SystemExit as e:  # argparse's own exit (through Parser.error)
+        code = e.code
+    err = capfd.readouterr().err
+    lines = err.strip().splitlines()
+    assert code == 2, (code, err[-2000:])
+    assert len(lines) == 1 and lines[0].startswith("pmech: error: "), err[-2000:]
+
+
+def test_the_console_script_prints_no_traceback():
+    r = subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", "analyze", "--grid", "0",
+                        "--out", "x"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
 
 
 def test_every_flag_has_help():
