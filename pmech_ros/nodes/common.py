@@ -24,6 +24,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Empty
+from std_srvs.srv import Trigger
 
 from ..core import params as P
 from ..core.params import Params
@@ -34,7 +36,7 @@ from ..rt.env import tame_gc
 from ..rt.fifo_guard import DROPPED, FifoGuard
 from ..rt.proc import thread_ids
 from . import TEARDOWN_MARK
-from .qos import LOOP_SUB_QOS, LOOP_SUB_QOS_REALTIME, VIEW_QOS
+from .qos import JOB_QOS, LOOP_SUB_QOS, LOOP_SUB_QOS_REALTIME, VIEW_QOS
 
 
 def message_class(msgtype: str) -> Any:
@@ -180,6 +182,31 @@ class PmechNode(Node):
         self.params = resolved
         self.on_params(resolved)
         return SetParametersResult(successful=True)
+
+    def offer_rearm(self, attempt: Callable[[], tuple[bool, str]],
+                    faulted: Callable[[], bool]) -> None:
+        """Re-arm after a FAULT: on the ``rearm`` topic (std_msgs/Empty) and the ``~/rearm``
+        service (std_srvs/Trigger, which answers whether it worked and why not); the core
+        decides (``attempt``), this logs and answers."""
+        def run() -> tuple[bool, str]:
+            accepted, what = attempt()
+            # (two calls: rclpy refuses one call site logging at two severities)
+            if accepted:
+                self.get_logger().info(what)
+            else:
+                self.get_logger().warn(what)
+            return accepted, what
+
+        def on_topic(msg: Empty) -> None:
+            if faulted():
+                run()
+
+        def on_service(request: Trigger.Request, response: Trigger.Response
+                       ) -> Trigger.Response:
+            response.success, response.message = run()
+            return response
+        self.create_subscription(Empty, "rearm", on_topic, JOB_QOS)
+        self.create_service(Trigger, "~/rearm", on_service)
 
     def on_params(self, params: Params) -> None:
         """Apply validated run-time parameter changes (nodes override)."""

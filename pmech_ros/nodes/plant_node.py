@@ -18,8 +18,7 @@ from typing import Any
 from geometry_msgs.msg import PointStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, Empty, Int64
-from std_srvs.srv import Trigger
+from std_msgs.msg import Bool, Int64
 from visualization_msgs.msg import MarkerArray
 
 from ..core import kinematics as kin
@@ -86,8 +85,8 @@ class PlantNode(PmechNode):
         self.recorder_waits = 0
         self.create_subscription(Int64, "recorder/progress", self.on_recorder_progress,
                                  VIEW_QOS)
-        self.create_subscription(Empty, "rearm", self.on_rearm, JOB_QOS)
-        self.create_service(Trigger, "~/rearm", self.on_rearm_service)
+        self.offer_rearm(lambda: self.guard.rearm(self.count_publishers("drive_command")),
+                         lambda: self.guard.latch.faulted)
         self.clipped = 0
         self.create_timer(0.005, self.check_publishers)
         self.create_timer(0.2, self.heartbeat)
@@ -131,24 +130,6 @@ class PlantNode(PmechNode):
         why = self.guard.check(self.count_publishers("drive_command"), self.k, time.time())
         if why is not None:
             self.get_logger().error(f"FAULT: {why}: drives torque-free until re-armed")
-
-    def on_rearm(self, msg: Empty) -> None:
-        if self.guard.latch.faulted:
-            self.rearm()
-
-    def on_rearm_service(self, request: Trigger.Request, response: Trigger.Response
-                         ) -> Trigger.Response:
-        response.success, response.message = self.rearm()
-        return response
-
-    def rearm(self) -> tuple[bool, str]:
-        accepted, what = self.guard.rearm(self.count_publishers("drive_command"))
-        # (two calls: rclpy refuses one call site logging at two severities)
-        if accepted:
-            self.get_logger().info(what)
-        else:
-            self.get_logger().warn(what)
-        return accepted, what
 
     def on_recorder_ready(self, msg: Bool) -> None:
         self.recorder_ready = self.recorder_ready or msg.data

@@ -23,8 +23,6 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Empty
-from std_srvs.srv import Trigger
 
 from ..core import simulation as sim
 from ..core import trajectory as traj
@@ -37,7 +35,7 @@ from ..interfaces.layouts import (ERROR, OK, WARN, BadMessage, DriveCommand, Sup
                                   TorqueRequest)
 from ..interfaces.stamps import step_of_ns
 from .common import PmechNode, run_node, stale_after
-from .qos import JOB_QOS, LOOP_QOS
+from .qos import LOOP_QOS
 
 
 class SupervisorNode(PmechNode):
@@ -62,9 +60,8 @@ class SupervisorNode(PmechNode):
         self.state_pub = self.create_publisher(DiagnosticArray, "supervisor/state", LOOP_QOS)
         self.request_topic = self.subscribe_joints("torque_request", self.on_request).topic_name
         self.state_topic = self.resolve_topic_name("joint_states")
-        self.create_subscription(Empty, "rearm", self.on_rearm, JOB_QOS)
-        # the same as a service, which answers whether it worked and why not
-        self.create_service(Trigger, "~/rearm", self.on_rearm_service)
+        self.offer_rearm(lambda: self.core.rearm(self.graph(), self.request_age()),
+                         lambda: self.core.fault is not None)
         self.create_timer(0.005, self.watchdog)
         self.create_timer(0.5, self.diagnose)
         self.get_logger().info(f"strategy {self.core.strategy}, main limit {self.core.limit} N m")
@@ -101,25 +98,6 @@ class SupervisorNode(PmechNode):
                 self.state_sub = self.create_subscription(
                     JointState, "joint_states", self.on_state, self.loop_sub_qos, raw=True)
             self.publish_diagnostics(ERROR, f"FAULT: {why}", {"step": self.last_k})
-
-    def on_rearm(self, msg: Empty) -> None:
-        if self.core.fault is None:
-            return
-        self.rearm()
-
-    def on_rearm_service(self, request: Trigger.Request, response: Trigger.Response
-                         ) -> Trigger.Response:
-        response.success, response.message = self.rearm()
-        return response
-
-    def rearm(self) -> tuple[bool, str]:
-        accepted, what = self.core.rearm(self.graph(), self.request_age())
-        # (two calls: rclpy refuses one call site logging at two severities)
-        if accepted:
-            self.get_logger().info(what)
-        else:
-            self.get_logger().warn(what)
-        return accepted, what
 
     def on_state(self, data: bytes) -> None:
         stamp = cdr.stamp_ns(data)
