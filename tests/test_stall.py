@@ -55,3 +55,48 @@ def test_a_stalled_controller_takes_the_present_in_realtime_only(controller):
     else:
         assert node.last_k == 2  # lockstep: nobody moves while a node stalls, so it is bogus
         assert node.rejected.get("joint_states", 0) >= 1
+
+
+def test_a_lost_trajectory_brakes_from_the_last_reference_and_reanchors_where_it_is():
+    """The controlled stop in the controller, fed directly: when the reference goes stale it
+    brakes from the last reference's position and velocity; a measurement far from that path
+    (the mechanism coasted while the drives were torque-free) starts the stop again from
+    where the mechanism is, instead of pulling it back."""
+    from pmech_ros.nodes.controller_node import REANCHOR_M, ControllerNode
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=new_domain())
+    node = ControllerNode(context=context, use_global_arguments=False, cli_args=[
+        "--ros-args", "--params-file", str(PAPER), "-p", "simulation.timing:=realtime"])
+    try:
+        model = Model(node.params)
+        sent = []
+        node.pub.publish = sent.append  # the requests, as bytes
+        for k in range(10):
+            feed(node, k)
+        last = traj.reference(model, traj.from_params(node.params), 9 * node.dt)
+        node.last_ref_wall = time.monotonic() - 1.0  # the trajectory node has gone quiet
+
+        def state(k, x, v):
+            m = model.maps(*x, *v)
+            return decode_joint_state(JointStates(k, (m.q1, m.q2), (m.qd1, m.qd2),
+                                                  (m.phi1, m.phi2), (m.pd1, m.pd2)
+                                                  ).encode(node.rate_hz))
+        node.on_state(state(10, last.x, last.x_dot))
+        assert node.holding is not None and node.brake is not None
+        assert (node.brake.t0, node.brake.x0, node.brake.v0) == (last.t, last.x, last.x_dot)
+        assert node.last_k == 10 and len(sent) == 11
+        # 10 mm off the stop's path: re-anchored there, at rest-bound from its own velocity
+        off = (last.x[0] + 2 * REANCHOR_M, last.x[1])
+        node.on_state(state(11, off, (0.01, 0.0)))
+        assert node.brake.t0 == 11 * node.dt
+        assert node.brake.x0 == pytest.approx(off, abs=1e-9)
+        assert node.brake.v0 == pytest.approx((0.01, 0.0), abs=1e-9)
+        # on the new path: kept
+        brake = node.brake
+        x12 = brake.sample1(12 * node.dt)[0]
+        node.on_state(state(12, x12, brake.sample1(12 * node.dt)[1]))
+        assert node.brake is brake and node.last_k == 12 and len(sent) == 13
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)

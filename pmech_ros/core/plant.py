@@ -70,7 +70,7 @@ class Plant:
         try:
             for _ in range(self.substeps):
                 s = self.model.rk4(*s, torques, h)
-            self.model.maps(s[0], s[1], 0.0, 0.0)  # still inside the workspace?
+            self.model.check_reachable(s[0], s[1])  # still inside the workspace?
         except (UnreachableError, ZeroDivisionError):
             # an arm reached full stretch (the workspace boundary, type I): the real linkage
             # stops on it; model an inelastic end stop: stay, velocity to zero, count it

@@ -117,6 +117,11 @@ class Model:
         geo = self._memo[(x, y)] = (arms, q1, q2, phi1, phi2, s1, s2)
         return geo
 
+    def check_reachable(self, x: float, y: float) -> None:
+        """UnreachableError (or ZeroDivisionError on a base) if no working-mode configuration
+        reaches (x, y); its geometry is kept for the next ``maps`` there."""
+        self._geometry(x, y)
+
     def maps(self, x: float, y: float, vx: float, vy: float) -> Maps:
         arms, q1, q2, phi1, phi2, s1, s2 = self._geometry(x, y)
         m = K.main_rates(arms, vx, vy)
