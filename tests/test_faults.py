@@ -147,6 +147,18 @@ def sigkill(procs, name):
     return sent
 
 
+def quiet(probe, window=0.5):
+    """A condition: no loop message reached the probe for ``window`` s (it has drained)."""
+    seen = {"n": -1, "since": time.monotonic()}
+
+    def check():
+        n = sum(len(probe.log[k]) for k in ("joint_states", "drive_command", "torque_request"))
+        if n != seen["n"]:
+            seen["n"], seen["since"] = n, time.monotonic()
+        return time.monotonic() - seen["since"] >= window
+    return check
+
+
 def zero(e):
     return all(abs(x) == 0.0 for x in e)
 
@@ -175,8 +187,7 @@ def test_controller_killed_supervisor_goes_torque_free_and_needs_rearm(cell):
     assert applied, {n: (p.poll(), stop(p)[-2000:]) for n, p in procs.items() if p.poll()}
     assert max(abs(x) for e in applied for x in e) == 0.0
     n_states = len(probe.log["joint_states"])
-    time.sleep(0.3)
-    assert len(probe.log["joint_states"]) > n_states + 100  # the plant keeps publishing
+    assert wait_for(lambda: len(probe.log["joint_states"]) > n_states + 100, 10)  # it goes on
     # the re-arm service says why it refuses while the controller is gone
     ok, why = probe.trigger("/supervisor_node/rearm")
     assert not ok and why == "re-arm refused: requests not fresh", why
@@ -245,7 +256,9 @@ def test_trajectory_killed_controller_stops_then_holds_or_drives_go_torque_free(
     if faults():
         print(json.dumps({"trajectory kill": "FAULT", "faults": faults()}))
         # FAULT latches until a re-arm (none here): what goes to the drives now is zero
-        time.sleep(0.5)
+        # (300 more commands first: the probe may lag behind on a busy machine)
+        n = len(probe.log["drive_command"])
+        assert wait_for(lambda: len(probe.log["drive_command"]) > n + 300, 20)
         last = list(probe.log["drive_command"])[-100:]
         assert len(last) == 100 and all(zero(e) for _, _, e in last), last[-3:]
         return
@@ -262,7 +275,8 @@ def test_trajectory_killed_controller_stops_then_holds_or_drives_go_torque_free(
 def test_plant_killed_controller_and_supervisor_stop_commanding(cell):
     domain, procs, probe, args = cell
     sigkill(procs, "plant_node")
-    time.sleep(1.5)
+    time.sleep(1.0)
+    assert wait_for(quiet(probe), 20), "messages kept coming after the plant died"
     # plant time: nothing commanded after the plant's last step. The probe may miss the very
     # last state (the plant died sending it), but the controller requests step k only on
     # state k: its requests show that the plant published it
@@ -270,11 +284,9 @@ def test_plant_killed_controller_and_supervisor_stop_commanding(cell):
                      + probe.log["request_stamps"])
     late = [st for _, st, _ in probe.log["drive_command"] if st > last_state]
     assert late == []
-    # nor requested: every request is for a step the plant published, and none come any more
+    # nor requested: every request is for a step the plant published (and none came any
+    # more: quiet above)
     assert max(probe.log["request_stamps"]) <= last_state
-    n_requests = len(probe.log["torque_request"])
-    time.sleep(0.5)
-    assert len(probe.log["torque_request"]) == n_requests
     assert wait_for(lambda: any("stale" in v for v in probe.diag_values("plant")), 10), \
         probe.diag_values("plant")[-5:]
 
@@ -316,12 +328,13 @@ def test_second_publisher_on_drive_command_faults_instead_of_mixing(cell):
         k += 1
         time.sleep(0.002)
     assert faulted(), said()[-5:]
-    fault_wall = time.monotonic()
-    time.sleep(0.5)
+    # from the FAULT on (plant time, after the plant's own watchdog), torque-free; the probe
+    # may lag on a busy machine: wait until it has 100 states past that
+    settle = probe.plant_time(time.monotonic()) + WATCHDOG_S + 0.01
+    wait_for(lambda: sum(st > settle for _, st, _ in list(probe.log["joint_states"])) > 100,
+             20)
     states = list(probe.log["joint_states"])
     assert not any(e == rogue_effort for _, _, e in states)  # never mixed in
-    # from the FAULT on (plant time, after the plant's own watchdog), torque-free
-    settle = probe.plant_time(fault_wall) + WATCHDOG_S + 0.01
     applied = [e for _, st, e in states if st > settle]
     assert applied, {n: (p.poll(), stop(p)[-1500:]) for n, p in procs.items()
                      if p.poll() is not None}
