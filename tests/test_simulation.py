@@ -2,6 +2,8 @@
 
 import json
 
+import math
+
 import numpy as np
 import pytest
 
@@ -29,7 +31,11 @@ def test_paper_config_crosses_type2_of_the_main_drives(runs):
     summary, _ = runs["handover"]
     main = [c["t"] for c in summary["singular_crossings"] if c["kind"] == "main_type2"]
     assert summary["working_mode"] == "out-out"
-    assert np.allclose(main, [0.77519, 2.36640], atol=1e-4)
+    # closed form: out-out with D, C = (-+0.4, 0), L1 = L2 = 0.5 and A = (0, y) has its distal
+    # links lined up (horizontal) where B = (-0.5, y): 0.1^2 + y^2 = 0.5^2, y = sqrt(0.24);
+    # y = 0.7 sin t reaches it at asin(sqrt(0.24) / 0.7) and pi minus that
+    t_star = math.asin(math.sqrt(0.24) / 0.7)
+    assert np.allclose(main, [t_star, math.pi - t_star], atol=1e-4)
 
 
 def test_handover_tracks_and_keeps_main_torque_under_the_limit(runs):

@@ -1,3 +1,5 @@
+import math
+
 import numpy as np
 import pytest
 
@@ -50,9 +52,11 @@ def test_path_check_reports_every_crossing_kind(paper_params):
     geom = Geometry.from_params(paper_params)
     law = traj.from_params(paper_params)
     report = traj.check_path(geom, "out-out", law, np.pi, 1000.0)
+    t_star = math.asin(math.sqrt(0.24) / 0.7)  # y = sqrt(0.24): distal links lined up
     kinds = [(round(c["t"], 3), c["kind"]) for c in report["singular_crossings"]]
-    assert kinds == [(0.0, "aux_type2"), (0.775, "main_type2"), (2.366, "main_type2"),
-                     (3.142, "aux_type2")]
+    # aux type II where A is on the line DC (y = 0): t = 0 and pi
+    assert kinds == [(0.0, "aux_type2"), (round(t_star, 3), "main_type2"),
+                     (round(math.pi - t_star, 3), "main_type2"), (round(math.pi, 3), "aux_type2")]
     p = P.override(paper_params, **{"trajectory.amplitude": [0.0, 0.91651508]})
     with pytest.raises(traj.PathError, match="type-I singular"):
         traj.check_path(geom, "out-out", traj.from_params(p), np.pi, 1000.0)
