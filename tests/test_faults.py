@@ -286,7 +286,7 @@ def test_plant_killed_controller_and_supervisor_stop_commanding(cell):
     assert late == []
     # nor requested: every request is for a step the plant published (and none came any
     # more: quiet above)
-    assert max(probe.log["request_stamps"]) <= last_state
+    assert all(st <= last_state for st in probe.log["request_stamps"])
     assert wait_for(lambda: any("stale" in v for v in probe.diag_values("plant")), 10), \
         probe.diag_values("plant")[-5:]
 
