@@ -193,7 +193,8 @@ def test_controller_killed_supervisor_goes_torque_free_and_needs_rearm(cell):
     assert not ok and why == "re-arm refused: requests not fresh", why
     # a restarted controller does not resume control by itself ...
     procs["controller_node"] = start_node(domain, "controller_node", *args)
-    assert wait_for(lambda: any(t > first_zero + 0.5 for t in probe.log["torque_request"]), 20)
+    assert wait_for(lambda: any(t > first_zero + 0.5 for t in probe.log["torque_request"]),
+                    20), {n: (p.poll(), stop(p)[-2500:]) for n, p in procs.items()}
     time.sleep(0.3)
     mark = time.monotonic()
     time.sleep(0.3)
