@@ -193,8 +193,11 @@ def test_controller_killed_supervisor_goes_torque_free_and_needs_rearm(cell):
     assert not ok and why == "re-arm refused: requests not fresh", why
     # a restarted controller does not resume control by itself ...
     procs["controller_node"] = start_node(domain, "controller_node", *args)
+    # (up to 45 s: once in a quiet suite run the restarted controller's requests took over
+    # 20 s to reach the probe; suspected, not verified: the killed participant's shared-memory
+    # port lingering until its lease ends, as in issue 12's peer-death stall)
     assert wait_for(lambda: any(t > first_zero + 0.5 for t in probe.log["torque_request"]),
-                    20), {n: (p.poll(), stop(p)[-2500:]) for n, p in procs.items()}
+                    45), {n: (p.poll(), stop(p)[-2500:]) for n, p in procs.items()}
     time.sleep(0.3)
     mark = time.monotonic()
     time.sleep(0.3)
