@@ -24,6 +24,7 @@ Who trips what:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 ARMED, FAULT, RAMP = "armed", "fault", "ramp"
@@ -101,6 +102,16 @@ def second_publisher(drive_command_publishers: int) -> str | None:
     return None
 
 
+def peer_stale(age_s: float, watchdog_s: float, realtime: bool,
+               publishers: Callable[[], int]) -> bool:
+    """Is a peer gone, its last message ``age_s`` old? Realtime: late beyond the watchdog.
+    Lockstep: late and no longer in the ROS graph (``publishers``, asked only then): a slow
+    lockstep peer only slows the loop, so decisions never depend on load there."""
+    if age_s <= watchdog_s:
+        return False
+    return realtime or publishers() == 0
+
+
 @dataclass(frozen=True)
 class GraphView:
     """What a node sees of its peers at one timer tick."""
@@ -123,11 +134,8 @@ class Watchdog:
         return self.final_step is not None and self.final_step - 1 <= last_k <= self.final_step
 
     def stale(self, age_s: float, publishers: int) -> bool:
-        """Is a peer gone? Realtime: late beyond the watchdog. Lockstep: late and no longer in
-        the ROS graph (a slow lockstep peer only slows the loop)."""
-        if age_s <= self.watchdog_s:
-            return False
-        return self.realtime or publishers == 0
+        """Is a peer gone? (``peer_stale``)"""
+        return peer_stale(age_s, self.watchdog_s, self.realtime, lambda: publishers)
 
     def check(self, graph: GraphView, last_k: int, request_age_s: float | None
               ) -> str | None:

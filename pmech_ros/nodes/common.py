@@ -28,6 +28,7 @@ from std_msgs.msg import Empty
 from std_srvs.srv import Trigger
 
 from ..core import params as P
+from ..core.safety import peer_stale
 from ..core.params import Params
 from ..interfaces.cdr import JointStateData
 from ..interfaces.layouts import BadMessage, decode_joint_state
@@ -268,14 +269,9 @@ def stale_after(params: Params) -> float:
 
 
 def peer_gone(node: Node, topic: str, params: Params, waited_s: float) -> bool:
-    """Is the publisher of ``topic`` gone? Realtime: late beyond the watchdog. Lockstep:
-    a slow peer only slows the loop (nothing moves meanwhile), so only a peer that has left
-    the ROS graph counts; decisions never depend on load, and lockstep stays deterministic."""
-    if waited_s <= stale_after(params):
-        return False
-    if params.realtime:
-        return True
-    return node.count_publishers(topic) == 0
+    """Is the publisher of ``topic`` gone? The supervisor's rule (core.safety.peer_stale)."""
+    return peer_stale(waited_s, stale_after(params), params.realtime,
+                      lambda: node.count_publishers(topic))
 
 
 def make_executor() -> Any:
