@@ -5,12 +5,21 @@ The same cell as `pmech run`: the four nodes and the recorder, each its own proc
 the same executables, parameters, namespace and remaps (both read pmech_ros/cli/cell_spec.py;
 tests/test_launch.py checks it). `pmech run` also turns the bag into summary.json; here the
 bag is written to ``out``/bag and `pmech plot` / `pmech bag info` read it.
+
+The supervisor and the plant are lifecycle nodes started unconfigured (as `pmech run` starts
+them); launch_ros's lifecycle events drive them as `pmech run`'s manager does: configure the
+supervisor, activate it, then configure and activate the plant (which starts the run).
+`ros2 lifecycle set /supervisor_node deactivate` is then the controlled stop.
 """
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.events import matches_action
 from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
+from launch_ros.actions import LifecycleNode, Node
+from launch_ros.event_handlers import OnStateTransition
+from launch_ros.events.lifecycle import ChangeState
+from lifecycle_msgs.msg import Transition
 
 ARGUMENTS = {
     "config": ("paper.yaml", "ROS params file (a path, or a name in share/pmech_ros/config)"),
@@ -24,7 +33,7 @@ ARGUMENTS = {
 def nodes(context, *args, **kwargs):
     from pathlib import Path
 
-    from pmech_ros.cli.cell_spec import cell, find_config
+    from pmech_ros.cli.cell_spec import MANAGED, cell, find_config
     from pmech_ros.core import params as P
 
     def arg(name):
@@ -34,9 +43,39 @@ def nodes(context, *args, **kwargs):
     params = P.override(P.load_file(config), **{"simulation.timing": arg("timing")})
     out = Path(arg("out")).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    return [Node(package="pmech_ros", executable=spec.executable, output="screen",
-                 ros_arguments=list(spec.ros_args))
-            for spec in cell(config, params, out, sets, arg("namespace"))]
+    actions, managed = [], {}
+    for spec in cell(config, params, out, sets, arg("namespace")):
+        if spec.executable in MANAGED:
+            node = LifecycleNode(package="pmech_ros", executable=spec.executable,
+                                 name=spec.executable, namespace=arg("namespace"),
+                                 output="screen", ros_arguments=list(spec.ros_args))
+            managed[spec.executable] = node
+        else:
+            node = Node(package="pmech_ros", executable=spec.executable, output="screen",
+                        ros_arguments=list(spec.ros_args))
+        actions.append(node)
+    return actions + bring_up([managed[name] for name in MANAGED])
+
+
+def change(node, transition_id):
+    return EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(node),
+                                       transition_id=transition_id))
+
+
+def bring_up(order):
+    """configure, activate each lifecycle node in turn: the next one's configure waits for the
+    previous one to be active. Only the first configure and activate chain on: a later
+    deactivate (the controlled stop: deactivating -> inactive) must not re-activate."""
+    out = [change(order[0], Transition.TRANSITION_CONFIGURE)]
+    for i, node in enumerate(order):
+        out.append(RegisterEventHandler(OnStateTransition(
+            target_lifecycle_node=node, start_state="configuring", goal_state="inactive",
+            entities=[change(node, Transition.TRANSITION_ACTIVATE)])))
+        if i + 1 < len(order):
+            out.append(RegisterEventHandler(OnStateTransition(
+                target_lifecycle_node=node, start_state="activating", goal_state="active",
+                entities=[change(order[i + 1], Transition.TRANSITION_CONFIGURE)])))
+    return out
 
 
 def generate_launch_description():

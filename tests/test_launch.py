@@ -18,6 +18,33 @@ class Recorded:
         self.args, self.kwargs = args, kwargs
 
 
+class Node(Recorded):
+    pass
+
+
+class LifecycleNode(Node):
+    """launch_ros's (jazzy): name= and namespace= are required keywords."""
+
+    def __init__(self, *, name, namespace, **kwargs):
+        super().__init__(name=name, namespace=namespace, **kwargs)
+
+
+class EmitEvent(Recorded):
+    pass
+
+
+class RegisterEventHandler(Recorded):
+    pass
+
+
+class OnStateTransition(Recorded):
+    pass
+
+
+class ChangeState(Recorded):
+    pass
+
+
 def stub_modules(values):
     class LaunchConfiguration:
         def __init__(self, name):
@@ -26,14 +53,21 @@ def stub_modules(values):
         def perform(self, context):
             return values[self.name]
 
-    mods = {"launch": types.ModuleType("launch"), "launch.actions": types.ModuleType("a"),
-            "launch.substitutions": types.ModuleType("s"), "launch_ros": types.ModuleType("r"),
-            "launch_ros.actions": types.ModuleType("ra")}
+    names = ("launch", "launch.actions", "launch.events", "launch.substitutions", "launch_ros",
+             "launch_ros.actions", "launch_ros.event_handlers", "launch_ros.events",
+             "launch_ros.events.lifecycle")
+    mods = {n: types.ModuleType(n) for n in names}
     mods["launch"].LaunchDescription = Recorded
     mods["launch.actions"].DeclareLaunchArgument = Recorded
     mods["launch.actions"].OpaqueFunction = Recorded
+    mods["launch.actions"].EmitEvent = EmitEvent
+    mods["launch.actions"].RegisterEventHandler = RegisterEventHandler
+    mods["launch.events"].matches_action = lambda action: action  # the matcher names it
     mods["launch.substitutions"].LaunchConfiguration = LaunchConfiguration
-    mods["launch_ros.actions"].Node = Recorded
+    mods["launch_ros.actions"].Node = Node
+    mods["launch_ros.actions"].LifecycleNode = LifecycleNode
+    mods["launch_ros.event_handlers"].OnStateTransition = OnStateTransition
+    mods["launch_ros.events.lifecycle"].ChangeState = ChangeState
     return mods
 
 
@@ -47,13 +81,42 @@ def launched(monkeypatch, values):
     declared = {a.args[0] if a.args else a.kwargs["name"]: a.kwargs["default_value"]
                 for a in desc.args[0] if "default_value" in a.kwargs}
     opaque = [a for a in desc.args[0] if "function" in a.kwargs][0]
-    return declared, opaque.kwargs["function"](context=None)
+    actions = opaque.kwargs["function"](context=None)
+    return declared, [a for a in actions if isinstance(a, Node)], \
+        [a for a in actions if not isinstance(a, Node)]
+
+
+def transitions(events, start):
+    """Play the launch file's lifecycle events as launch would: each requested transition
+    takes its node through its transition states, whose events fire the matching handlers.
+    Returns the transitions requested, in order (node name, transition id)."""
+    from lifecycle_msgs.msg import Transition
+    steps = {Transition.TRANSITION_CONFIGURE: ("unconfigured", "configuring", "inactive"),
+             Transition.TRANSITION_ACTIVATE: ("inactive", "activating", "active"),
+             Transition.TRANSITION_DEACTIVATE: ("active", "deactivating", "inactive")}
+    handlers = [(a.args[0] if a.args else a.kwargs["event_handler"]).kwargs for a in events
+                if isinstance(a, RegisterEventHandler)]
+    queue = [(e.kwargs["event"].kwargs["lifecycle_node_matcher"],
+              e.kwargs["event"].kwargs["transition_id"]) for e in start]
+    done = []
+    while queue:
+        node, tid = queue.pop(0)
+        done.append((node.kwargs["name"], tid))
+        a, b, c = steps[tid]
+        for start_state, goal_state in ((a, b), (b, c)):
+            for h in handlers:
+                if h["target_lifecycle_node"] is node and h.get("start_state", start_state) \
+                        == start_state and h.get("goal_state", goal_state) == goal_state:
+                    queue += [(e.kwargs["event"].kwargs["lifecycle_node_matcher"],
+                               e.kwargs["event"].kwargs["transition_id"])
+                              for e in h["entities"]]
+    return done
 
 
 def test_the_launch_file_starts_what_pmech_run_starts(monkeypatch, tmp_path):
     values = {"config": str(PAPER), "namespace": "cell_a", "timing": "realtime",
               "out": str(tmp_path), "set": "dynamics.mass=5.0 control.zeta=0.8"}
-    declared, nodes = launched(monkeypatch, values)
+    declared, nodes, _ = launched(monkeypatch, values)
     assert set(declared) == set(values)
     args = argparse.Namespace(config=str(PAPER), namespace="cell_a",
                               set=["dynamics.mass=5.0", "control.zeta=0.8"])
@@ -66,6 +129,35 @@ def test_the_launch_file_starts_what_pmech_run_starts(monkeypatch, tmp_path):
     setup = (ROOT / "setup.py").read_text()
     assert all(f'"{exe} = pmech_ros.nodes.{exe}:main"' in setup for exe, _ in got)
     assert ("-r", "__ns:=/cell_a") in zip(got[0][1], got[0][1][1:], strict=False)
+    lifecycle = {n.kwargs["name"]: n.kwargs["namespace"] for n in nodes
+                 if isinstance(n, LifecycleNode)}
+    assert lifecycle == {"supervisor_node": "cell_a", "plant_node": "cell_a"}
+
+
+def test_the_launch_file_brings_the_lifecycle_nodes_up_as_pmech_run_does(monkeypatch, tmp_path):
+    from lifecycle_msgs.msg import Transition
+
+    from pmech_ros.nodes.manager import MANAGED
+    values = {"config": str(PAPER), "namespace": "", "timing": "lockstep",
+              "out": str(tmp_path), "set": ""}
+    _, nodes, events = launched(monkeypatch, values)
+    start = [e for e in events if isinstance(e, EmitEvent)]
+    configure, activate = Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE
+    # pmech run's manager: configure, activate, in MANAGED's order (the supervisor first)
+    assert MANAGED == ("supervisor_node", "plant_node")
+    assert transitions(events, start) == [("supervisor_node", configure),
+                                          ("supervisor_node", activate),
+                                          ("plant_node", configure), ("plant_node", activate)]
+    # a later deactivate (the controlled stop) is not undone by the bring-up's handlers
+    supervisor = [n for n in nodes if n.kwargs.get("name") == "supervisor_node"][0]
+    stop = EmitEvent(event=ChangeState(lifecycle_node_matcher=supervisor,
+                                       transition_id=Transition.TRANSITION_DEACTIVATE))
+    assert transitions(events, [stop]) == [("supervisor_node",
+                                            Transition.TRANSITION_DEACTIVATE)]
+    # both are started unconfigured, as pmech run starts them
+    for n in nodes:
+        managed = n.kwargs["executable"] in MANAGED
+        assert ("autostart:=false" in n.kwargs["ros_arguments"]) == managed
 
 
 def test_the_default_config_is_found_by_name_from_any_folder(monkeypatch, tmp_path):

@@ -10,9 +10,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..core.params import Params
+from ..interfaces.contract import MANAGED_NODES
 
 NODES = ("controller_node", "supervisor_node", "trajectory_node", "plant_node")
 RECORDER = "recorder_node"
+# lifecycle nodes (nodes/common.py ManagedNode), in activation order: started unconfigured
+# (autostart:=false) and driven by the launcher's manager (nodes/manager.py) or by the launch
+# file's lifecycle events, so nothing drives before the supervisor is armed
+MANAGED = MANAGED_NODES
 RECORDER_BELOW_LOOP = 10  # realtime FIFO: the recorder's priority under the loop's
 
 
@@ -45,9 +50,11 @@ def node_specific(name: str, out: Path, lockstep: bool, priority: int = 0) -> li
     """A node's own parameters in a `pmech run` cell."""
     fifo = ["-p", f"realtime_priority:={max(priority - 5, 1) if priority else 0}"] \
         if name == "trajectory_node" else ["-p", f"realtime_priority:={priority}"]
+    if name in MANAGED:
+        fifo += ["-p", "autostart:=false"]
     if name == "plant_node":
         # wait for the joint_states subscribers: trajectory, controller, recorder (the
-        # supervisor subscribes only in FAULT)
+        # supervisor subscribes only in FAULT or its controlled stop)
         return ["-p", "start_subscribers:=3", "-p", "wait_for_recorder:=true", "-p",
                 f"stats_file:={out / 'plant_stats.json'}", *fifo]
     if name == RECORDER:

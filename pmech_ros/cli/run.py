@@ -22,7 +22,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .cell_spec import NODES, NodeSpec, cell, common_ros_args, find_config, node_specific
+from .cell_spec import (MANAGED, NODES, NodeSpec, cell, common_ros_args, find_config,
+                        node_specific)
 from .common import Interrupted, UsageError
 from .offline import Progress, prepare_out, report, sim_params
 from ..core import simulation as sim
@@ -169,7 +170,9 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
     started = time.monotonic()
     bar = Progress("run", args.quiet)
     plant = cell.procs["plant_node"]
+    manager = None
     try:
+        manager = bring_up(cell, params, args.namespace or "")
         while plant.poll() is None:
             dead = cell.dead()
             if dead:
@@ -182,10 +185,14 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
                 cell.rss.clear()
             time.sleep(0.1)
     except KeyboardInterrupt:
+        if manager is not None:  # the drives stop under control before the cell ends
+            print(f"pmech run: {manager.controlled_stop()}", file=sys.stderr)
         cell.stop([n for n in cell.procs if n != "recorder_node"])
         cell.stop(["recorder_node"])
         raise
     finally:
+        if manager is not None:
+            manager.close()
         if guard is not None:
             guard.stop()
     bar(n_steps, n_steps)
@@ -204,6 +211,21 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
               "was done (killed after 10 s; nothing lost, the stack is in its log)",
               file=sys.stderr)
     return cell.cpu, cell.rss, guard.demoted if guard else None, hung
+
+
+def bring_up(cell: Cell, params: Params, namespace: str) -> Any:
+    """Configure and activate the cell's lifecycle nodes (they start unconfigured)."""
+    from ..nodes.manager import LifecycleError, Manager
+    manager = Manager(namespace, float(params.simulation.rate_hz))
+    try:
+        manager.bring_up(timeout=60.0, alive=lambda: not cell.dead())
+    except LifecycleError as e:
+        manager.close()
+        cell.stop(list(cell.procs))
+        dead = cell.dead()
+        why = f"\n{cell.tail(dead[0][0])}" if dead else ""
+        raise RuntimeError(f"lifecycle: {e}{why}") from None
+    return manager
 
 
 def logged(names: Sequence[str], logs: Path, mark: str) -> list[str]:
@@ -241,6 +263,11 @@ def run_single(args: argparse.Namespace, params: Params, out: Path) -> None:
                 name, out, False, loop_priority(args, params.simulation.timing == "lockstep")),
                              use_global_arguments=False))
         plant, recorder = nodes[-1], nodes[0]
+        by_name = {n.get_name(): n for n in nodes}
+        for transition in ("configure", "activate"):  # the in-process lifecycle manager
+            for name in MANAGED:
+                if getattr(by_name[name], f"trigger_{transition}")().name != "SUCCESS":
+                    raise RuntimeError(f"lifecycle: {name}: '{transition}' refused (its log)")
         spin(nodes, plant.done, drain_s=0.3)
         recorder.finish()
     finally:

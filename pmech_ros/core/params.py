@@ -232,6 +232,14 @@ class SupervisorParams:
     stop_deceleration_m_s2: float = _spec(
         "float", 2.0, "m/s^2", "controlled stop (trajectory lost): deceleration of the output "
         "point along its path until at rest, then hold", positive=True, high=1000.0)
+    # joint damping on all four drives (core/stop.py): a stop from the paper's speed at its
+    # out-out type-II crossing (0.5 m/s) is at rest in 0.54 s within 41 mm, peak 10 N m
+    stop_damping_nms: float = _spec(
+        "float", 10.0, "N m s/rad", "controlled stop by the supervisor (lifecycle deactivate): "
+        "damping on each drive until at rest", positive=True, high=1e4)
+    hold_stiffness_nm_rad: float = _spec(
+        "float", 50.0, "N m/rad", "after that stop: stiffness of the hold at the rest pose, "
+        "each drive", low=0.0, high=1e6)
 
 
 @dataclass(frozen=True)
@@ -328,7 +336,16 @@ class NodeCommon:
 
 
 @dataclass(frozen=True)
-class PlantNodeParams(NodeCommon):
+class ManagedNodeParams(NodeCommon):
+    """What the lifecycle (managed) nodes have: the drive-facing plant and supervisor."""
+
+    autostart: bool = _spec(
+        "bool", True, "", "configure and activate at start; false: stay unconfigured until "
+        "a lifecycle manager (pmech run, ros2 lifecycle set) drives the transitions")
+
+
+@dataclass(frozen=True)
+class PlantNodeParams(ManagedNodeParams):
     start_subscribers: int = _spec(
         "int", 0, "", "joint_states subscribers to wait for before step 0", low=0, high=1000
     )
@@ -388,6 +405,7 @@ class MarkersNodeParams(NodeCommon):
 
 NODE_PARAMS: dict[str, type[NodeCommon]] = {
     "plant_node": PlantNodeParams,
+    "supervisor_node": ManagedNodeParams,
     "recorder_node": RecorderNodeParams,
     "markers_node": MarkersNodeParams,
 }

@@ -19,9 +19,9 @@ from .kinematics import Array, Geometry
 from .params import Params
 from .plant import JointSample, Plant, initial_state
 from .scalar import Model
-from .supervisor import AUX, FAULT, MAIN, REDUNDANT, Command, Supervisor
+from .supervisor import AUX, FAULT, HOLD, MAIN, REDUNDANT, STOP, Command, Supervisor
 
-AUTHORITY_CODE = {MAIN: 0, AUX: 1, REDUNDANT: 2, FAULT: 3}
+AUTHORITY_CODE = {MAIN: 0, AUX: 1, REDUNDANT: 2, FAULT: 3, STOP: 4, HOLD: 5}
 
 COLUMNS = ("t", "x_ref", "y_ref", "x", "y", "q1_ref", "q2_ref", "q1", "q2", "phi1_ref",
            "phi2_ref", "phi1", "phi2", "m1_req", "m2_req", "m1_aux_req", "m2_aux_req", "m1",

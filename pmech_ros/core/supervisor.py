@@ -33,6 +33,7 @@ from .scalar import Model
 
 MAIN, AUX, REDUNDANT = "main", "aux", "redundant"
 FAULT = "fault"  # safe state: every drive torque-free until an explicit re-arm (safety.py)
+STOP, HOLD = "stop", "hold"  # the controlled stop (core/stop.py): braking, then at rest
 
 
 @dataclass(frozen=True)

@@ -71,6 +71,11 @@ TOPICS: dict[str, Topic] = {
 }
 
 
+# lifecycle (managed) nodes, in activation order (the supervisor arms before the plant starts):
+# they offer the standard ~/change_state, ~/get_state services and ~/transition_event
+MANAGED_NODES = ("supervisor_node", "plant_node")
+
+
 # published once per loop step, stamped with the step: the recorder's progress is the newest
 # step up to which it has every step of every one of these
 PER_STEP = tuple(name for name, t in TOPICS.items() if t.per_step)

@@ -20,6 +20,7 @@ import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.task import Future
@@ -258,6 +259,94 @@ class PmechNode(Node):
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [st]
         self.diag_pub.publish(msg)
+
+
+class ManagedNode(LifecycleNodeMixin, PmechNode):  # type: ignore[misc]
+    """A drive-facing node as a ROS 2 lifecycle (managed) node (``~/change_state`` etc., so
+    `ros2 lifecycle set`, launch_ros and nav2-style managers drive it).
+
+    * configure: the parameters are read again and checked (a bad one: FAILURE, logged with
+      its key and reason; the node stays unconfigured); ``configure_node`` builds the state.
+    * activate: armed (``activate_node``); deactivate: the node's own stop
+      (``deactivate_node``: the supervisor's controlled stop, the plant's drives disabled).
+    * an exception in a transition: ErrorProcessing, ``error_node``: the node's FAULT
+      (torque-free), logged; then unconfigured, as the lifecycle design says.
+
+    Its publishers and subscriptions exist from construction (discovery starts at once, the
+    node starts as fast as before); what the node does with them follows its state.
+    ``autostart`` (the default) configures and activates at start, for a plain `ros2 run`.
+    """
+
+    def __init__(self, name: str, **kw: Any):
+        PmechNode.__init__(self, name, **kw)
+        LifecycleNodeMixin.__init__(self, enable_communication_interface=True)
+        self.active = False
+        self.was_active = False  # deactivated after running: the stop's state, not "waiting"
+
+    def autostart(self) -> None:
+        """End of a subclass's __init__: configure and activate unless a manager will."""
+        if not getattr(self.node_params, "autostart", True):
+            self.get_logger().info("unconfigured: waiting for a lifecycle manager")
+            return
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            raise P.ConfigError(f"{self.get_name()}: configure failed (see its log)")
+        if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            raise P.ConfigError(f"{self.get_name()}: activate failed (see its log)")
+
+    def _guarded(self, what: str, action: Callable[[], None]) -> TransitionCallbackReturn:
+        try:
+            action()
+        except P.ConfigError as e:
+            self.get_logger().error(f"{what} failed: bad parameter: {e}")
+            return TransitionCallbackReturn.FAILURE
+        except Exception as e:  # rclpy swallows it silently: say what went wrong
+            self.get_logger().error(f"{what} raised {type(e).__name__}: {e}")
+            self.error_reason = f"{what} raised {type(e).__name__}: {e}"
+            return TransitionCallbackReturn.ERROR
+        self.get_logger().info(f"{what}: done")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        def configure() -> None:
+            self.params = P.resolve({s.name: self._value(s.name) for s in P.SPECS})
+            self.configure_node()
+        return self._guarded("configure", configure)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        def activate() -> None:
+            self.activate_node()
+            self.active = True
+        return self._guarded("activate", activate)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        def deactivate() -> None:
+            self.active = False
+            self.was_active = True
+            self.deactivate_node()
+        return self._guarded("deactivate", deactivate)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.was_active = False
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        reason = getattr(self, "error_reason", "lifecycle error")
+        self.get_logger().error(f"FAULT: {reason}: drives torque-free until re-armed")
+        self.error_node(reason)
+        return TransitionCallbackReturn.SUCCESS  # -> unconfigured, still torque-free
+
+    def configure_node(self) -> None:
+        """Build the node's state from ``self.params`` (subclasses)."""
+
+    def activate_node(self) -> None:
+        """Arm (subclasses)."""
+
+    def deactivate_node(self) -> None:
+        """The node's stop (subclasses)."""
+
+    def error_node(self, reason: str) -> None:
+        """Enter FAULT: torque-free (subclasses)."""
 
 
 MAX_AHEAD_STEPS = 1000  # a stamp further ahead of the loop than this is rejected

@@ -7,6 +7,13 @@ waits on a message lost before discovery finished. Realtime: steps on a wall tim
 rate and holds the last command (zero-order hold); late and missed commands are counted and
 the state-to-command latency is measured. Either way a command older than
 ``supervisor.watchdog_s`` is dropped: the drives go torque-free, never hold an old torque.
+
+A lifecycle (managed) node (nodes/common.py ManagedNode), as a drive driver is: configure
+checks the parameters and builds the mechanism; activate enables the drives and starts the
+run (step 0 goes out only then); deactivate disables the drives (torque-free, category 0 at
+the drive: stop the supervisor first, whose deactivate is the controlled stop) while the
+encoders keep reporting; an error in a transition latches FAULT, torque-free.
+With ``autostart`` (the default) it configures and activates itself at start.
 """
 
 from __future__ import annotations
@@ -33,7 +40,7 @@ from ..interfaces.cdr import JointStateData
 from ..interfaces.layouts import ERROR, OK, BadMessage, DriveCommand, JointStates
 from ..interfaces.stamps import ns_of_step
 from ..rt.histogram import LatencyHistogram
-from .common import PmechNode, run_node, stamp_for_step
+from .common import ManagedNode, run_node, stamp_for_step
 from .qos import JOB_QOS, LOOP_QOS, VIEW_QOS
 from .visual import FRAME, linkage_markers
 
@@ -42,19 +49,12 @@ from .visual import FRAME, linkage_markers
 RECORDER_MAX_LAG = LOOP_QOS.depth // 2
 
 
-class PlantNode(PmechNode):
+class PlantNode(ManagedNode):
     def __init__(self, **kw: Any):
         super().__init__("plant_node", **kw)
         assert isinstance(self.node_params, PlantNodeParams)
         self.own: PlantNodeParams = self.node_params
-        p = self.params
-        law = traj.from_params(p)
-        self.n_steps, _ = sim.steps_for(p, law)
-        ref0 = traj.reference(Model(p), law, 0.0)
-        x0, v0 = initial_state(p, ref0.x, ref0.x_dot)
-        self.core = Plant(p, x0, v0)
-        self.geom = kin.Geometry.from_params(p)
-        self.guard = DriveGuard(int(round(p.supervisor.watchdog_s * self.rate_hz)))
+        self.configure_node()
         self.k = 0
         self.started = False
         self.started_at = self.loop_wall_s = 0.0
@@ -95,6 +95,27 @@ class PlantNode(PmechNode):
             self.create_timer(self.dt, self.tick)
         self.get_logger().info(f"{self.n_steps} steps at {self.rate_hz:g} Hz, "
                                f"{'realtime' if self.realtime else 'lockstep'}")
+        self.autostart()
+
+    # -- lifecycle (common.ManagedNode) ------------------------------------------------------
+    def configure_node(self) -> None:
+        if getattr(self, "started", False):
+            return  # a re-configure after a cleanup keeps the mechanism where it is
+        p = self.params
+        law = traj.from_params(p)
+        self.n_steps, _ = sim.steps_for(p, law)
+        ref0 = traj.reference(Model(p), law, 0.0)
+        x0, v0 = initial_state(p, ref0.x, ref0.x_dot)
+        self.core = Plant(p, x0, v0)
+        self.geom = kin.Geometry.from_params(p)
+        self.guard = DriveGuard(int(round(p.supervisor.watchdog_s * self.rate_hz)))
+
+    def deactivate_node(self) -> None:
+        self.get_logger().warn(f"drives disabled at step {self.k} (torque-free); the encoders "
+                               "keep reporting")
+
+    def error_node(self, reason: str) -> None:
+        self.guard.latch.trip(reason, self.k, time.time())
 
     # -- publishing ------------------------------------------------------------------------
     def publish_state(self) -> None:
@@ -153,8 +174,9 @@ class PlantNode(PmechNode):
         return self.recorder_ready and self.pub.get_subscription_count() >= want
 
     def start_if_ready(self) -> bool:
-        """Publish step 0 once every expected subscriber is there; True once started."""
-        if not self.started and self.ready():
+        """Publish step 0 once active and every expected subscriber is there; True once
+        started."""
+        if not self.started and self.active and self.ready():
             self.started = True
             self.started_at = time.monotonic()
             self.publish_state()
@@ -215,8 +237,8 @@ class PlantNode(PmechNode):
                 return
             self.finish_run()
             return
-        if self.guard.latch.faulted:
-            efforts = (0.0, 0.0, 0.0, 0.0)
+        if self.guard.latch.faulted or not self.active:
+            efforts = (0.0, 0.0, 0.0, 0.0)  # FAULT, or the drives disabled (deactivated)
         elif any(abs(e) > lim for e, lim in zip(efforts, (self.core.limit, self.core.limit,
                                                            self.core.aux_limit,
                                                            self.core.aux_limit), strict=False)):

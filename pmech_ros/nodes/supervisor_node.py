@@ -14,6 +14,13 @@ explicit re-arm (``rearm``, std_msgs/Empty, or the service ``~/rearm``, std_srvs
 which answers why a re-arm is refused) arrives while requests are fresh again; then
 torque comes back ramped at ``supervisor.max_switch_step_nm`` per step. Outside FAULT it
 reads only the requests (they carry the measurement they were computed for).
+
+A lifecycle (managed) node (nodes/common.py ManagedNode): configure checks the parameters and
+builds the supervisor; activate arms it (requests obeyed); deactivate is the controlled stop
+(IEC 60204-1 category 2, core/stop.py): the requests are no longer obeyed, every drive damps
+its own joint until the mechanism is at rest (authority ``stop``), then holds that pose
+(authority ``hold``), commanded for each joint state; an error in a transition is FAULT.
+With ``autostart`` (the default) it configures and activates itself at start.
 """
 
 from __future__ import annotations
@@ -28,24 +35,21 @@ from ..core import simulation as sim
 from ..core import trajectory as traj
 from ..core.params import Params
 from ..core.safety import GraphView
-from ..core.supervisor import AUX, FAULT, Command, Supervisor
+from ..core.stop import JointBrake
+from ..core.supervisor import AUX, FAULT, HOLD, STOP, Command, Supervisor
 from ..interfaces import cdr
 from ..interfaces.cdr import JointStateData
-from ..interfaces.layouts import (ERROR, OK, WARN, BadMessage, DriveCommand, SupervisorState,
-                                  TorqueRequest)
+from ..interfaces.layouts import (ERROR, OK, WARN, BadMessage, DriveCommand, JointStates,
+                                  SupervisorState, TorqueRequest)
 from ..interfaces.stamps import step_of_ns
-from .common import PmechNode, run_node, stale_after
+from .common import ManagedNode, run_node, stale_after, take_joints
 from .qos import LOOP_QOS
 
 
-class SupervisorNode(PmechNode):
+class SupervisorNode(ManagedNode):
     def __init__(self, **kw: Any):
         super().__init__("supervisor_node", **kw)
-        # the run's last step, as the plant counts it: requests that end there end the run,
-        # they are not stale (the plant drains 0.2 s before it exits, beyond the watchdog)
-        final_step, _ = sim.steps_for(self.params, traj.from_params(self.params))
-        self.core = Supervisor(self.params, final_step)
-        self.model = self.core.model
+        self.configure_node()
         self.position = (0.0, 0.0)
         self.last_k = -1
         self.last_msgs: tuple[bytes, bytes] | None = None
@@ -65,6 +69,43 @@ class SupervisorNode(PmechNode):
         self.create_timer(0.005, self.watchdog)
         self.create_timer(0.5, self.diagnose)
         self.get_logger().info(f"strategy {self.core.strategy}, main limit {self.core.limit} N m")
+        self.autostart()
+
+    # -- lifecycle (common.ManagedNode) ------------------------------------------------------
+    def configure_node(self) -> None:
+        # the run's last step, as the plant counts it: requests that end there end the run,
+        # they are not stale (the plant drains 0.2 s before it exits, beyond the watchdog)
+        final_step, _ = sim.steps_for(self.params, traj.from_params(self.params))
+        self.core = Supervisor(self.params, final_step)
+        self.model = self.core.model
+        self.brake = JointBrake.from_params(self.params)
+        self.stop_started_k: int | None = None
+
+    def activate_node(self) -> None:
+        self.brake.reset()
+        self.stop_started_k = None
+
+    def deactivate_node(self) -> None:
+        """The controlled stop: from the next joint state on, every drive brakes its joint."""
+        self.brake.reset()
+        self.stop_started_k = self.last_k
+        self.get_logger().warn(f"controlled stop from step {self.last_k}: requests not obeyed, "
+                               "every drive damps its joint until at rest, then holds")
+        self.listen_to_states()
+
+    def error_node(self, reason: str) -> None:
+        if self.core.latch.trip(reason, self.last_k, time.time()):
+            self.listen_to_states()
+            self.publish_diagnostics(ERROR, f"FAULT: {reason}", {"step": self.last_k})
+
+    def listen_to_states(self) -> None:
+        """Take the plant's joint states (raw): for the zero torque of FAULT or the stop's.
+        Subscribed from the first need on (kept after: removing an entity from a spinning
+        executor is not worth the risk); before, not at all: a delivery per step costs ~60 us
+        of CPU, and the request carries the measurement."""
+        if self.state_sub is None:
+            self.state_sub = self.create_subscription(
+                JointState, "joint_states", self.on_state, self.loop_sub_qos, raw=True)
 
     def on_params(self, params: Params) -> None:
         self.core.configure(params)
@@ -81,6 +122,8 @@ class SupervisorNode(PmechNode):
         return time.monotonic() - self.last_request_wall
 
     def watchdog(self) -> None:
+        if not self.active:
+            return  # before activation nothing is expected; in the stop, requests are ignored
         # not latched: a drive driver that goes on past the run's end is watched again
         complete = self.core.watchdog.run_complete(self.last_k)
         if complete and not self.run_complete and self.core.fault is None:
@@ -90,13 +133,8 @@ class SupervisorNode(PmechNode):
         why = self.core.watch(self.graph(), self.last_k, self.request_age(), time.time())
         if why is not None:
             self.get_logger().error(f"FAULT: {why}: drives torque-free until re-armed")
-            # the controller may be gone: the plant's states, stamps only (raw), each get a
-            # zero command. Subscribed from the first FAULT on (kept after a re-arm: removing
-            # an entity from a spinning executor is not worth the risk); before, not at all:
-            # a delivery per step costs ~60 us of CPU, and the request carries the measurement
-            if self.state_sub is None:
-                self.state_sub = self.create_subscription(
-                    JointState, "joint_states", self.on_state, self.loop_sub_qos, raw=True)
+            # the controller may be gone: the plant's states each get a zero command
+            self.listen_to_states()
             self.publish_diagnostics(ERROR, f"FAULT: {why}", {"step": self.last_k})
 
     def on_state(self, data: bytes) -> None:
@@ -105,9 +143,26 @@ class SupervisorNode(PmechNode):
             self.reject("joint_states", f"message of {len(data)} bytes has no header")
             return
         self.last_state_wall = time.monotonic()
+        k = step_of_ns(stamp, self.rate_hz)
         if self.core.fault is not None:
-            k = step_of_ns(stamp, self.rate_hz)
             self.publish(k, self.core.fault_command(k * self.dt))
+        elif self.stop_started_k is not None:
+            try:
+                js = JointStates.decode(take_joints(data), self.rate_hz)
+            except BadMessage as e:
+                self.reject("joint_states", str(e))
+                return
+            self.publish(k, self.stop_command(k, js))
+
+    def stop_command(self, k: int, js: JointStates) -> Command:
+        was_at_rest = self.brake.at_rest
+        main, aux = self.brake.command(js.q, js.q_dot, js.phi, js.phi_dot)
+        if self.brake.at_rest and not was_at_rest:
+            assert self.stop_started_k is not None
+            self.get_logger().info(f"at rest at step {k}, {(k - self.stop_started_k) * self.dt:.3f}"
+                                   " s after the stop began: holding")
+        return Command(k * self.dt, main, aux, HOLD if self.brake.at_rest else STOP, 0.0,
+                       0.0, 0.0)
 
     # -- the loop --------------------------------------------------------------------------
     def on_request(self, msg: JointStateData) -> None:
@@ -117,7 +172,8 @@ class SupervisorNode(PmechNode):
             self.reject("torque_request", str(e))
             return
         k = request.k
-        if k == self.last_k and self.last_msgs is not None and self.core.fault is None:
+        if (k == self.last_k and self.last_msgs is not None and self.core.fault is None
+                and self.active):
             out, state = self.last_msgs  # a repeat (start-up heartbeat): same answer
             self.pub.publish(out)
             self.state_pub.publish(state)
@@ -132,6 +188,9 @@ class SupervisorNode(PmechNode):
         if self.core.fault is not None:
             self.last_k = k
             return  # FAULT: zero torque goes out per joint state until re-armed
+        if not self.active:
+            self.last_k = k  # unconfigured, inactive, stopping: the states are answered
+            return
         self.step(k, request)
 
     def step(self, k: int, request: TorqueRequest) -> None:
@@ -153,7 +212,8 @@ class SupervisorNode(PmechNode):
         of each step as surely as its torques (on change only, a state lost in transport came
         back only at the writer's next reliability heartbeat, 3 s, after a short run ended)."""
         out = DriveCommand(k, cmd.main, cmd.aux).encode(self.rate_hz)
-        level = ERROR if cmd.authority == FAULT else (WARN if cmd.authority == AUX else OK)
+        level = ERROR if cmd.authority == FAULT else (
+            WARN if cmd.authority in (AUX, STOP, HOLD) else OK)
         state = SupervisorState(k, cmd.authority, cmd.blend, cmd.main_sigma, cmd.aux_sigma,
                                 level).encode(self.rate_hz)
         self.pub.publish(out)

@@ -1,0 +1,123 @@
+"""The cell's lifecycle manager: drives the managed nodes (supervisor, plant) through
+configure and activate at start, and the controlled stop at the end (deactivate), by their
+standard ``~/change_state`` services, as nav2's lifecycle_manager or `ros2 lifecycle set` do.
+
+`pmech run` uses it in its own process; any other manager works as well (the nodes are plain
+rclpy lifecycle nodes).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetState
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+
+from ..core.supervisor import FAULT, HOLD
+from ..interfaces.contract import MANAGED_NODES
+from ..interfaces.layouts import BadMessage, SupervisorState
+from ..rt.env import localhost_here
+from .qos import LOOP_SUB_QOS
+
+MANAGED = MANAGED_NODES  # activation order: the supervisor arms first
+
+
+class LifecycleError(RuntimeError):
+    """A transition that did not happen (the message names the node and the transition)."""
+
+
+class Manager:
+    def __init__(self, namespace: str = "", rate_hz: float = 1000.0,
+                 names: Sequence[str] = MANAGED, domain_id: int | None = None):
+        localhost_here()
+        self.context = Context()
+        rclpy.init(args=[], context=self.context, domain_id=domain_id)
+        ns = "/" + namespace.strip("/") if namespace.strip("/") else "/"
+        self.node = rclpy.create_node("pmech_lifecycle_manager", namespace=ns,
+                                      context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.names = tuple(names)
+        self.rate_hz = rate_hz
+        self.change = {n: self.node.create_client(ChangeState, f"{n}/change_state")
+                       for n in self.names}
+        self.get = {n: self.node.create_client(GetState, f"{n}/get_state") for n in self.names}
+        self.authority: str | None = None
+        self.node.create_subscription(DiagnosticArray, "supervisor/state", self._on_state,
+                                      LOOP_SUB_QOS, raw=True)
+
+    def _on_state(self, data: bytes) -> None:
+        try:
+            self.authority = SupervisorState.decode(data, self.rate_hz).authority
+        except BadMessage:
+            pass  # the supervisor's own diagnostics count it; a manager only watches
+
+    def _call(self, client: Any, request: Any, timeout: float) -> Any:
+        future = client.call_async(request)
+        self.executor.spin_until_future_complete(future, timeout_sec=timeout)
+        if not future.done():
+            client.remove_pending_request(future)
+            return None
+        return future.result()
+
+    def wait_for(self, timeout: float, alive: Callable[[], bool] = lambda: True) -> None:
+        """Until every managed node offers its services (the nodes start in ~0.4 s each)."""
+        end = time.monotonic() + timeout
+        for n in self.names:
+            while not self.change[n].service_is_ready():
+                if not alive():
+                    raise LifecycleError(f"{n}: a process of the cell died during start-up")
+                if time.monotonic() > end:
+                    raise LifecycleError(f"{n}: no lifecycle service within {timeout:g} s")
+                self.executor.spin_once(timeout_sec=0.05)
+
+    def transition(self, name: str, transition_id: int, label: str, timeout: float = 10.0
+                   ) -> None:
+        response = self._call(self.change[name], ChangeState.Request(
+            transition=Transition(id=transition_id)), timeout)
+        if response is None:
+            raise LifecycleError(f"{name}: no answer to '{label}' within {timeout:g} s")
+        if not response.success:
+            raise LifecycleError(f"{name}: '{label}' refused (see its log)")
+
+    def state(self, name: str, timeout: float = 5.0) -> str:
+        response = self._call(self.get[name], GetState.Request(), timeout)
+        return "unknown" if response is None else str(response.current_state.label)
+
+    def bring_up(self, timeout: float = 30.0, alive: Callable[[], bool] = lambda: True) -> None:
+        """configure every managed node, then activate them in order (supervisor first)."""
+        self.wait_for(timeout, alive)
+        for n in self.names:
+            self.transition(n, Transition.TRANSITION_CONFIGURE, "configure")
+        for n in self.names:
+            self.transition(n, Transition.TRANSITION_ACTIVATE, "activate")
+
+    def controlled_stop(self, timeout: float = 3.0) -> str:
+        """Deactivate the supervisor (its controlled stop) and wait until it holds at rest.
+        Returns what happened, in words."""
+        self.authority = None
+        try:
+            self.transition("supervisor_node", Transition.TRANSITION_DEACTIVATE, "deactivate",
+                            timeout=2.0)
+        except LifecycleError as e:
+            return f"no controlled stop ({e})"
+        end = time.monotonic() + timeout
+        while self.authority not in (HOLD, FAULT) and time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.02)
+        outcome = {HOLD: "at rest, held", FAULT: "FAULT (torque-free)"}.get(
+            self.authority or "", f"not at rest within {timeout:g} s")
+        # category 2: the drives stay powered and hold (the plant stays active). Disabling
+        # them at rest lets the last 1e-3 rad/s coast on: 0.4 mm in a second, measured here
+        return f"controlled stop: {outcome}"
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        if self.context.ok():
+            rclpy.shutdown(context=self.context)

@@ -1,0 +1,126 @@
+"""The drive-facing nodes are ROS 2 lifecycle nodes: they wait unconfigured for a manager,
+configure checks their parameters, activate starts the run, deactivate of the supervisor is a
+controlled stop to rest and a hold, an error in a transition is FAULT (torque-free)."""
+
+import math
+import time
+
+import pytest
+import rclpy
+from geometry_msgs.msg import PointStamped
+from sensor_msgs.msg import JointState
+
+from pmech_ros.core.params import ConfigError
+from pmech_ros.nodes.manager import Manager
+from tests.conftest import PAPER
+from tests.rosutil import new_domain, start_node, stop
+
+pytestmark = pytest.mark.cell
+
+RATE = 200.0
+COMMON = ("--params-file", str(PAPER), "-p", "simulation.timing:=realtime", "-p",
+          f"simulation.rate_hz:={RATE}", "-p", "simulation.duration_s:=60.0", "-p",
+          "supervisor.watchdog_s:=0.2")
+
+
+def spin_for(manager, seconds):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        manager.executor.spin_once(timeout_sec=0.02)
+
+
+def test_unconfigured_until_managed_then_a_controlled_stop_to_rest(tmp_path):
+    domain = new_domain()
+    procs = [start_node(domain, "trajectory_node", *COMMON),
+             start_node(domain, "controller_node", *COMMON),
+             start_node(domain, "supervisor_node", *COMMON, "-p", "autostart:=false"),
+             start_node(domain, "plant_node", *COMMON, "-p", "autostart:=false",
+                        "-p", "start_subscribers:=2")]
+    manager = Manager(rate_hz=RATE, domain_id=domain)
+    states, points = [], []
+    manager.node.create_subscription(JointState, "joint_states", states.append, 100)
+    manager.node.create_subscription(PointStamped, "output_point",
+                                     lambda m: points.append((m.point.x, m.point.y)), 100)
+    try:
+        manager.wait_for(timeout=60.0, alive=lambda: all(p.poll() is None for p in procs))
+        assert manager.state("plant_node") == manager.state("supervisor_node") == "unconfigured"
+        spin_for(manager, 1.0)
+        assert states == []  # nothing moves before a manager says so
+        manager.bring_up(timeout=30.0)
+        assert manager.state("plant_node") == manager.state("supervisor_node") == "active"
+        spin_for(manager, 3.0)
+        assert len(states) > RATE  # running
+        outcome = manager.controlled_stop(timeout=5.0)
+        assert outcome == "controlled stop: at rest, held", outcome
+        assert manager.state("supervisor_node") == "inactive"
+        assert manager.state("plant_node") == "active"  # category 2: powered, holding
+        n, n_points = len(states), len(points)
+        spin_for(manager, 1.0)
+        after, held = states[n:], points[n_points:]
+        assert len(after) > RATE / 2 and len(held) > RATE / 2
+        assert all(abs(v) < 1e-2 for m in after for v in m.velocity)  # at rest, rad/s
+        assert max(math.dist(p, held[0]) for p in held) < 1e-4  # no drift (m)
+        limits = (60.0, 60.0, 20.0, 20.0)
+        assert all(abs(e) <= lim for m in after for e, lim in zip(m.effort, limits, strict=True))
+        # then the drives are disabled: torque-free, the encoders keep reporting
+        manager.transition("plant_node", 4, "deactivate")  # Transition.TRANSITION_DEACTIVATE
+        n = len(states)
+        spin_for(manager, 0.5)
+        assert len(states) > n + RATE / 4
+        assert all(e == 0.0 for m in states[n + 2:] for e in m.effort)
+    finally:
+        manager.close()
+        logs = {p.args[2].rsplit(".", 1)[-1]: stop(p) for p in procs}
+    assert "at rest at step" in logs["supervisor_node"], logs
+    assert "drives disabled" in logs["plant_node"]
+
+
+@pytest.fixture
+def supervisor():
+    from pmech_ros.nodes.supervisor_node import SupervisorNode
+    rclpy.init(domain_id=new_domain())
+    node = SupervisorNode(cli_args=["--ros-args", "--params-file", str(PAPER), "-p",
+                                    "autostart:=false"], use_global_arguments=False)
+    yield node
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+def label(node):
+    return node._state_machine.current_state[1]
+
+
+def test_configure_refuses_a_bad_parameter_and_stays_unconfigured(supervisor, monkeypatch):
+    value = supervisor._value
+    monkeypatch.setattr(supervisor, "_value", lambda name: -1.0 if name == "dynamics.mass"
+                        else value(name))
+    assert supervisor.trigger_configure().name == "FAILURE"
+    assert label(supervisor) == "unconfigured"
+    monkeypatch.setattr(supervisor, "_value", value)
+    assert supervisor.trigger_configure().name == "SUCCESS"
+    assert label(supervisor) == "inactive"
+
+
+def test_an_error_in_a_transition_is_fault(supervisor, monkeypatch):
+    assert supervisor.trigger_configure().name == "SUCCESS"
+
+    def broken():
+        raise RuntimeError("drive bus down")
+    monkeypatch.setattr(supervisor, "activate_node", broken)
+    assert supervisor.trigger_activate().name == "ERROR"
+    assert label(supervisor) == "unconfigured"  # on_error succeeded: back to the start
+    assert supervisor.core.fault == "activate raised RuntimeError: drive bus down"
+    assert not supervisor.active
+    cmd = supervisor.core.fault_command(0.0)
+    assert cmd.main == cmd.aux == (0.0, 0.0)
+
+
+def test_autostart_with_a_bad_parameter_fails_at_start():
+    from pmech_ros.nodes.supervisor_node import SupervisorNode
+    rclpy.init(domain_id=new_domain())
+    try:
+        with pytest.raises(ConfigError, match="dynamics.mass"):
+            SupervisorNode(cli_args=["--ros-args", "--params-file", str(PAPER), "-p",
+                                     "dynamics.mass:=-1.0"], use_global_arguments=False)
+    finally:
+        rclpy.shutdown()

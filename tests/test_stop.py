@@ -1,0 +1,99 @@
+"""The supervisor's controlled stop (core/stop.py) on the simulated mechanism, at the worst
+places: on a type-II crossing of the main drives, where they alone cannot stop the output
+point along one direction. Judged by independent means: the kinetic energy from the task-space
+mass matrix (never the brake's own figures), the drive limits, the pose after the stop."""
+
+import math
+
+import pytest
+
+from pmech_ros.core import params as P
+from pmech_ros.core import trajectory as traj
+from pmech_ros.core.plant import Plant
+from pmech_ros.core.scalar import Model
+from pmech_ros.core.stop import JointBrake
+from tests.conftest import PAPER
+
+DT = 1e-3
+
+
+def kinetic(model, state):
+    x, y, vx, vy = state
+    mxx, mxy, myy = model.task_mass(model.maps(x, y, vx, vy))
+    return 0.5 * (mxx * vx * vx + 2 * mxy * vx * vy + myy * vy * vy)
+
+
+def brake_from(params, t0, seconds=3.0):
+    """Start on the paper's reference at t0 (full speed) and brake; per step: the state,
+    the torques, the brake's authority."""
+    model = Model(params)
+    ref = traj.reference(model, traj.from_params(params), t0)
+    plant = Plant(params, ref.x, ref.x_dot)
+    brake = JointBrake.from_params(params)
+    out = []
+    for _ in range(int(seconds / DT)):
+        js = plant.sample()
+        main, aux = brake.command(js.q, js.q_dot, js.phi, js.phi_dot)
+        out.append((plant.state, main, aux, brake.at_rest))
+        plant.step(main, aux, DT)
+    return model, out
+
+
+# (mode, t0): the paper's type-II crossings of the main drives, and a regular place
+CASES = [("out-out", 0.7752), ("out-out", 2.3664), ("in-in", 2.8518), ("out-out", 0.4)]
+
+
+@pytest.mark.parametrize("mode,t0", CASES)
+def test_the_stop_comes_to_rest_within_the_limits_and_holds(mode, t0):
+    params = P.override(P.load_file(PAPER), **{"control.working_mode": mode})
+    model, run = brake_from(params, t0)
+    speed0 = math.hypot(*run[0][0][2:])
+    assert speed0 > 0.1  # a real stop: the paper's speed there
+    if t0 != 0.4:  # on the crossing indeed
+        assert abs(model.det_a(*run[0][0][:2])) < 2e-3
+    limit, aux_limit = params.supervisor.torque_limit_nm, params.supervisor.aux_torque_limit_nm
+    assert max(abs(v) for _, m, _, _ in run for v in m) <= limit
+    assert max(abs(v) for _, _, a, _ in run for v in a) <= aux_limit
+    rest = next(i for i, (_, _, _, at_rest) in enumerate(run) if at_rest)
+    assert rest * DT < 1.5
+    # the kinetic energy only falls while braking (to rounding), whatever det A does
+    energy = [kinetic(model, s) for s, _, _, _ in run[:rest + 1]]
+    assert all(b <= a * (1 + 1e-9) + 1e-15 for a, b in zip(energy, energy[1:], strict=False))
+    assert energy[rest] < 1e-5 * energy[0]
+    # then it holds: the output point moves less than 0.1 mm until the end
+    x_rest = run[rest][0][:2]
+    drift = max(math.dist(s[:2], x_rest) for s, _, _, _ in run[rest:])
+    assert drift < 1e-4
+    stop_distance = math.dist(run[0][0][:2], x_rest)
+    assert stop_distance < 0.1  # from ~0.5 m/s at 10 N m s/rad on each drive
+
+
+def test_on_the_crossing_the_auxiliary_drives_carry_the_stop():
+    """At det A = 0 the main drives' damping leaves one direction of motion undamped: the
+    auxiliary drives take all the braking power there, a small part far from it."""
+    params = P.load_file(PAPER)
+
+    def aux_share(t0):
+        model, run = brake_from(params, t0, seconds=0.02)
+        state, main, aux, _ = run[0]
+        x, y, vx, vy = state
+        m = model.maps(x, y, vx, vy)
+        p_main = -(main[0] * m.qd1 + main[1] * m.qd2)
+        p_aux = -(aux[0] * m.pd1 + aux[1] * m.pd2)
+        assert p_main >= 0 and p_aux >= 0  # both only take energy out
+        return p_aux / (p_main + p_aux)
+
+    assert aux_share(0.7752) > 0.999 and aux_share(0.2) < 0.2
+
+
+def test_a_brake_without_stiffness_still_stops_and_a_reset_brakes_again():
+    params = P.override(P.load_file(PAPER), **{"supervisor.hold_stiffness_nm_rad": 0.0})
+    _, run = brake_from(params, 0.7752, seconds=1.5)
+    assert run[-1][3]
+    brake = JointBrake.from_params(params)
+    brake.command((0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+    assert brake.at_rest
+    brake.reset()
+    assert not brake.at_rest
+    main, aux = brake.command((0.0, 0.0), (1.0, -1.0), (0.0, 0.0), (0.5, 0.0))
+    assert main == (-10.0, 10.0) and aux == (-5.0, 0.0)  # -d * rate, d = 10 N m s/rad
