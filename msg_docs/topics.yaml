@@ -107,6 +107,18 @@ topics:
     subscribers:
     - plant_node
     recorded: false
+  supervisor_node/transition_event:
+    type: lifecycle_msgs/msg/TransitionEvent
+    qos: view
+    publishers:
+    - supervisor_node
+    subscribers: []
+  plant_node/transition_event:
+    type: lifecycle_msgs/msg/TransitionEvent
+    qos: view
+    publishers:
+    - plant_node
+    subscribers: []
   /diagnostics:
     type: diagnostic_msgs/msg/DiagnosticArray
     qos: view

@@ -13,7 +13,8 @@ import pytest
 from pmech_ros.bag.reader import iter_raw
 from pmech_ros.core import simulation as sim
 from tests.conftest import PAPER, ROOT
-from tests.rosutil import finish, new_domain, pmech, ros_env, start_node, stop, wait_for
+from tests.rosutil import (MONITORS_OFF_SET, finish, new_domain, pmech, ros_env, start_node,
+                           stop, wait_for)
 
 SAMPLE = ROOT / "bags" / "paper_sample"
 
@@ -24,7 +25,7 @@ def recorded(tmp_path_factory):
     # realtime: the log times of a lockstep run only say when the (niced, catching-up)
     # recorder got each message; a realtime run's are the loop's own timing
     r = pmech(new_domain(), "run", "--config", str(PAPER), "--out", str(out), "--duration",
-              "0.6", "--mode", "realtime", "--quiet")
+              "0.6", "--mode", "realtime", "--quiet", *MONITORS_OFF_SET)
     assert r.returncode == 0, r.stderr
     return out / "bag"
 
@@ -108,11 +109,21 @@ def test_replay_of_a_third_party_bag_reaches_a_subscriber(tmp_path):
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
     node.create_subscription(JointState, "/foreign_joints", lambda m: got.append(m.position[0]),
                              qos)
-    proc = subprocess.Popen([sys.executable, "-m", "pmech_ros.cli.main", "replay", str(bag)],
+    # started paused and resumed once matched: beside a second suite on this 2-core machine
+    # the replayer's start and discovery took longer than its whole play and ack wait
+    proc = subprocess.Popen([sys.executable, "-m", "pmech_ros.cli.main", "replay", str(bag),
+                             "--start-paused", "--quiet"],
                             cwd=ROOT, env=ros_env(domain), stderr=subprocess.PIPE, text=True)
     from rclpy.executors import SingleThreadedExecutor
     ex = SingleThreadedExecutor()
     ex.add_node(node)
+    assert wait_for(lambda: node.count_publishers("/foreign_joints") > 0, 60.0)
+    from std_srvs.srv import Trigger
+    resume = node.create_client(Trigger, "/pmech_replay/resume")
+    assert resume.wait_for_service(timeout_sec=30.0)
+    future = resume.call_async(Trigger.Request())
+    ex.spin_until_future_complete(future, timeout_sec=30.0)  # the node's own executor
+    assert future.done() and future.result().message == "playing"
     end = time.monotonic() + 20
     while time.monotonic() < end and (proc.poll() is None or len(got) < n):
         ex.spin_once(timeout_sec=0.05)
@@ -124,7 +135,7 @@ def test_replay_of_a_third_party_bag_reaches_a_subscriber(tmp_path):
     node.destroy_node()
     rclpy.shutdown()
     assert code == 0, err
-    assert got == [float(i) for i in range(n)]
+    assert got == [float(i) for i in range(n)], err
 
 
 def test_sigkill_of_the_recorder_loses_at_most_a_quarter_second(tmp_path):
@@ -133,7 +144,8 @@ def test_sigkill_of_the_recorder_loses_at_most_a_quarter_second(tmp_path):
     rec = start_node(domain, "recorder_node", "-p", f"output:={bag}")
     cell = subprocess.Popen([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
                              str(PAPER), "--out", str(tmp_path / "run"), "--mode", "realtime",
-                             "--duration", "6", "--quiet", "--single-process"], cwd=ROOT,
+                             "--duration", "6", "--quiet", "--single-process",
+                             *MONITORS_OFF_SET], cwd=ROOT,
                             env=ros_env(domain), stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     try:

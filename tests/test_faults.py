@@ -21,7 +21,8 @@ from pmech_ros.interfaces.contract import TOPICS
 from pmech_ros.nodes.common import joint_state, stamp_of
 from pmech_ros.nodes.qos import JOB_QOS, LOOP_QOS
 from tests.conftest import PAPER, ROOT
-from tests.rosutil import new_domain, ros_env, start_node, stop, wait_for
+from tests.rosutil import (MONITORS_OFF_ROS, MONITORS_OFF_SET, new_domain, ros_env, start_node,
+                           stop, wait_for)
 
 LIMIT = 60.0
 WATCHDOG_S = 0.2
@@ -125,7 +126,7 @@ def cell():
     # stalls past 50 ms now and then, which is a (correct) FAULT but not the fault under test
     args = ["--params-file", str(PAPER), "-p", "simulation.timing:=realtime",
             "-p", "simulation.duration_s:=60.0", "-p", "simulation.rate_hz:=500.0",
-            "-p", f"supervisor.watchdog_s:={WATCHDOG_S}"]
+            "-p", f"supervisor.watchdog_s:={WATCHDOG_S}", *MONITORS_OFF_ROS]
     procs = {n: start_node(domain, n, *args, *(["-p", "start_subscribers:=3"]
                                                 if n == "plant_node" else []))
              for n in NODES}
@@ -401,7 +402,7 @@ def test_launcher_ctrl_c_ends_every_node_and_finalises_the_bag(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
                              str(PAPER), "--out", str(out), "--mode", "realtime", "--duration",
-                             "30", "--quiet"], cwd=ROOT, env=ros_env(domain),
+                             "30", "--quiet", *MONITORS_OFF_SET], cwd=ROOT, env=ros_env(domain),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert wait_for(lambda: (out / "bag").exists() and (out / "pids.json").exists(), 30)
     time.sleep(2.5)
@@ -464,7 +465,8 @@ def test_a_realtime_run_that_ends_as_planned_ends_without_a_fault(tmp_path):
     r = subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
                         str(PAPER), "--out", str(out), "--mode", "realtime", "--duration", "1.0",
                         "--rate", "200", "--set", f"supervisor.watchdog_s={WATCHDOG_S}",
-                        "--quiet"], cwd=ROOT, env=ros_env(new_domain()), capture_output=True,
+                        "--quiet", *MONITORS_OFF_SET], cwd=ROOT, env=ros_env(new_domain()),
+                       capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     log = (out / "logs" / "supervisor_node.log").read_text()

@@ -13,14 +13,14 @@ from sensor_msgs.msg import JointState
 from pmech_ros.core.params import ConfigError
 from pmech_ros.nodes.manager import Manager
 from tests.conftest import PAPER
-from tests.rosutil import new_domain, start_node, stop
+from tests.rosutil import MONITORS_OFF_ROS, new_domain, start_node, stop
 
 pytestmark = pytest.mark.cell
 
 RATE = 200.0
 COMMON = ("--params-file", str(PAPER), "-p", "simulation.timing:=realtime", "-p",
           f"simulation.rate_hz:={RATE}", "-p", "simulation.duration_s:=60.0", "-p",
-          "supervisor.watchdog_s:=0.2")
+          "supervisor.watchdog_s:=0.2", *MONITORS_OFF_ROS)
 
 
 def spin_for(manager, seconds):

@@ -113,6 +113,30 @@ def faults_from_bag(bag: str | Path, namespace: str = "") -> list[dict[str, Any]
     return out
 
 
+def stops_from_bag(bag: str | Path, namespace: str = "") -> list[dict[str, Any]]:
+    """Each controlled stop a node reported on /diagnostics (``STOP: reason``): which node,
+    when (as faults_from_bag), why, and the figures of its last report (the stop's distance,
+    time and peak torque once at rest)."""
+    prefix = f"pmech: {namespace_prefix(namespace)}/"
+    stops: dict[str, dict[str, Any]] = {}
+    t0 = None
+    for _, _, t, data in iter_raw(bag, {"/diagnostics"}):
+        t0 = t if t0 is None else t0
+        try:
+            _, statuses = cdr.decode_status(data)
+        except ValueError as e:
+            raise BagError(f"{bag}: unreadable /diagnostics message ({e})") from None
+        for st in statuses:
+            node = st.name[len(prefix):]
+            if not st.name.startswith(prefix) or "/" in node or \
+                    not st.message.startswith("STOP: "):
+                continue
+            entry = stops.setdefault(node, {"node": node, "t_s": (t - t0) / 1e9,
+                                            "reason": st.message[6:]})
+            entry["values"] = {k: v for k, v in st.values if k.startswith("stop")}
+    return sorted(stops.values(), key=lambda e: e["t_s"])
+
+
 def series_from_bag(bag: str | Path, params: Params, namespace: str = ""
                     ) -> tuple[np.ndarray, dict[str, int]]:
     """The run's rows (``simulation.COLUMNS``) and per-topic counts of distinct steps."""

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import yaml
 
 from ..core import params as P
 
@@ -17,6 +16,11 @@ class Interrupted(Exception):
     """Ctrl-C: the message says what was kept (exit code 130)."""
 
 
+class LostControl(Exception):
+    """A cell run that stopped (loss of control, deadline) or went to FAULT: the summary was
+    written and printed; one line says why (exit code 3)."""
+
+
 def load_config(path: str, sets: list[str] | None = None) -> dict[str, Any]:
     """The config file, with ``--set KEY=VALUE`` overrides (values parsed as YAML)."""
     from .cell_spec import find_config
@@ -26,5 +30,5 @@ def load_config(path: str, sets: list[str] | None = None) -> dict[str, Any]:
         key, sep, raw = item.partition("=")
         if not sep:
             raise UsageError(f"--set {item!r}: expected KEY=VALUE")
-        changes[key.strip()] = yaml.safe_load(raw)
+        changes[key.strip()] = P.yaml_load(raw)
     return P.override(p, **changes) if changes else p

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from typing import Any, NoReturn
 
 from ..core import params as P
-from .common import Interrupted, UsageError, load_config
+from .common import Interrupted, LostControl, UsageError, load_config
 
 
 class Parser(argparse.ArgumentParser):
@@ -141,7 +141,9 @@ DESCRIPTION = """Simulation and control of the five-bar laser-beam steering mech
 
 Position problems (ik, fk), accuracy, the offline closed loop (simulate, analyze), the ROS 2
 cell (run), bags (replay, plot, bag), benchmarks (bench). `pmech <command> --help` for each.
-Errors are one line on stderr and exit code 2; Ctrl-C says what was kept (exit code 130)."""
+Errors are one line on stderr and exit code 2; Ctrl-C says what was kept (exit code 130); a
+cell run that lost control (stopped) or went to FAULT prints its summary, then one line why,
+and exits with code 3."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -316,6 +318,9 @@ def main(argv: list[str] | None = None) -> int:
     except Interrupted as e:
         print(f"pmech: interrupted: {e}", file=sys.stderr)
         return 130
+    except LostControl as e:
+        print(f"pmech: error: {e}", file=sys.stderr)
+        return 3
     except KeyboardInterrupt:
         what = {"simulate": "nothing was written (summary and figures come at the end)",
                 "analyze": "nothing was written", "bench": "no report was written"}

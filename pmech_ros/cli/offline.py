@@ -104,6 +104,8 @@ def summary_text(s: dict[str, Any], what: str, out: Path) -> str:
         faults = cell.get("supervisor_faults") or []
         lines.append(f"  faults           {len(faults)}" + (
             f", first {faults[0]['t_s']:.2f} s in: {faults[0]['reason']}" if faults else ""))
+    if s.get("result", "ok") != "ok":
+        lines.append(f"  RESULT           {s['result']}")
     lines.append(f"  files            {out / 'summary.json'}, {out / 'timeseries.csv'}")
     return "\n".join(lines)
 

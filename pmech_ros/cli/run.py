@@ -24,7 +24,7 @@ from typing import Any
 
 from .cell_spec import (MANAGED, NODES, NodeSpec, cell, common_ros_args, find_config,
                         node_specific)
-from .common import Interrupted, UsageError
+from .common import Interrupted, LostControl, UsageError
 from .offline import Progress, prepare_out, report, sim_params
 from ..core import simulation as sim
 from ..core import trajectory as traj
@@ -319,7 +319,7 @@ def cmd_run(args: argparse.Namespace) -> None:
     if dropped:
         print(f"pmech run: warning: SCHED_FIFO dropped (normal threads starved) in "
               f"{', '.join(dropped)}; see the logs", file=sys.stderr)
-    from ..bag.reader import faults_from_bag, series_from_bag
+    from ..bag.reader import faults_from_bag, series_from_bag, stops_from_bag
     series, counts = series_from_bag(out / "bag", params, args.namespace)
     if len(series) == 0:
         raise UsageError(f"the bag {out / 'bag'} holds no complete step ({counts})")
@@ -338,9 +338,24 @@ def cmd_run(args: argparse.Namespace) -> None:
     stats = out / "plant_stats.json"
     if stats.exists():
         summary["cell"]["plant"] = json.loads(stats.read_text())
+    stops = stops_from_bag(out / "bag", args.namespace)
+    plant_stop = summary["cell"].get("plant", {}).get("stop")
+    if plant_stop and not any(s["node"] == "plant_node" for s in stops):
+        stops.append({"node": "plant_node", "t_s": plant_stop["t_s"],
+                      "reason": plant_stop["reason"], "values": {}})
+    summary["cell"]["stops"] = stops
+    # loss of control is never a normal result: the reason, in summary.json and the exit code
+    lost = [s for s in stops if s["node"] != "supervisor_node" or
+            not s["reason"].startswith("deactivated")]
+    if lost:
+        summary["result"] = f"stopped: {lost[0]['node']}: {lost[0]['reason']}"
+    elif faults:
+        summary["result"] = f"FAULT: {faults[0]['reason']}"
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     sim.write_csv(str(out / "timeseries.csv"), series)
     if args.plot:
         from . import plots
         plots.run_figures(series, summary, out)
     report(args, summary, "run", out)
+    if summary["result"] != "ok":  # after the summary: it says what was measured
+        raise LostControl(f"the run did not end as planned: {summary['result']}")

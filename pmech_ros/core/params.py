@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -232,6 +233,19 @@ class SupervisorParams:
     stop_deceleration_m_s2: float = _spec(
         "float", 2.0, "m/s^2", "controlled stop (trajectory lost): deceleration of the output "
         "point along its path until at rest, then hold", positive=True, high=1000.0)
+    # Loss of control (core/monitors.py). 0.1 mm: 50x the realtime single-process tracking
+    # here (2 um), 5x issue 13's realistic-plant target (20 um), and the size of a laser
+    # cut's tolerance; the 5-process realtime cell lost control by 8.8 mm to 1 m
+    following_error_m: float = _spec(
+        "float", 1e-4, "m", "|A - A_p| above this: loss of control, controlled stop",
+        positive=True, high=10.0)
+    # the 5-process realtime cell had 59-85 % of its commands late, the single-process one 4-7 %
+    max_late_fraction: float = _spec(
+        "float", 0.3, "", "realtime: share of late or missed commands over deadline_window_s "
+        "above this: controlled stop (1: never)", low=0.0, high=1.0)
+    deadline_window_s: float = _spec(
+        "float", 0.2, "s", "realtime: the sliding window of the deadline monitor",
+        positive=True, high=100.0)
     # joint damping on all four drives (core/stop.py): a stop from the paper's speed at its
     # out-out type-II crossing (0.5 m/s) is at rest in 0.54 s within 41 mm, peak 10 N m
     stop_damping_nms: float = _spec(
@@ -579,6 +593,24 @@ def _cross_checks(p: Mapping[str, Any]) -> None:
         )
 
 
+class _Loader(yaml.SafeLoader):  # type: ignore[misc]
+    """YAML as ROS reads a params file: ``1e-6`` is a number (rcl's parser takes what strtod
+    takes), where PyYAML's YAML 1.1 rules wanted ``1.0e-6`` and gave the text '1e-6'."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*\.[0-9_]*(?:[eE][-+]?[0-9]+)?|\.[0-9_]+(?:[eE][-+]?[0-9]+)?"
+               r"|[0-9][0-9_]*[eE][-+]?[0-9]+|\.(?:inf|Inf|INF)|[-+]\.(?:inf|Inf|INF)"
+               r"|\.(?:nan|NaN|NAN))$"),
+    list("-+0123456789."))
+
+
+def yaml_load(text: str) -> Any:
+    """``yaml.safe_load`` with ROS's number rule (``_Loader``)."""
+    return yaml.load(text, Loader=_Loader)
+
+
 def load_file(path: str | Path, node: str | None = None) -> Params:
     """Read a ROS params YAML file and return the resolved parameters.
 
@@ -591,7 +623,7 @@ def load_file(path: str | Path, node: str | None = None) -> Params:
     except OSError as e:
         raise ConfigError(f"config file {path}: {e.strerror}") from None
     try:
-        doc = yaml.safe_load(text)
+        doc = yaml_load(text)
     except yaml.YAMLError as e:
         raise ConfigError(f"config file {path}: not valid YAML ({e})") from None
     if not isinstance(doc, dict):

@@ -144,7 +144,17 @@ def summarize(params: Params, series: Array, crossings: list[dict[str, Any]]
         "peak_requested_main_torque_nm": req.max(0).tolist(),
         "handovers": handover_intervals(c["t"], c["authority"]),
         "singular_crossings": crossings,
+        # loss of control never reads as a normal result (the cell adds its stops and FAULTs)
+        "result": result_of(float(np.max(err)), float(params.supervisor.following_error_m)),
     }
+
+
+def result_of(max_error_m: float, window_m: float) -> str:
+    """"ok", or why the run lost control (the following-error window's rule)."""
+    if not max_error_m <= window_m:
+        return (f"lost control: tracking error {max_error_m * 1e3:.3g} mm > following-error "
+                f"window {window_m * 1e3:.3g} mm")
+    return "ok"
 
 
 def write_csv(path: str, series: Array) -> None:

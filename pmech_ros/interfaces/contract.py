@@ -65,6 +65,12 @@ TOPICS: dict[str, Topic] = {
                             recorded=False),
     "recorder/progress": Topic("std_msgs/msg/Int64", "view", ("recorder_node",),
                                ("plant_node",), recorded=False),
+    # rcl's lifecycle state machine (the managed nodes): recorded, so a bag says when the
+    # cell was armed and when it was stopped
+    "supervisor_node/transition_event": Topic("lifecycle_msgs/msg/TransitionEvent", "view",
+                                              ("supervisor_node",), ()),
+    "plant_node/transition_event": Topic("lifecycle_msgs/msg/TransitionEvent", "view",
+                                         ("plant_node",), ()),
     "/diagnostics": Topic("diagnostic_msgs/msg/DiagnosticArray", "view",
                           ("trajectory_node", "controller_node", "supervisor_node",
                            "plant_node"), ()),

@@ -43,6 +43,7 @@ REFERENCE_NAMES = (*JOINTS, "x", "y")
 REQUEST_NAMES = (*JOINTS, "x", "y")
 # frame_id of a torque request: the joint sets whose request is not finite (exactly singular)
 MAIN_SINGULAR, AUX_SINGULAR = "main_singular", "aux_singular"
+LOST = "lost_control"  # torque_request flag: the controller's following-error window tripped
 # the supervisor state's status: its name, hardware id and value keys
 STATE_NAME, HARDWARE_ID = "authority", "pmech_ros"
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -155,11 +156,12 @@ class TorqueRequest:
     k: int
     requests: Requests
     measured: Measured
+    lost_control: bool = False  # stop: the supervisor brakes, requests are no longer obeyed
 
     def encode(self, rate_hz: float) -> bytes:
         req, m = self.requests, self.measured
-        flags = [n for n, ok in ((MAIN_SINGULAR, req.main_valid), (AUX_SINGULAR, req.aux_valid))
-                 if not ok]
+        flags = [n for n, ok in ((MAIN_SINGULAR, req.main_valid), (AUX_SINGULAR, req.aux_valid),
+                                 (LOST, not self.lost_control)) if not ok]
         return cdr.encode(ns_of_step(self.k, rate_hz), REQUEST_NAMES, (*m.q, *m.phi, *m.x),
                           (*m.q_dot, *m.phi_dot, *m.x_dot),
                           (*req.main, *req.aux, *req.task_force), frame_id=",".join(flags))
@@ -175,7 +177,7 @@ class TorqueRequest:
                        AUX_SINGULAR not in flags)
         meas = Measured(t, _pair(p, 0), _pair(v, 0), _pair(p, 2), _pair(v, 2), _pair(p, 4),
                         _pair(v, 4))
-        return cls(k, req, meas)
+        return cls(k, req, meas, LOST in flags)
 
 
 @dataclass(frozen=True)

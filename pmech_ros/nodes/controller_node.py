@@ -11,6 +11,11 @@ way: from the last reference's position and velocity it brakes along the path at
 BrakeLaw); no run-away, no extrapolation; diagnostics say so. A reference outside the
 workspace, or whose joint values do not belong to its point, is rejected. Without joint
 states it computes nothing (and reports the plant stale).
+
+Loss of control: when |A - A_p| leaves ``supervisor.following_error_m`` (core/monitors.py),
+every later request carries the ``lost_control`` flag (the supervisor then stops the
+mechanism with every drive and obeys no request), and /diagnostics says ERROR
+``STOP: following error ...`` with the figures.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from sensor_msgs.msg import JointState
 from ..core import trajectory as traj
 from ..core.control import Controller, Reference, measured_from_joints
 from ..core.kinematics import UnreachableError
+from ..core.monitors import FollowingErrorWindow
 from ..core.params import Params
 from ..interfaces.cdr import JointStateData
 from ..interfaces.layouts import (ERROR, OK, WARN, BadMessage, JointStates, ReferenceSample,
@@ -55,6 +61,9 @@ class ControllerNode(PmechNode):
         self.stale_s = stale_after(self.params)
         self.last_ref_wall = self.last_state_wall = None
         self.state_wait: dict[int, float] = {}
+        self.stand_ins: set[int] = set()  # realtime: steps run on an older step's reference
+        self.window = FollowingErrorWindow(float(self.params.supervisor.following_error_m),
+                                           arm_steps=int(round(0.5 * self.rate_hz)))
         self.pub = self.create_publisher(JointState, "torque_request", LOOP_QOS)
         self.ref_topic = self.subscribe_joints("reference", self.on_reference).topic_name
         self.subscribe_joints("joint_states", self.on_state)
@@ -131,6 +140,7 @@ class ControllerNode(PmechNode):
                     self.refs[k] = self.hold_at(k)
                 else:
                     self.refs[k] = self.refs[newest]  # one late sample: the newest one
+                    self.stand_ins.add(k)
         self.try_step(k)
 
     def hold_at(self, k: int) -> Reference:
@@ -187,13 +197,26 @@ class ControllerNode(PmechNode):
                                    f"{meas.x[1]:.4f}) m: {math.dist(meas.x, ref.x) * 1e3:.1f}"
                                    " mm from the stop's path")
             ref = self.hold_at(k)
+        stand_in = k in self.stand_ins
+        self.stand_ins.discard(k)
+        # judged against step k's own reference: a stand-in from an earlier step is behind by
+        # the speed times its age (0.7 mm a period at the paper's peak), which is no tracking
+        # error; the controller's own stop is judged by its re-anchoring
+        if self.holding is None and not stand_in:
+            why = self.window.check(k, math.dist(meas.x, ref.x))
+            if why is not None:
+                self.get_logger().error(f"STOP: {why}: loss of control, the supervisor stops "
+                                        "the mechanism")
+                self.diagnose()
         req = self.core.step(ref, meas)
         # with the measurement it was computed for: the supervisor then listens to nothing else
-        self.last_msg = TorqueRequest(k, req, meas).encode(self.rate_hz)
+        self.last_msg = TorqueRequest(k, req, meas, self.window.reason is not None).encode(
+            self.rate_hz)
         self.pub.publish(self.last_msg)
         self.last_k, self.last_step_wall = k, time.monotonic()
         for old in [r for r in self.refs if r < k]:
             del self.refs[old]
+        self.stand_ins = {s for s in self.stand_ins if s > k}
 
     def diagnose(self) -> None:
         now = time.monotonic()
@@ -203,10 +226,14 @@ class ControllerNode(PmechNode):
                                   "reference": "controlled stop: braking, then holding"
                                   if self.holding else "tracking"}
         level = WARN if self.holding else OK
+        message = values["reference"]
+        values["following error max m"] = self.window.max_m
         if self.last_state_wall is not None and now - self.last_state_wall > self.stale_s:
             values["plant"] = "stale (plant or drive driver gone?): not commanding"
             level = ERROR
-        self.publish_diagnostics(level, values["reference"], values)
+        if self.window.reason is not None:
+            level, message = ERROR, f"STOP: {self.window.reason}"
+        self.publish_diagnostics(level, message, values)
 
 
 def main() -> int:

@@ -14,11 +14,18 @@ run (step 0 goes out only then); deactivate disables the drives (torque-free, ca
 the drive: stop the supervisor first, whose deactivate is the controlled stop) while the
 encoders keep reporting; an error in a transition latches FAULT, torque-free.
 With ``autostart`` (the default) it configures and activates itself at start.
+
+Deadline monitor (realtime, core/monitors.py): when more than ``supervisor.max_late_fraction``
+of the last ``supervisor.deadline_window_s`` of steps had no command in time, the drives make
+their own quick stop (core/stop.py: each damps its own joint from its own encoder, so it needs
+no network), then hold; /diagnostics says ERROR ``STOP: deadline ...`` and the stats file
+records the stop's figures (distance, time to rest, peak torque, drift while held).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import time
 from typing import Any
 
@@ -33,7 +40,9 @@ from ..core import simulation as sim
 from ..core import trajectory as traj
 from ..core.params import PlantNodeParams
 from ..core.plant import Plant, initial_state
+from ..core.monitors import DeadlineMonitor
 from ..core.safety import DriveGuard
+from ..core.stop import JointBrake
 from ..core.scalar import Model
 from ..interfaces import cdr
 from ..interfaces.cdr import JointStateData
@@ -109,6 +118,10 @@ class PlantNode(ManagedNode):
         self.core = Plant(p, x0, v0)
         self.geom = kin.Geometry.from_params(p)
         self.guard = DriveGuard(int(round(p.supervisor.watchdog_s * self.rate_hz)))
+        self.deadline = DeadlineMonitor(int(round(p.supervisor.deadline_window_s * self.rate_hz)),
+                                        float(p.supervisor.max_late_fraction))
+        self.quick_stop: JointBrake | None = None
+        self.stop: dict[str, Any] | None = None  # the quick stop's figures
 
     def deactivate_node(self) -> None:
         self.get_logger().warn(f"drives disabled at step {self.k} (torque-free); the encoders "
@@ -225,10 +238,45 @@ class PlantNode(ManagedNode):
         """Realtime: one step per timer period, with whatever command is current."""
         if self.finished or not self.start_if_ready():
             return
+        if self.active and not self.guard.latch.faulted and self.quick_stop is None:
+            why = self.deadline.step(self.k, self.command is not None and
+                                     self.command[0] == self.k)
+            if why is not None:
+                self.begin_quick_stop(why)
         self.advance(self.current_command())
 
     def current_command(self) -> tuple[float, ...]:
+        if self.quick_stop is not None and not self.guard.latch.faulted:
+            return self.quick_stop_command()
         return self.guard.command(self.k, self.command)  # stale or FAULT: torque-free
+
+    # -- the drives' own quick stop (deadline monitor) ---------------------------------------
+    def begin_quick_stop(self, reason: str) -> None:
+        self.quick_stop = JointBrake.from_params(self.params)
+        js = self.core.sample()
+        self.stop = {"reason": reason, "step": self.k, "t_s": self.k * self.dt,
+                     "start_x": list(js.x), "at_rest_step": None, "time_s": None,
+                     "distance_m": None, "peak_torque_nm": 0.0, "drift_m": 0.0}
+        self.get_logger().error(f"STOP: {reason}: the drives stop by themselves (each damps its "
+                                "joint), then hold; commands are no longer applied")
+        self.diagnose()
+
+    def quick_stop_command(self) -> tuple[float, ...]:
+        brake, stop = self.quick_stop, self.stop
+        assert brake is not None and stop is not None
+        js = self.core.sample()
+        was_at_rest = brake.at_rest
+        main, aux = brake.command(js.q, js.q_dot, js.phi, js.phi_dot)
+        stop["peak_torque_nm"] = max(stop["peak_torque_nm"], *map(abs, main + aux))
+        if brake.at_rest and not was_at_rest:
+            stop.update(at_rest_step=self.k, time_s=(self.k - stop["step"]) * self.dt,
+                        distance_m=math.dist(stop["start_x"], js.x), rest_x=list(js.x))
+            self.get_logger().info(f"at rest at step {self.k}: {stop['time_s']:.3f} s, "
+                                   f"{stop['distance_m'] * 1e3:.1f} mm, peak torque "
+                                   f"{stop['peak_torque_nm']:.2f} N m: holding")
+        elif brake.at_rest:
+            stop["drift_m"] = max(stop["drift_m"], math.dist(stop["rest_x"], js.x))
+        return (*main, *aux)
 
     def advance(self, efforts: tuple[float, ...]) -> None:
         if self.k >= self.n_steps:
@@ -274,7 +322,7 @@ class PlantNode(ManagedNode):
                 "heartbeats": self.heartbeats, "recorder_waits": self.recorder_waits,
                 "rejected": dict(self.rejected),
                 "clipped_commands": self.clipped, "fault": self.guard.latch.reason,
-                "end_stops": self.core.end_stops}
+                "end_stops": self.core.end_stops, "stop": self.stop}
 
     def write_stats(self) -> None:
         path = self.own.stats_file
@@ -288,8 +336,9 @@ class PlantNode(ManagedNode):
     def diagnose(self) -> None:
         s = self.stats()
         fault = self.guard.latch.reason
-        self.publish_diagnostics(ERROR if fault else OK,
-                                 f"FAULT: {fault}" if fault else
+        stop = self.stop["reason"] if self.stop else None
+        self.publish_diagnostics(ERROR if fault or stop else OK,
+                                 f"FAULT: {fault}" if fault else f"STOP: {stop}" if stop else
                                  ("running" if not self.finished else "done"),
                                  {"step": self.k, "latency p99 ms": s["latency_ms"]["p99"],
                                   "late fraction": s["late_fraction"],

@@ -25,7 +25,9 @@ With ``autostart`` (the default) it configures and activates itself at start.
 
 from __future__ import annotations
 
+import math
 import time
+from dataclasses import dataclass
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -44,6 +46,30 @@ from ..interfaces.layouts import (ERROR, OK, WARN, BadMessage, DriveCommand, Joi
 from ..interfaces.stamps import step_of_ns
 from .common import ManagedNode, run_node, stale_after, take_joints
 from .qos import LOOP_QOS
+
+
+@dataclass
+class StopRecord:
+    """One controlled stop: why, from where, and its figures once at rest."""
+
+    reason: str
+    lost_control: bool
+    start_k: int
+    start_x: tuple[float, float]
+    rest_k: int | None = None
+    rest_x: tuple[float, float] | None = None
+    peak_torque_nm: float = 0.0
+
+    def time_s(self, dt: float) -> float:
+        return math.nan if self.rest_k is None else (self.rest_k - self.start_k) * dt
+
+    def distance_m(self) -> float:
+        return math.nan if self.rest_x is None else math.dist(self.start_x, self.rest_x)
+
+    def values(self, dt: float) -> dict[str, Any]:
+        return {"stop step": self.start_k, "stop at rest": self.rest_k is not None,
+                "stop time s": self.time_s(dt), "stop distance m": self.distance_m(),
+                "stop peak torque N m": self.peak_torque_nm}
 
 
 class SupervisorNode(ManagedNode):
@@ -79,19 +105,24 @@ class SupervisorNode(ManagedNode):
         self.core = Supervisor(self.params, final_step)
         self.model = self.core.model
         self.brake = JointBrake.from_params(self.params)
-        self.stop_started_k: int | None = None
+        self.stop: StopRecord | None = None
 
     def activate_node(self) -> None:
         self.brake.reset()
-        self.stop_started_k = None
+        self.stop = None
 
     def deactivate_node(self) -> None:
+        self.begin_stop("deactivated (lifecycle)", lost_control=False)
+
+    def begin_stop(self, reason: str, lost_control: bool) -> None:
         """The controlled stop: from the next joint state on, every drive brakes its joint."""
         self.brake.reset()
-        self.stop_started_k = self.last_k
-        self.get_logger().warn(f"controlled stop from step {self.last_k}: requests not obeyed, "
-                               "every drive damps its joint until at rest, then holds")
+        self.stop = StopRecord(reason, lost_control, self.last_k, self.position)
+        self.get_logger().warn(f"controlled stop from step {self.last_k} ({reason}): requests "
+                               "not obeyed, every drive damps its joint until at rest, then "
+                               "holds")
         self.listen_to_states()
+        self.diagnose()
 
     def error_node(self, reason: str) -> None:
         if self.core.latch.trip(reason, self.last_k, time.time()):
@@ -122,7 +153,7 @@ class SupervisorNode(ManagedNode):
         return time.monotonic() - self.last_request_wall
 
     def watchdog(self) -> None:
-        if not self.active:
+        if not self.active or self.stop is not None:
             return  # before activation nothing is expected; in the stop, requests are ignored
         # not latched: a drive driver that goes on past the run's end is watched again
         complete = self.core.watchdog.run_complete(self.last_k)
@@ -146,7 +177,7 @@ class SupervisorNode(ManagedNode):
         k = step_of_ns(stamp, self.rate_hz)
         if self.core.fault is not None:
             self.publish(k, self.core.fault_command(k * self.dt))
-        elif self.stop_started_k is not None:
+        elif self.stop is not None:
             try:
                 js = JointStates.decode(take_joints(data), self.rate_hz)
             except BadMessage as e:
@@ -155,12 +186,21 @@ class SupervisorNode(ManagedNode):
             self.publish(k, self.stop_command(k, js))
 
     def stop_command(self, k: int, js: JointStates) -> Command:
+        stop = self.stop
+        assert stop is not None
         was_at_rest = self.brake.at_rest
         main, aux = self.brake.command(js.q, js.q_dot, js.phi, js.phi_dot)
+        stop.peak_torque_nm = max(stop.peak_torque_nm, *map(abs, main + aux))
         if self.brake.at_rest and not was_at_rest:
-            assert self.stop_started_k is not None
-            self.get_logger().info(f"at rest at step {k}, {(k - self.stop_started_k) * self.dt:.3f}"
-                                   " s after the stop began: holding")
+            try:  # where it came to rest, from both encoder sets (near where it began)
+                stop.rest_x = self.model.estimate_point(*js.q, *js.phi, *stop.start_x)
+            except (ValueError, ZeroDivisionError):
+                stop.rest_x = None
+            stop.rest_k = k
+            self.get_logger().info(f"at rest at step {k}, {stop.time_s(self.dt):.3f} s and "
+                                   f"{stop.distance_m() * 1e3:.1f} mm after the stop began, peak "
+                                   f"torque {stop.peak_torque_nm:.2f} N m: holding")
+            self.diagnose()
         return Command(k * self.dt, main, aux, HOLD if self.brake.at_rest else STOP, 0.0,
                        0.0, 0.0)
 
@@ -188,7 +228,12 @@ class SupervisorNode(ManagedNode):
         if self.core.fault is not None:
             self.last_k = k
             return  # FAULT: zero torque goes out per joint state until re-armed
-        if not self.active:
+        if request.lost_control and self.active and self.stop is None:
+            self.last_k = k
+            self.begin_stop("loss of control: the controller's following-error window",
+                            lost_control=True)
+            return
+        if not self.active or self.stop is not None:
             self.last_k = k  # unconfigured, inactive, stopping: the states are answered
             return
         self.step(k, request)
@@ -248,8 +293,13 @@ class SupervisorNode(ManagedNode):
             values["step time p99 us"] = ts[int(0.99 * (len(ts) - 1))] * 1e6
             self.step_times.clear()
         level = ERROR if fault else (WARN if "plant" in values else OK)
-        self.publish_diagnostics(level, f"FAULT: {fault}" if fault else
-                                 (cmd.authority if cmd else "waiting"), values)
+        message = f"FAULT: {fault}" if fault else (cmd.authority if cmd else "waiting")
+        stop = self.stop
+        if stop is not None and fault is None:
+            # a loss of control is an error; a commanded stop (deactivate) a warning
+            level, message = (ERROR if stop.lost_control else WARN), f"STOP: {stop.reason}"
+            values.update(stop.values(self.dt))
+        self.publish_diagnostics(level, message, values)
 
 
 def main() -> int:

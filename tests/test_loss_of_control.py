@@ -1,0 +1,93 @@
+"""Loss of control is a fault, never a success (issue 12, item 1): the following-error window
+stops the cell under control and `pmech run` says so (exit code 3, summary.json `result`);
+the drives' deadline monitor stops them by themselves. Real processes, each its own domain."""
+
+import json
+import math
+import time
+
+import pytest
+
+from tests.conftest import PAPER
+from tests.rosutil import finish, new_domain, pmech, start_node, stop
+
+pytestmark = pytest.mark.cell
+
+
+def test_a_following_error_stops_the_cell_and_the_run_fails(tmp_path):
+    """Lockstep, so the place is the same every time: a 1 um window (the paper's tracking is
+    1.55 um at its worst, on the first crossing) trips near the type-II crossing, where the
+    auxiliary drives must carry the stop."""
+    r = pmech(new_domain(), "run", "--config", str(PAPER), "--out", str(tmp_path),
+              "--duration", "1.6", "--set", "supervisor.following_error_m=1e-6", "--quiet")
+    assert r.returncode == 3, r.stderr + r.stdout
+    assert r.stderr.count("pmech: error:") == 1 and "following error" in r.stderr
+    assert "Traceback" not in r.stderr
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["result"].startswith("stopped: controller_node: following error")
+    by_node = {e["node"]: e for e in s["cell"]["stops"]}
+    assert set(by_node) == {"controller_node", "supervisor_node"}
+    assert by_node["supervisor_node"]["reason"].startswith("loss of control")
+    figures = {k: float(v) for k, v in by_node["supervisor_node"]["values"].items()
+               if k != "stop at rest"}
+    assert by_node["supervisor_node"]["values"]["stop at rest"] == "True"
+    assert 0 < figures["stop time s"] < 1.0 and figures["stop distance m"] < 0.1
+    assert figures["stop peak torque N m"] <= 20.0  # the auxiliary drives' limit
+    log = (tmp_path / "logs" / "supervisor_node.log").read_text()
+    assert "at rest at step" in log
+    # the stop never exceeds a limit: every applied torque in the record is within it
+    import numpy as np
+    rows = np.loadtxt(tmp_path / "timeseries.csv", delimiter=",", skiprows=1)
+    cols = open(tmp_path / "timeseries.csv").readline().strip().split(",")
+    c = {n: rows[:, i] for i, n in enumerate(cols)}
+    assert np.max(np.abs(c["m1"])) <= 60.0 and np.max(np.abs(c["m1_aux"])) <= 20.0
+    stopping = c["authority"] >= 4  # stop, hold
+    assert stopping.any() and stopping[-1]
+    first = int(np.argmax(stopping))
+    assert abs(c["det_a"][first]) < 0.2  # near the crossing: the hard place for the stop
+    held = c["authority"] == 5
+    x, y = c["x"][held], c["y"][held]
+    assert math.hypot(x.max() - x.min(), y.max() - y.min()) < 1e-4  # no drift while held
+
+
+def test_missed_deadlines_make_the_drives_stop_by_themselves(tmp_path):
+    """A plant (the drives) whose commander never answers in time: after one window the
+    drives brake on their own encoders, come to rest and hold."""
+    domain = new_domain()
+    stats = tmp_path / "stats.json"
+    plant = start_node(domain, "plant_node", "--params-file", str(PAPER), "-p",
+                       "simulation.timing:=realtime", "-p", "simulation.duration_s:=2.0",
+                       "-p", f"stats_file:={stats}")
+    code, out = finish(plant, 60)
+    assert code == 0, out
+    s = json.loads(stats.read_text())["stop"]
+    assert s["reason"].startswith("deadline: 200 of the last 200 steps"), s
+    assert s["step"] == 199  # the first full window: 0.2 s at 1 kHz
+    assert s["at_rest_step"] is not None and s["time_s"] < 1.0
+    assert 0 < s["distance_m"] < 0.1 and s["peak_torque_nm"] <= 20.0
+    assert s["drift_m"] < 1e-4
+    assert "STOP: deadline" in out and "at rest at step" in out
+
+
+def test_a_deactivated_supervisor_is_not_a_lost_run(tmp_path):
+    """The commanded stop (lifecycle deactivate) is a warning, not a loss of control."""
+    from pmech_ros.bag.reader import stops_from_bag
+    domain = new_domain()
+    rec = start_node(domain, "recorder_node", "-p", f"output:={tmp_path / 'bag'}")
+    sup = start_node(domain, "supervisor_node", "--params-file", str(PAPER))
+    try:
+        from pmech_ros.nodes.manager import Manager
+        manager = Manager(domain_id=domain, names=("supervisor_node",))
+        try:
+            manager.wait_for(30.0)
+            manager.transition("supervisor_node", 4, "deactivate")
+            time.sleep(1.5)  # two diagnostics periods
+        finally:
+            manager.close()
+    finally:
+        out = stop(sup)
+        stop(rec)
+    assert "deactivated (lifecycle)" in out
+    stops = stops_from_bag(tmp_path / "bag")
+    assert [e["node"] for e in stops] == ["supervisor_node"]
+    assert stops[0]["reason"] == "deactivated (lifecycle)"

@@ -1,0 +1,52 @@
+"""Loss of control is a fault (core/monitors.py): the following-error window and the
+deadline monitor, step by step, without rclpy."""
+
+import math
+
+from pmech_ros.core.monitors import DeadlineMonitor, FollowingErrorWindow
+from pmech_ros.core.simulation import result_of
+
+
+def test_the_window_trips_once_when_the_error_leaves_it():
+    w = FollowingErrorWindow(1e-4, arm_steps=10)
+    assert [w.check(k, 2e-6) for k in range(5)] == [None] * 5
+    assert w.check(5, 1e-4) is None  # on the edge is inside
+    why = w.check(6, 2.5e-4)
+    assert why == "following error 0.25 mm > 0.1 mm at step 6"
+    assert w.check(7, 1.0) is None and w.reason == why  # latched: the first one counts
+    assert w.max_m == 1e-4  # the largest error while inside
+
+
+def test_a_start_off_the_path_may_converge_but_not_for_ever():
+    w = FollowingErrorWindow(1e-4, arm_steps=10)
+    assert all(w.check(k, 0.01 * 0.5 ** k) is None for k in range(9))  # converging
+    assert w.armed
+    never = FollowingErrorWindow(1e-4, arm_steps=10)
+    assert all(never.check(k, 0.01) is None for k in range(9))
+    assert never.check(9, 0.01) == ("following error 10 mm: never within 0.1 mm in the "
+                                    "first 10 steps")
+
+
+def test_a_nan_error_trips_at_once():
+    w = FollowingErrorWindow(1e-4, arm_steps=10)
+    assert w.check(0, math.nan) is not None
+
+
+def test_the_deadline_monitor_judges_full_sliding_windows():
+    d = DeadlineMonitor(window=10, max_fraction=0.3)
+    # a bad start-up alone is not judged before the window is full: 3 late of 10 is allowed
+    assert [d.step(k, k >= 3) for k in range(10)] == [None] * 10
+    assert d.misses == 3
+    assert all(d.step(k, True) is None for k in range(10, 20))  # the late ones slide out
+    assert d.misses == 0
+    out = [d.step(k, k % 2 == 0) for k in range(20, 30)]  # every other one late: 50 %
+    assert out[:7] == [None] * 7 and out[7] is not None  # the 4th miss in the window trips
+    assert out[7] == ("deadline: 4 of the last 10 steps without their command in time "
+                      "(40% > 30%) at step 27")
+    assert d.step(30, False) is None  # latched
+
+
+def test_a_run_outside_the_window_is_not_a_normal_result():
+    assert result_of(2e-6, 1e-4) == "ok"
+    assert result_of(0.3, 1e-4).startswith("lost control: tracking error 300 mm")
+    assert result_of(math.nan, 1e-4) != "ok"
