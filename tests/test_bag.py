@@ -25,7 +25,10 @@ def recorded(tmp_path_factory):
     # realtime: the log times of a lockstep run only say when the (niced, catching-up)
     # recorder got each message; a realtime run's are the loop's own timing
     r = pmech(new_domain(), "run", "--config", str(PAPER), "--out", str(out), "--duration",
-              "0.6", "--mode", "realtime", "--quiet", *MONITORS_OFF_SET)
+              "0.6", "--mode", "realtime", "--quiet", *MONITORS_OFF_SET,
+              # a 5-process realtime cell here stalls past 50 ms now and then: a correct
+              # FAULT (the run then fails), but the record is what is under test
+              "--set", "supervisor.watchdog_s=0.2")
     assert r.returncode == 0, r.stderr
     return out / "bag"
 

@@ -405,6 +405,8 @@ def test_launcher_ctrl_c_ends_every_node_and_finalises_the_bag(tmp_path):
                              "30", "--quiet", *MONITORS_OFF_SET], cwd=ROOT, env=ros_env(domain),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert wait_for(lambda: (out / "bag").exists() and (out / "pids.json").exists(), 30)
+    log = out / "logs" / "plant_node.log"  # running: the launcher's manager activated it
+    assert wait_for(lambda: log.exists() and "activate: done" in log.read_text(), 60)
     time.sleep(2.5)
     pids = json.loads((out / "pids.json").read_text())
     proc.send_signal(signal.SIGINT)

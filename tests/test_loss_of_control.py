@@ -4,6 +4,7 @@ the drives' deadline monitor stops them by themselves. Real processes, each its 
 
 import json
 import math
+import signal
 import time
 
 import pytest
@@ -51,18 +52,30 @@ def test_a_following_error_stops_the_cell_and_the_run_fails(tmp_path):
 
 
 def test_missed_deadlines_make_the_drives_stop_by_themselves(tmp_path):
-    """A plant (the drives) whose commander never answers in time: after one window the
-    drives brake on their own encoders, come to rest and hold."""
+    """A running cell (realtime, 200 Hz) whose commander stops answering (SIGSTOP of the
+    supervisor: no FAULT logic either): within a window the drives brake on their own
+    encoders, come to rest and hold."""
     domain = new_domain()
     stats = tmp_path / "stats.json"
-    plant = start_node(domain, "plant_node", "--params-file", str(PAPER), "-p",
-                       "simulation.timing:=realtime", "-p", "simulation.duration_s:=2.0",
-                       "-p", f"stats_file:={stats}")
-    code, out = finish(plant, 60)
+    common = ("--params-file", str(PAPER), "-p", "simulation.timing:=realtime", "-p",
+              "simulation.rate_hz:=200.0", "-p", "simulation.duration_s:=6.0", "-p",
+              "supervisor.following_error_m:=10.0")  # the window is not under test here
+    procs = {n: start_node(domain, n, *common) for n in
+             ("trajectory_node", "controller_node", "supervisor_node")}
+    plant = start_node(domain, "plant_node", *common, "-p", "start_subscribers:=2", "-p",
+                       f"stats_file:={stats}")
+    try:
+        time.sleep(4.0)  # started (1-2 s) and running
+        procs["supervisor_node"].send_signal(signal.SIGSTOP)
+        code, out = finish(plant, 60)
+    finally:
+        procs["supervisor_node"].send_signal(signal.SIGCONT)
+        for p in procs.values():
+            stop(p)
     assert code == 0, out
     s = json.loads(stats.read_text())["stop"]
-    assert s["reason"].startswith("deadline: 200 of the last 200 steps"), s
-    assert s["step"] == 199  # the first full window: 0.2 s at 1 kHz
+    assert s is not None and s["reason"].startswith("deadline: "), s
+    assert "never within" not in s["reason"]  # it was keeping its deadlines before
     assert s["at_rest_step"] is not None and s["time_s"] < 1.0
     assert 0 < s["distance_m"] < 0.1 and s["peak_torque_nm"] <= 20.0
     assert s["drift_m"] < 1e-4

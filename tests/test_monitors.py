@@ -34,9 +34,9 @@ def test_a_nan_error_trips_at_once():
 
 def test_the_deadline_monitor_judges_full_sliding_windows():
     d = DeadlineMonitor(window=10, max_fraction=0.3)
-    # a bad start-up alone is not judged before the window is full: 3 late of 10 is allowed
+    # 3 late of 10 is allowed, and a full window within the limit arms it
     assert [d.step(k, k >= 3) for k in range(10)] == [None] * 10
-    assert d.misses == 3
+    assert d.misses == 3 and d.armed
     assert all(d.step(k, True) is None for k in range(10, 20))  # the late ones slide out
     assert d.misses == 0
     out = [d.step(k, k % 2 == 0) for k in range(20, 30)]  # every other one late: 50 %
@@ -44,6 +44,17 @@ def test_the_deadline_monitor_judges_full_sliding_windows():
     assert out[7] == ("deadline: 4 of the last 10 steps without their command in time "
                       "(40% > 30%) at step 27")
     assert d.step(30, False) is None  # latched
+
+
+def test_a_late_start_up_is_forgiven_but_not_for_ever():
+    d = DeadlineMonitor(window=10, max_fraction=0.3, arm_steps=30)
+    assert all(d.step(k, k >= 12) is None for k in range(25))  # late start, then on time
+    assert d.armed
+    never = DeadlineMonitor(window=10, max_fraction=0.3, arm_steps=30)
+    out = [never.step(k, False) for k in range(30)]
+    assert out[:29] == [None] * 29
+    assert out[29] == ("deadline: 10 of the last 10 steps without their command in time "
+                       "(100% > 30%) at step 29, never within it in 30 steps")
 
 
 def test_a_run_outside_the_window_is_not_a_normal_result():

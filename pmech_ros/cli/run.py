@@ -350,7 +350,7 @@ def cmd_run(args: argparse.Namespace) -> None:
     if lost:
         summary["result"] = f"stopped: {lost[0]['node']}: {lost[0]['reason']}"
     elif faults:
-        summary["result"] = f"FAULT: {faults[0]['reason']}"
+        summary["result"] = faults[0]["reason"]  # "FAULT: why"
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     sim.write_csv(str(out / "timeseries.csv"), series)
     if args.plot:

@@ -54,27 +54,41 @@ class FollowingErrorWindow:
 
 
 class DeadlineMonitor:
-    """Over the last ``window`` steps, the share that had no command in time."""
+    """Over the last ``window`` steps, the share that had no command in time. Armed once a full
+    window has been within the limit (the first steps of a run are late while its processes
+    warm up: 82 % of the first 200 ms here, single-process, and 4-7 % after), but a loop that
+    never gets within it by ``arm_steps`` trips too: it never kept its deadlines."""
 
-    def __init__(self, window: int, max_fraction: float):
+    def __init__(self, window: int, max_fraction: float, arm_steps: int | None = None):
         self.window = max(1, window)
         self.max_fraction = max_fraction
+        self.arm_steps = max(self.window, arm_steps if arm_steps is not None else self.window)
         self.recent: deque[bool] = deque(maxlen=self.window)
         self.misses = 0  # in ``recent``
+        self.steps = 0
+        self.armed = False
         self.reason: str | None = None
 
     def step(self, k: int, on_time: bool) -> str | None:
         """Step k was applied with its own command (on time) or not; the reason if the monitor
-        trips now (latched). It judges only full windows (a start-up is not a deadline)."""
+        trips now (latched)."""
         if self.reason is not None:
             return None
         if len(self.recent) == self.window:
             self.misses -= not self.recent[0]
         self.recent.append(on_time)
         self.misses += not on_time
-        if len(self.recent) < self.window or self.misses <= self.max_fraction * self.window:
+        self.steps += 1
+        if len(self.recent) < self.window:
+            return None
+        within = self.misses <= self.max_fraction * self.window
+        if within:
+            self.armed = True
+            return None
+        if not self.armed and self.steps < self.arm_steps:
             return None
         self.reason = (f"deadline: {self.misses} of the last {self.window} steps without their "
                        f"command in time ({self.misses / self.window:.0%} > "
-                       f"{self.max_fraction:.0%}) at step {k}")
+                       f"{self.max_fraction:.0%}) at step {k}"
+                       + ("" if self.armed else f", never within it in {self.steps} steps"))
         return self.reason

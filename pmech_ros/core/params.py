@@ -239,9 +239,10 @@ class SupervisorParams:
     following_error_m: float = _spec(
         "float", 1e-4, "m", "|A - A_p| above this: loss of control, controlled stop",
         positive=True, high=10.0)
-    # the 5-process realtime cell had 59-85 % of its commands late, the single-process one 4-7 %
+    # the 5-process realtime cell had 59-85 % of its commands late; the single-process one 4-10 %
+    # over a run and up to 31 % in its worst 0.2 s window (a late command is held one period)
     max_late_fraction: float = _spec(
-        "float", 0.3, "", "realtime: share of late or missed commands over deadline_window_s "
+        "float", 0.5, "", "realtime: share of late or missed commands over deadline_window_s "
         "above this: controlled stop (1: never)", low=0.0, high=1.0)
     deadline_window_s: float = _spec(
         "float", 0.2, "s", "realtime: the sliding window of the deadline monitor",

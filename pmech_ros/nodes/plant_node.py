@@ -118,8 +118,10 @@ class PlantNode(ManagedNode):
         self.core = Plant(p, x0, v0)
         self.geom = kin.Geometry.from_params(p)
         self.guard = DriveGuard(int(round(p.supervisor.watchdog_s * self.rate_hz)))
+        # armed once a window is within the limit, or after 2 s (core/monitors.py)
         self.deadline = DeadlineMonitor(int(round(p.supervisor.deadline_window_s * self.rate_hz)),
-                                        float(p.supervisor.max_late_fraction))
+                                        float(p.supervisor.max_late_fraction),
+                                        arm_steps=int(round(2.0 * self.rate_hz)))
         self.quick_stop: JointBrake | None = None
         self.stop: dict[str, Any] | None = None  # the quick stop's figures
 

@@ -37,6 +37,7 @@ from ..core import simulation as sim
 from ..core import trajectory as traj
 from ..core.params import Params
 from ..core.safety import GraphView
+from ..core.control import Vec2
 from ..core.stop import JointBrake
 from ..core.supervisor import AUX, FAULT, HOLD, STOP, Command, Supervisor
 from ..interfaces import cdr
@@ -121,7 +122,12 @@ class SupervisorNode(ManagedNode):
         self.get_logger().warn(f"controlled stop from step {self.last_k} ({reason}): requests "
                                "not obeyed, every drive damps its joint until at rest, then "
                                "holds")
-        self.listen_to_states()
+        # realtime: from the plant's joint states (one hop, no controller needed). Lockstep:
+        # from the requests' measurement, so the plant still waits for the controller and the
+        # run stays deterministic (answering the states directly let the plant run ahead of
+        # the controller, whose dropped steps then held the recorder's progress: a deadlock)
+        if self.realtime:
+            self.listen_to_states()
         self.diagnose()
 
     def error_node(self, reason: str) -> None:
@@ -153,8 +159,10 @@ class SupervisorNode(ManagedNode):
         return time.monotonic() - self.last_request_wall
 
     def watchdog(self) -> None:
-        if not self.active or self.stop is not None:
-            return  # before activation nothing is expected; in the stop, requests are ignored
+        if self.stop is None and not self.active:
+            return  # before activation nothing is expected
+        if self.stop is not None and self.realtime:
+            return  # the realtime stop needs no requests (lockstep's does: watched)
         # not latched: a drive driver that goes on past the run's end is watched again
         complete = self.core.watchdog.run_complete(self.last_k)
         if complete and not self.run_complete and self.core.fault is None:
@@ -183,17 +191,17 @@ class SupervisorNode(ManagedNode):
             except BadMessage as e:
                 self.reject("joint_states", str(e))
                 return
-            self.publish(k, self.stop_command(k, js))
+            self.publish(k, self.stop_command(k, js.q, js.q_dot, js.phi, js.phi_dot))
 
-    def stop_command(self, k: int, js: JointStates) -> Command:
+    def stop_command(self, k: int, q: Vec2, q_dot: Vec2, phi: Vec2, phi_dot: Vec2) -> Command:
         stop = self.stop
         assert stop is not None
         was_at_rest = self.brake.at_rest
-        main, aux = self.brake.command(js.q, js.q_dot, js.phi, js.phi_dot)
+        main, aux = self.brake.command(q, q_dot, phi, phi_dot)
         stop.peak_torque_nm = max(stop.peak_torque_nm, *map(abs, main + aux))
         if self.brake.at_rest and not was_at_rest:
             try:  # where it came to rest, from both encoder sets (near where it began)
-                stop.rest_x = self.model.estimate_point(*js.q, *js.phi, *stop.start_x)
+                stop.rest_x = self.model.estimate_point(*q, *phi, *stop.start_x)
             except (ValueError, ZeroDivisionError):
                 stop.rest_x = None
             stop.rest_k = k
@@ -213,7 +221,7 @@ class SupervisorNode(ManagedNode):
             return
         k = request.k
         if (k == self.last_k and self.last_msgs is not None and self.core.fault is None
-                and self.active):
+                and self.active and self.stop is None):
             out, state = self.last_msgs  # a repeat (start-up heartbeat): same answer
             self.pub.publish(out)
             self.state_pub.publish(state)
@@ -229,12 +237,16 @@ class SupervisorNode(ManagedNode):
             self.last_k = k
             return  # FAULT: zero torque goes out per joint state until re-armed
         if request.lost_control and self.active and self.stop is None:
-            self.last_k = k
             self.begin_stop("loss of control: the controller's following-error window",
-                            lost_control=True)
+                            lost_control=True)  # and this request is the stop's first step
+        if self.stop is not None and not self.realtime and self.core.fault is None:
+            m = request.measured  # lockstep stop: answered here (see begin_stop)
+            self.last_k = k
+            self.last_msgs = self.publish(k, self.stop_command(k, m.q, m.q_dot, m.phi,
+                                                               m.phi_dot))
             return
         if not self.active or self.stop is not None:
-            self.last_k = k  # unconfigured, inactive, stopping: the states are answered
+            self.last_k = k  # unconfigured, inactive, realtime stop: the states are answered
             return
         self.step(k, request)
 
