@@ -90,35 +90,9 @@ def bag_params(bag: str | Path) -> Params:
     return P.resolve({})
 
 
-def faults_from_bag(bag: str | Path, namespace: str = "") -> list[dict[str, Any]]:
-    """Each FAULT the supervisor reported on /diagnostics: when (s of log time after the first
-    diagnostics message, about the run's start) and why; the 2 Hz repeats of one FAULT count
-    once, until a status without FAULT (a re-arm) ends it."""
-    name = f"pmech: {namespace_prefix(namespace)}/supervisor_node"
-    out: list[dict[str, Any]] = []
-    t0, in_fault = None, False
-    for _, _, t, data in iter_raw(bag, {"/diagnostics"}):
-        t0 = t if t0 is None else t0
-        try:
-            _, statuses = cdr.decode_status(data)
-        except ValueError as e:
-            raise BagError(f"{bag}: unreadable /diagnostics message ({e})") from None
-        for st in statuses:
-            if st.name != name:
-                continue
-            faulted = st.message.startswith("FAULT")
-            if faulted and not in_fault:
-                out.append({"t_s": (t - t0) / 1e9, "reason": st.message})
-            in_fault = faulted
-    return out
-
-
-def stops_from_bag(bag: str | Path, namespace: str = "") -> list[dict[str, Any]]:
-    """Each controlled stop a node reported on /diagnostics (``STOP: reason``): which node,
-    when (as faults_from_bag), why, and the figures of its last report (the stop's distance,
-    time and peak torque once at rest)."""
-    prefix = f"pmech: {namespace_prefix(namespace)}/"
-    stops: dict[str, dict[str, Any]] = {}
+def statuses_from_bag(bag: str | Path) -> Iterator[tuple[float, Any]]:
+    """Every status on /diagnostics with its log time, s after the first diagnostics message
+    (about the run's start)."""
     t0 = None
     for _, _, t, data in iter_raw(bag, {"/diagnostics"}):
         t0 = t if t0 is None else t0
@@ -127,13 +101,37 @@ def stops_from_bag(bag: str | Path, namespace: str = "") -> list[dict[str, Any]]
         except ValueError as e:
             raise BagError(f"{bag}: unreadable /diagnostics message ({e})") from None
         for st in statuses:
-            node = st.name[len(prefix):]
-            if not st.name.startswith(prefix) or "/" in node or \
-                    not st.message.startswith("STOP: "):
-                continue
-            entry = stops.setdefault(node, {"node": node, "t_s": (t - t0) / 1e9,
-                                            "reason": st.message[6:]})
-            entry["values"] = {k: v for k, v in st.values if k.startswith("stop")}
+            yield (t - t0) / 1e9, st
+
+
+def faults_from_bag(bag: str | Path, namespace: str = "") -> list[dict[str, Any]]:
+    """Each FAULT the supervisor reported on /diagnostics: when and why; the 2 Hz repeats of
+    one FAULT count once, until a status without FAULT (a re-arm) ends it."""
+    name = f"pmech: {namespace_prefix(namespace)}/supervisor_node"
+    out: list[dict[str, Any]] = []
+    in_fault = False
+    for t_s, st in statuses_from_bag(bag):
+        if st.name != name:
+            continue
+        faulted = st.message.startswith("FAULT")
+        if faulted and not in_fault:
+            out.append({"t_s": t_s, "reason": st.message})
+        in_fault = faulted
+    return out
+
+
+def stops_from_bag(bag: str | Path, namespace: str = "") -> list[dict[str, Any]]:
+    """Each controlled stop a node reported on /diagnostics (``STOP: reason``): which node,
+    when, why, and the figures of its last report (the stop's distance, time and peak torque
+    once at rest)."""
+    prefix = f"pmech: {namespace_prefix(namespace)}/"
+    stops: dict[str, dict[str, Any]] = {}
+    for t_s, st in statuses_from_bag(bag):
+        node = st.name[len(prefix):]
+        if not st.name.startswith(prefix) or "/" in node or not st.message.startswith("STOP: "):
+            continue
+        entry = stops.setdefault(node, {"node": node, "t_s": t_s, "reason": st.message[6:]})
+        entry["values"] = {k: v for k, v in st.values if k.startswith("stop")}
     return sorted(stops.values(), key=lambda e: e["t_s"])
 
 
