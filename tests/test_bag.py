@@ -151,12 +151,26 @@ def test_sigkill_of_the_recorder_loses_at_most_a_quarter_second(tmp_path):
                              *MONITORS_OFF_SET], cwd=ROOT,
                             env=ros_env(domain), stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
+    import rclpy
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    rclpy.init(domain_id=domain)
+    probe = Node("sigkill_probe")
+    seen = []
+    probe.create_subscription(JointState, "/joint_states", lambda m: seen.append(1), 100)
     try:
-        time.sleep(4.0)
+        # running for 2 s (1 kHz): beside a CPU hog the single-process start-up, with its
+        # lifecycle bring-up, once took longer than the 4 s this test used to wait in all
+        end = time.monotonic() + 60
+        while len(seen) < 2000 and time.monotonic() < end:
+            rclpy.spin_once(probe, timeout_sec=0.05)
+        assert len(seen) >= 2000, "the cell did not run"
         killed_at = time.time_ns()
         rec.send_signal(signal.SIGKILL)
         rec.wait(10)
     finally:
+        probe.destroy_node()
+        rclpy.shutdown()
         cell.send_signal(signal.SIGINT)
         cell.wait(60)
     r = pmech(domain, "bag", "recover", str(bag), "-o", str(tmp_path / "fixed"))
