@@ -124,3 +124,22 @@ def test_autostart_with_a_bad_parameter_fails_at_start():
                                      "dynamics.mass:=-1.0"], use_global_arguments=False)
     finally:
         rclpy.shutdown()
+
+
+def test_a_lost_answer_is_checked_against_the_state_and_sent_again(monkeypatch):
+    """A change_state answer lost in a DDS service race: the manager asks the node's state;
+    the goal reached is success, otherwise the request goes again until the timeout."""
+    from lifecycle_msgs.msg import Transition
+
+    from pmech_ros.nodes import manager as M
+    man = M.Manager.__new__(M.Manager)  # no ROS needed: the calls are stand-ins
+    man.change = {"plant_node": "change"}
+    man.get = {"plant_node": "get"}
+    sent, states = [], iter(["inactive", "active"])
+    monkeypatch.setattr(man, "_call", lambda client, request, timeout: sent.append(client))
+    monkeypatch.setattr(man, "state", lambda name, timeout=5.0: next(states))
+    man.transition("plant_node", Transition.TRANSITION_ACTIVATE, "activate", timeout=10.0)
+    assert sent == ["change", "change"]  # unanswered, not active yet: sent again; then active
+    monkeypatch.setattr(man, "state", lambda name, timeout=5.0: "inactive")
+    with pytest.raises(M.LifecycleError, match="no answer to 'activate'"):
+        man.transition("plant_node", Transition.TRANSITION_ACTIVATE, "activate", timeout=0.3)

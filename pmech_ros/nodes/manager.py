@@ -28,6 +28,12 @@ from .qos import LOOP_SUB_QOS
 MANAGED = MANAGED_NODES  # activation order: the supervisor arms first
 
 
+# the primary state each transition ends in (lifecycle_msgs labels)
+GOALS = {Transition.TRANSITION_CONFIGURE: "inactive", Transition.TRANSITION_ACTIVATE: "active",
+         Transition.TRANSITION_DEACTIVATE: "inactive", Transition.TRANSITION_CLEANUP:
+         "unconfigured"}
+
+
 class LifecycleError(RuntimeError):
     """A transition that did not happen (the message names the node and the transition)."""
 
@@ -79,12 +85,24 @@ class Manager:
 
     def transition(self, name: str, transition_id: int, label: str, timeout: float = 10.0
                    ) -> None:
-        response = self._call(self.change[name], ChangeState.Request(
-            transition=Transition(id=transition_id)), timeout)
-        if response is None:
-            raise LifecycleError(f"{name}: no answer to '{label}' within {timeout:g} s")
-        if not response.success:
-            raise LifecycleError(f"{name}: '{label}' refused (see its log)")
+        """Ask for a transition and wait for its answer. A service's answer can be lost while
+        the server has not yet matched this client's response reader (a DDS service race;
+        beside a CPU hog a deactivate went unanswered for 10 s), so an unanswered request is
+        checked against the node's state (the goal reached: done) and sent again."""
+        goal = GOALS[transition_id]
+        end = time.monotonic() + timeout
+        while True:
+            left = end - time.monotonic()
+            response = self._call(self.change[name], ChangeState.Request(
+                transition=Transition(id=transition_id)), min(2.0, max(left, 0.1)))
+            if response is not None:
+                if response.success or self.state(name, 2.0) == goal:
+                    return
+                raise LifecycleError(f"{name}: '{label}' refused (see its log)")
+            if self.state(name, 2.0) == goal:
+                return  # it happened; only the answer was lost
+            if time.monotonic() > end:
+                raise LifecycleError(f"{name}: no answer to '{label}' within {timeout:g} s")
 
     def state(self, name: str, timeout: float = 5.0) -> str:
         response = self._call(self.get[name], GetState.Request(), timeout)
@@ -104,7 +122,7 @@ class Manager:
         self.authority = None
         try:
             self.transition("supervisor_node", Transition.TRANSITION_DEACTIVATE, "deactivate",
-                            timeout=2.0)
+                            timeout=5.0)
         except LifecycleError as e:
             return f"no controlled stop ({e})"
         end = time.monotonic() + timeout
