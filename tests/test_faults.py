@@ -447,7 +447,15 @@ def test_lockstep_with_a_stalled_recorder_loses_nothing(tmp_path):
     os.kill(pid, signal.SIGSTOP)
     time.sleep(1.5)
     os.kill(pid, signal.SIGCONT)
-    _, err = proc.communicate(timeout=120)
+    try:
+        _, err = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        # a hung cell must not outlive the test (one did, and slowed every later run):
+        # SIGINT makes the launcher end its children by PID
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        raise AssertionError(f"the lockstep cell hung after the recorder's stall:\n{err}\n"
+                             f"{log.read_text()[-1500:]}") from None
     assert proc.returncode == 0, err
     summary = json.loads((out / "summary.json").read_text())
     cell = summary["cell"]
