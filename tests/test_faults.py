@@ -410,8 +410,21 @@ def test_launcher_ctrl_c_ends_every_node_and_finalises_the_bag(tmp_path):
     time.sleep(2.5)
     pids = json.loads((out / "pids.json").read_text())
     proc.send_signal(signal.SIGINT)
-    proc.communicate(timeout=60)
     import os
+    try:
+        proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGUSR1)  # the launcher prints its threads' stacks
+        time.sleep(1.0)
+        proc.kill()
+        _, err = proc.communicate(timeout=30)
+        for pid in pids.values():  # a hung cell must not outlive the test
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        raise AssertionError(f"the launcher did not end within 60 s of SIGINT:\n{err}\n"
+                             f"{log.read_text()[-1500:]}") from None
     for name, pid in pids.items():
         try:
             os.kill(pid, 0)
@@ -455,12 +468,14 @@ def test_lockstep_with_a_stalled_recorder_loses_nothing(tmp_path):
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
         raise AssertionError(f"the lockstep cell hung after the recorder's stall:\n{err}\n"
-                             f"{log.read_text()[-1500:]}") from None
+                             f"{log.read_text()[-1500:]}\n"
+                             f"{(out / 'logs' / 'recorder_node.log').read_text()[-3000:]}"
+                             ) from None
     assert proc.returncode == 0, err
     summary = json.loads((out / "summary.json").read_text())
     cell = summary["cell"]
     assert cell["steps_recorded"] == cell["steps_expected"] == 4001, (
-        cell, log.read_text()[-1500:])
+        cell, log.read_text()[-1500:], (out / "logs" / "recorder_node.log").read_text()[-3000:])
     print(json.dumps({"stalled recorder": {"recorder_waits": cell["plant"]["recorder_waits"],
                                            "loop_wall_s": cell["plant"]["loop_wall_s"]}}))
 

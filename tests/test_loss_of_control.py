@@ -34,6 +34,14 @@ def test_a_following_error_stops_the_cell_and_the_run_fails(tmp_path):
     assert by_node["supervisor_node"]["values"]["stop at rest"] == "True"
     assert 0 < figures["stop time s"] < 1.0 and figures["stop distance m"] < 0.1
     assert figures["stop peak torque N m"] <= 20.0  # the auxiliary drives' limit
+    assert by_node["supervisor_node"]["lost_control"] and by_node["controller_node"][
+        "lost_control"]
+    # the same figures, as numbers, in summary.json's own key
+    stop = s["stop"]
+    assert stop["node"] == "supervisor_node" and stop["lost_control"] and stop["at_rest"]
+    assert stop["time_s"] == figures["stop time s"]
+    assert stop["distance_m"] == figures["stop distance m"]
+    assert stop["peak_torque_nm"] == figures["stop peak torque N m"]
     log = (tmp_path / "logs" / "supervisor_node.log").read_text()
     assert "at rest at step" in log
     # the stop never exceeds a limit: every applied torque in the record is within it
@@ -104,3 +112,4 @@ def test_a_deactivated_supervisor_is_not_a_lost_run(tmp_path):
     stops = stops_from_bag(tmp_path / "bag")
     assert [e["node"] for e in stops] == ["supervisor_node"]
     assert stops[0]["reason"] == "deactivated (lifecycle)"
+    assert stops[0]["lost_control"] is False  # WARN, not ERROR

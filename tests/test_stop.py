@@ -97,3 +97,44 @@ def test_a_brake_without_stiffness_still_stops_and_a_reset_brakes_again():
     assert not brake.at_rest
     main, aux = brake.command((0.0, 0.0), (1.0, -1.0), (0.0, 0.0), (0.5, 0.0))
     assert main == (-10.0, 10.0) and aux == (-5.0, 0.0)  # -d * rate, d = 10 N m s/rad
+
+
+def test_the_summary_takes_the_stop_that_carried_the_mechanism():
+    """summary.json's ``stop``: the supervisor's figures (as numbers) over the controller's
+    report, which has none; a stop not yet at rest reads NaN, not a figure; no stop: None."""
+    from pmech_ros.core.simulation import stop_summary
+    report = {"node": "controller_node", "t_s": 0.7, "reason": "following error",
+              "lost_control": True, "values": {}}
+    carried = {"node": "supervisor_node", "t_s": 0.71, "reason": "loss of control",
+               "lost_control": True,
+               "values": {"stop time s": "0.569", "stop distance m": "0.0448",
+                          "stop peak torque N m": "10.04", "stop at rest": "True"}}
+    s = stop_summary([report, carried])
+    assert s is not None
+    assert (s["node"], s["time_s"], s["distance_m"], s["peak_torque_nm"], s["at_rest"]) == (
+        "supervisor_node", 0.569, 0.0448, 10.04, True)
+    moving = dict(carried, values={"stop time s": "None", "stop at rest": "False"})
+    s = stop_summary([moving])
+    assert s is not None and not s["at_rest"] and math.isnan(s["time_s"])
+    assert math.isnan(s["distance_m"])
+    assert stop_summary([]) is None
+
+
+def test_a_stop_track_keeps_time_distance_peak_and_drift():
+    """Synthetic steps: the figures are what the steps say (rest on step 12, 3 mm from the
+    start, the largest |torque| seen, the farthest point from the rest pose while held)."""
+    from pmech_ros.core.stop import StopTrack
+    track = StopTrack("deadline", True, start_k=10, start_x=(0.0, 0.5))
+    assert not track.step(10, (5.0, -7.0, 1.0, 0.0), False, lambda: None)
+    assert not track.step(11, (2.0, -1.0, 0.0, -9.0), False, lambda: None)
+    assert track.step(12, (0.1, 0.0, 0.0, 0.0), True, lambda: (0.003, 0.5))
+    assert not track.step(13, (0.0,) * 4, True, lambda: (0.003, 0.5 + 2e-6))
+    assert not track.step(14, (0.0,) * 4, True, lambda: None)  # unknown: no figure
+    assert track.time_s(1e-3) == pytest.approx(2e-3)
+    assert track.distance_m() == pytest.approx(0.003)
+    assert track.peak_torque_nm == 9.0 and track.drift_m == pytest.approx(2e-6)
+    d = track.as_dict(1e-3)
+    assert d["at_rest_step"] == 12 and d["t_s"] == pytest.approx(0.01)
+    assert d["time_s"] == pytest.approx(2e-3)
+    fresh = StopTrack("x", False, 0, (0.0, 0.0)).as_dict(1e-3)
+    assert fresh["time_s"] is None and fresh["distance_m"] is None  # JSON: no NaN

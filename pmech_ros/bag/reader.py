@@ -25,7 +25,7 @@ from ..core.simulation import AUTHORITY_CODE
 from ..interfaces import cdr
 from ..interfaces.cdr import JointStateData
 from ..interfaces.contract import PER_STEP, namespace_prefix
-from ..interfaces.layouts import (BadMessage, DriveCommand, JointStates, ReferenceSample,
+from ..interfaces.layouts import (ERROR, BadMessage, DriveCommand, JointStates, ReferenceSample,
                                   SupervisorState, TorqueRequest, decode_joint_state)
 from ..interfaces.stamps import step_of_ns
 
@@ -122,15 +122,18 @@ def faults_from_bag(bag: str | Path, namespace: str = "") -> list[dict[str, Any]
 
 def stops_from_bag(bag: str | Path, namespace: str = "") -> list[dict[str, Any]]:
     """Each controlled stop a node reported on /diagnostics (``STOP: reason``): which node,
-    when, why, and the figures of its last report (the stop's distance, time and peak torque
-    once at rest)."""
+    when, why, whether control was lost (the status level: ERROR; a commanded stop, a
+    deactivate, is WARN), and the figures of its last report (the stop's distance, time and
+    peak torque once at rest)."""
     prefix = f"pmech: {namespace_prefix(namespace)}/"
     stops: dict[str, dict[str, Any]] = {}
     for t_s, st in statuses_from_bag(bag):
         node = st.name[len(prefix):]
         if not st.name.startswith(prefix) or "/" in node or not st.message.startswith("STOP: "):
             continue
-        entry = stops.setdefault(node, {"node": node, "t_s": t_s, "reason": st.message[6:]})
+        entry = stops.setdefault(node, {"node": node, "t_s": t_s, "reason": st.message[6:],
+                                        "lost_control": False})
+        entry["lost_control"] = entry["lost_control"] or st.level >= ERROR
         entry["values"] = {k: v for k, v in st.values if k.startswith("stop")}
     return sorted(stops.values(), key=lambda e: e["t_s"])
 

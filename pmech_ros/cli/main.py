@@ -306,6 +306,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    import faulthandler
+    import signal
+    if hasattr(signal, "SIGUSR1"):
+        # `kill -USR1 <pid>` prints every thread's Python stack (a hung run says where)
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
     from ..core.kinematics import UnreachableError
     from ..core.trajectory import PathError
     try:

@@ -185,8 +185,9 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
                 cell.rss.clear()
             time.sleep(0.1)
     except KeyboardInterrupt:
+        print("pmech run: interrupted: stopping the cell", file=sys.stderr, flush=True)
         if manager is not None:  # the drives stop under control before the cell ends
-            print(f"pmech run: {manager.controlled_stop()}", file=sys.stderr)
+            print(f"pmech run: {manager.controlled_stop()}", file=sys.stderr, flush=True)
         cell.stop([n for n in cell.procs if n != "recorder_node"])
         cell.stop(["recorder_node"])
         raise
@@ -340,13 +341,24 @@ def cmd_run(args: argparse.Namespace) -> None:
         summary["cell"]["plant"] = json.loads(stats.read_text())
     stops = stops_from_bag(out / "bag", args.namespace)
     plant_stop = summary["cell"].get("plant", {}).get("stop")
-    if plant_stop and not any(s["node"] == "plant_node" for s in stops):
-        stops.append({"node": "plant_node", "t_s": plant_stop["t_s"],
-                      "reason": plant_stop["reason"], "values": {}})
+    if plant_stop:
+        # the drives' own quick stop (the deadline monitor: always a loss of control). Its
+        # figures are in the stats file, which, unlike a last /diagnostics report, the end
+        # of the run cannot lose
+        entry = next((s for s in stops if s["node"] == "plant_node"), None)
+        if entry is None:
+            entry = {"node": "plant_node", "t_s": plant_stop["t_s"],
+                     "reason": plant_stop["reason"]}
+            stops = sorted([*stops, entry], key=lambda e: e["t_s"])
+        entry["lost_control"] = True
+        entry["values"] = {"stop time s": str(plant_stop["time_s"]),
+                           "stop distance m": str(plant_stop["distance_m"]),
+                           "stop peak torque N m": str(plant_stop["peak_torque_nm"]),
+                           "stop at rest": str(plant_stop["at_rest_step"] is not None)}
     summary["cell"]["stops"] = stops
+    summary["stop"] = sim.stop_summary(stops)
     # loss of control is never a normal result: the reason, in summary.json and the exit code
-    lost = [s for s in stops if s["node"] != "supervisor_node" or
-            not s["reason"].startswith("deactivated")]
+    lost = [s for s in stops if s["lost_control"]]
     if lost:
         summary["result"] = f"stopped: {lost[0]['node']}: {lost[0]['reason']}"
     elif faults:

@@ -146,7 +146,31 @@ def summarize(params: Params, series: Array, crossings: list[dict[str, Any]]
         "singular_crossings": crossings,
         # loss of control never reads as a normal result (the cell adds its stops and FAULTs)
         "result": result_of(float(np.max(err)), float(params.supervisor.following_error_m)),
+        # the cell's controlled stop, if one happened (`pmech run` fills it: stop_summary)
+        "stop": None,
     }
+
+
+def stop_summary(stops: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """summary.json's ``stop``: the first stop that carried the mechanism (the supervisor's,
+    else the drives' own), with its figures as numbers (NaN: not at rest when the run ended).
+    ``stops`` as `bag.reader.stops_from_bag` gives them (values as /diagnostics strings)."""
+    carried = [s for s in stops if "stop time s" in s.get("values", {})] or stops
+    if not carried:
+        return None
+    first = carried[0]
+    values = first.get("values", {})
+
+    def number(key: str) -> float:
+        try:
+            return float(values[key])
+        except (KeyError, ValueError):
+            return math.nan
+    return {"node": first["node"], "reason": first["reason"],
+            "lost_control": bool(first["lost_control"]), "t_s": float(first["t_s"]),
+            "at_rest": values.get("stop at rest") == "True",
+            "time_s": number("stop time s"), "distance_m": number("stop distance m"),
+            "peak_torque_nm": number("stop peak torque N m")}
 
 
 def result_of(max_error_m: float, window_m: float) -> str:

@@ -16,7 +16,10 @@ are no longer obeyed); the deceleration is bounded through the torque bound.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from .control import Vec2
 from .params import Params
@@ -59,3 +62,58 @@ class JointBrake:
     def reset(self) -> None:
         """Forget the frozen pose (a new stop brakes first)."""
         self.anchor = None
+
+
+@dataclass
+class StopTrack:
+    """The figures of one controlled stop, kept by whoever carries it (the supervisor's
+    category 2 stop, the drives' own quick stop): why, from where, time and distance to rest,
+    peak torque, and the drift while held. Call ``step`` once per loop step of the stop."""
+
+    reason: str
+    lost_control: bool
+    start_k: int
+    start_x: tuple[float, float]
+    rest_k: int | None = None
+    rest_x: tuple[float, float] | None = None
+    peak_torque_nm: float = 0.0
+    drift_m: float = 0.0
+
+    def step(self, k: int, torques: Sequence[float], at_rest: bool,
+             point: Callable[[], tuple[float, float] | None]) -> bool:
+        """Step ``k`` applied ``torques``; ``point()`` is the output point (None: unknown),
+        asked for only once at rest. True on the step the mechanism came to rest."""
+        self.peak_torque_nm = max(self.peak_torque_nm, *map(abs, torques))
+        if not at_rest:
+            return False
+        x = point()
+        if self.rest_k is None:
+            self.rest_k, self.rest_x = k, x
+            return True
+        if x is not None and self.rest_x is not None:
+            self.drift_m = max(self.drift_m, math.dist(self.rest_x, x))
+        return False
+
+    def time_s(self, dt: float) -> float:
+        return math.nan if self.rest_k is None else (self.rest_k - self.start_k) * dt
+
+    def distance_m(self) -> float:
+        return math.nan if self.rest_x is None else math.dist(self.start_x, self.rest_x)
+
+    def values(self, dt: float) -> dict[str, Any]:
+        """For /diagnostics (`bag.reader.stops_from_bag` and summary.json's ``stop`` read
+        these keys)."""
+        return {"stop step": self.start_k, "stop at rest": self.rest_k is not None,
+                "stop time s": self.time_s(dt), "stop distance m": self.distance_m(),
+                "stop peak torque N m": self.peak_torque_nm, "stop drift m": self.drift_m}
+
+    def as_dict(self, dt: float) -> dict[str, Any]:
+        """For a stats file (JSON: NaN becomes None)."""
+        def finite(v: float) -> float | None:
+            return None if math.isnan(v) else v
+        return {"reason": self.reason, "lost_control": self.lost_control,
+                "step": self.start_k, "t_s": self.start_k * dt, "start_x": list(self.start_x),
+                "at_rest_step": self.rest_k,
+                "rest_x": None if self.rest_x is None else list(self.rest_x),
+                "time_s": finite(self.time_s(dt)), "distance_m": finite(self.distance_m()),
+                "peak_torque_nm": self.peak_torque_nm, "drift_m": self.drift_m}

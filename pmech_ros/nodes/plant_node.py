@@ -25,7 +25,6 @@ records the stop's figures (distance, time to rest, peak torque, drift while hel
 from __future__ import annotations
 
 import json
-import math
 import time
 from typing import Any
 
@@ -42,7 +41,7 @@ from ..core.params import PlantNodeParams
 from ..core.plant import Plant, initial_state
 from ..core.monitors import DeadlineMonitor
 from ..core.safety import DriveGuard
-from ..core.stop import JointBrake
+from ..core.stop import JointBrake, StopTrack
 from ..core.scalar import Model
 from ..interfaces import cdr
 from ..interfaces.cdr import JointStateData
@@ -56,6 +55,10 @@ from .visual import FRAME, linkage_markers
 # Lockstep back-pressure: the recorder takes loop messages from the publishers' history
 # (LOOP_QOS depth 1000); the plant waits while the recorder is more than half of that behind.
 RECORDER_MAX_LAG = LOOP_QOS.depth // 2
+# ... but not for ever: a recorder whose progress stands this long (stopped, or a sample it
+# can never get) is left behind, said in the log. Longer than any stall a loaded machine
+# gave a live recorder here (1.5 s SIGSTOP test, beside a CPU hog)
+RECORDER_STALL_S = 10.0
 
 
 class PlantNode(ManagedNode):
@@ -89,6 +92,7 @@ class PlantNode(ManagedNode):
         self.recorder_ready = not self.own.wait_for_recorder
         self.create_subscription(Bool, "recorder/ready", self.on_recorder_ready, JOB_QOS)
         self.recorded_k = -1  # recorder/progress: newest step recorded on every loop topic
+        self.recorder_moved_at = time.monotonic()
         self.waiting_for_recorder = False
         self.follow_recorder = not self.realtime and not self.recorder_ready
         self.recorder_waits = 0
@@ -123,7 +127,7 @@ class PlantNode(ManagedNode):
                                         float(p.supervisor.max_late_fraction),
                                         arm_steps=int(round(2.0 * self.rate_hz)))
         self.quick_stop: JointBrake | None = None
-        self.stop: dict[str, Any] | None = None  # the quick stop's figures
+        self.stop: StopTrack | None = None  # the quick stop's figures
 
     def deactivate_node(self) -> None:
         self.get_logger().warn(f"drives disabled at step {self.k} (torque-free); the encoders "
@@ -155,8 +159,17 @@ class PlantNode(ManagedNode):
     # -- stepping --------------------------------------------------------------------------
     def check_publishers(self) -> None:
         """Two publishers on drive_command would mix commands: fault, torque-free."""
+        why_not = None
         if self.waiting_for_recorder and self.count_publishers("recorder/progress") == 0:
-            self.get_logger().warn("recorder gone: not waiting for it any more")
+            why_not = "recorder gone"
+        elif (self.waiting_for_recorder
+              and time.monotonic() - self.recorder_moved_at > RECORDER_STALL_S):
+            # a frontier that cannot move (a sample lost for good) must not hang the cell:
+            # the recorder's log says which topic holds it, and its bag misses those steps
+            why_not = (f"recorder progress stood at step {self.recorded_k} for "
+                       f"{RECORDER_STALL_S:g} s (its log names the topic)")
+        if why_not is not None:
+            self.get_logger().warn(f"{why_not}: not waiting for it any more")
             self.follow_recorder = False
             self.waiting_for_recorder = False
             if self.k >= self.n_steps:
@@ -175,7 +188,9 @@ class PlantNode(ManagedNode):
         return self.follow_recorder and self.k - self.recorded_k > RECORDER_MAX_LAG
 
     def on_recorder_progress(self, msg: Int64) -> None:
-        self.recorded_k = max(self.recorded_k, msg.data)
+        if msg.data > self.recorded_k:
+            self.recorded_k = msg.data
+            self.recorder_moved_at = time.monotonic()
         if self.waiting_for_recorder and self.k >= self.n_steps:
             if self.recorded_k >= self.n_steps:
                 self.waiting_for_recorder = False
@@ -255,10 +270,8 @@ class PlantNode(ManagedNode):
     # -- the drives' own quick stop (deadline monitor) ---------------------------------------
     def begin_quick_stop(self, reason: str) -> None:
         self.quick_stop = JointBrake.from_params(self.params)
-        js = self.core.sample()
-        self.stop = {"reason": reason, "step": self.k, "t_s": self.k * self.dt,
-                     "start_x": list(js.x), "at_rest_step": None, "time_s": None,
-                     "distance_m": None, "peak_torque_nm": 0.0, "drift_m": 0.0}
+        x = self.core.sample().x
+        self.stop = StopTrack(reason, True, self.k, (float(x[0]), float(x[1])))
         self.get_logger().error(f"STOP: {reason}: the drives stop by themselves (each damps its "
                                 "joint), then hold; commands are no longer applied")
         self.diagnose()
@@ -267,17 +280,12 @@ class PlantNode(ManagedNode):
         brake, stop = self.quick_stop, self.stop
         assert brake is not None and stop is not None
         js = self.core.sample()
-        was_at_rest = brake.at_rest
         main, aux = brake.command(js.q, js.q_dot, js.phi, js.phi_dot)
-        stop["peak_torque_nm"] = max(stop["peak_torque_nm"], *map(abs, main + aux))
-        if brake.at_rest and not was_at_rest:
-            stop.update(at_rest_step=self.k, time_s=(self.k - stop["step"]) * self.dt,
-                        distance_m=math.dist(stop["start_x"], js.x), rest_x=list(js.x))
-            self.get_logger().info(f"at rest at step {self.k}: {stop['time_s']:.3f} s, "
-                                   f"{stop['distance_m'] * 1e3:.1f} mm, peak torque "
-                                   f"{stop['peak_torque_nm']:.2f} N m: holding")
-        elif brake.at_rest:
-            stop["drift_m"] = max(stop["drift_m"], math.dist(stop["rest_x"], js.x))
+        if stop.step(self.k, main + aux, brake.at_rest,
+                     lambda: (float(js.x[0]), float(js.x[1]))):
+            self.get_logger().info(f"at rest at step {self.k}: {stop.time_s(self.dt):.3f} s, "
+                                   f"{stop.distance_m() * 1e3:.1f} mm, peak torque "
+                                   f"{stop.peak_torque_nm:.2f} N m: holding")
         return (*main, *aux)
 
     def advance(self, efforts: tuple[float, ...]) -> None:
@@ -324,7 +332,8 @@ class PlantNode(ManagedNode):
                 "heartbeats": self.heartbeats, "recorder_waits": self.recorder_waits,
                 "rejected": dict(self.rejected),
                 "clipped_commands": self.clipped, "fault": self.guard.latch.reason,
-                "end_stops": self.core.end_stops, "stop": self.stop}
+                "end_stops": self.core.end_stops,
+                "stop": None if self.stop is None else self.stop.as_dict(self.dt)}
 
     def write_stats(self) -> None:
         path = self.own.stats_file
@@ -338,13 +347,14 @@ class PlantNode(ManagedNode):
     def diagnose(self) -> None:
         s = self.stats()
         fault = self.guard.latch.reason
-        stop = self.stop["reason"] if self.stop else None
+        stop = self.stop.reason if self.stop else None
+        values = {"step": self.k, "latency p99 ms": s["latency_ms"]["p99"],
+                  "late fraction": s["late_fraction"], "missed fraction": s["missed_fraction"]}
+        if self.stop is not None:
+            values.update(self.stop.values(self.dt))
         self.publish_diagnostics(ERROR if fault or stop else OK,
                                  f"FAULT: {fault}" if fault else f"STOP: {stop}" if stop else
-                                 ("running" if not self.finished else "done"),
-                                 {"step": self.k, "latency p99 ms": s["latency_ms"]["p99"],
-                                  "late fraction": s["late_fraction"],
-                                  "missed fraction": s["missed_fraction"]})
+                                 ("running" if not self.finished else "done"), values)
 
 
 def main() -> int:

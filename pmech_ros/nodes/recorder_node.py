@@ -107,6 +107,8 @@ class RecorderNode(PmechNode):
         # lockstep back-pressure: the plant does not run further ahead of this than half the
         # publishers' history, so a recorder starved of CPU is slow but never loses a message
         self.progress_pub = self.create_publisher(Int64, "recorder/progress", VIEW_QOS)
+        # (step, since when, reported, messages received then)
+        self.last_progress = (-1, time.monotonic(), False, 0)
         self.create_timer(0.02, self.publish_progress)
         self.get_logger().info(f"recording {len(self.topics)} topics to {self.bag.directory}")
 
@@ -118,8 +120,20 @@ class RecorderNode(PmechNode):
     def publish_progress(self) -> None:
         """The newest loop step k such that every per-step topic has been recorded for every
         step up to k (-1: none)."""
-        self.progress_pub.publish(Int64(data=min((f.k for f in self.frontier.values()),
-                                                 default=-1)))
+        k = min((f.k for f in self.frontier.values()), default=-1)
+        self.progress_pub.publish(Int64(data=k))
+        now = time.monotonic()
+        k0, since, reported, received = self.last_progress
+        if k != k0:
+            self.last_progress = (k, now, False, self.received)
+        elif now - since > 2.0 and not reported and self.received > received:
+            # messages arrive but the frontier stands (a lockstep plant waits on it): say
+            # which topic holds it, once
+            self.last_progress = (k, since, True, received)
+            held = {n: (f.k, len(f.beyond), min(f.beyond, default=None))
+                    for n, f in self.frontier.items()}
+            self.get_logger().warn(f"progress held at step {k} for 2 s: (step, waiting, "
+                                   f"first waiting) per topic {held}")
 
     def _callback(self, name: str, msgtype: str, per_step: bool) -> Any:
         def on_message(data: bytes) -> None:

@@ -25,9 +25,7 @@ With ``autostart`` (the default) it configures and activates itself at start.
 
 from __future__ import annotations
 
-import math
 import time
-from dataclasses import dataclass
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -38,7 +36,7 @@ from ..core import trajectory as traj
 from ..core.params import Params
 from ..core.safety import GraphView
 from ..core.control import Vec2
-from ..core.stop import JointBrake
+from ..core.stop import JointBrake, StopTrack
 from ..core.supervisor import AUX, FAULT, HOLD, STOP, Command, Supervisor
 from ..interfaces import cdr
 from ..interfaces.cdr import JointStateData
@@ -47,30 +45,6 @@ from ..interfaces.layouts import (ERROR, OK, WARN, BadMessage, DriveCommand, Joi
 from ..interfaces.stamps import step_of_ns
 from .common import ManagedNode, run_node, stale_after, take_joints
 from .qos import LOOP_QOS
-
-
-@dataclass
-class StopRecord:
-    """One controlled stop: why, from where, and its figures once at rest."""
-
-    reason: str
-    lost_control: bool
-    start_k: int
-    start_x: tuple[float, float]
-    rest_k: int | None = None
-    rest_x: tuple[float, float] | None = None
-    peak_torque_nm: float = 0.0
-
-    def time_s(self, dt: float) -> float:
-        return math.nan if self.rest_k is None else (self.rest_k - self.start_k) * dt
-
-    def distance_m(self) -> float:
-        return math.nan if self.rest_x is None else math.dist(self.start_x, self.rest_x)
-
-    def values(self, dt: float) -> dict[str, Any]:
-        return {"stop step": self.start_k, "stop at rest": self.rest_k is not None,
-                "stop time s": self.time_s(dt), "stop distance m": self.distance_m(),
-                "stop peak torque N m": self.peak_torque_nm}
 
 
 class SupervisorNode(ManagedNode):
@@ -106,7 +80,7 @@ class SupervisorNode(ManagedNode):
         self.core = Supervisor(self.params, final_step)
         self.model = self.core.model
         self.brake = JointBrake.from_params(self.params)
-        self.stop: StopRecord | None = None
+        self.stop: StopTrack | None = None
 
     def activate_node(self) -> None:
         self.brake.reset()
@@ -118,7 +92,7 @@ class SupervisorNode(ManagedNode):
     def begin_stop(self, reason: str, lost_control: bool) -> None:
         """The controlled stop: from the next joint state on, every drive brakes its joint."""
         self.brake.reset()
-        self.stop = StopRecord(reason, lost_control, self.last_k, self.position)
+        self.stop = StopTrack(reason, lost_control, self.last_k, self.position)
         self.get_logger().warn(f"controlled stop from step {self.last_k} ({reason}): requests "
                                "not obeyed, every drive damps its joint until at rest, then "
                                "holds")
@@ -196,15 +170,14 @@ class SupervisorNode(ManagedNode):
     def stop_command(self, k: int, q: Vec2, q_dot: Vec2, phi: Vec2, phi_dot: Vec2) -> Command:
         stop = self.stop
         assert stop is not None
-        was_at_rest = self.brake.at_rest
         main, aux = self.brake.command(q, q_dot, phi, phi_dot)
-        stop.peak_torque_nm = max(stop.peak_torque_nm, *map(abs, main + aux))
-        if self.brake.at_rest and not was_at_rest:
-            try:  # where it came to rest, from both encoder sets (near where it began)
-                stop.rest_x = self.model.estimate_point(*q, *phi, *stop.start_x)
+
+        def point() -> tuple[float, float] | None:
+            try:  # where it is, from both encoder sets (near where the stop began)
+                return self.model.estimate_point(*q, *phi, *stop.start_x)
             except (ValueError, ZeroDivisionError):
-                stop.rest_x = None
-            stop.rest_k = k
+                return None
+        if stop.step(k, main + aux, self.brake.at_rest, point):
             self.get_logger().info(f"at rest at step {k}, {stop.time_s(self.dt):.3f} s and "
                                    f"{stop.distance_m() * 1e3:.1f} mm after the stop began, peak "
                                    f"torque {stop.peak_torque_nm:.2f} N m: holding")
