@@ -88,3 +88,27 @@ def test_joint_names_are_mapped_by_name_and_bad_arrays_refused():
              "non-finite")):
         with pytest.raises(BadMessage, match=words):
             read_joints(bad, ("q1", "q2", "phi1", "phi2"), ("position",))
+
+
+def test_a_second_params_file_overlays_the_first_and_the_cli_takes_both(tmp_path):
+    """As two --params-file for a ROS node: the later file wins key by key, the rest stays;
+    `pmech --config A --config B` reads them the same way; a bad key names its file."""
+    overlay = tmp_path / "calibrated.yaml"
+    overlay.write_text("/**:\n  ros__parameters:\n    geometry:\n      l1_left: 0.501\n")
+    p = P.load_files([PAPER, overlay])
+    assert p.geometry.l1_left == 0.501 and p.geometry.l1_right == 0.5
+    assert P.load_files([PAPER]).geometry.l1_left == 0.5
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", "fk", "--q", "1.77", "1.37",
+                        "--config", str(PAPER), "--config", str(overlay), "--json"],
+                       capture_output=True, text=True, timeout=60)
+    r0 = subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", "fk", "--q", "1.77", "1.37",
+                         "--config", str(PAPER), "--json"], capture_output=True, text=True,
+                        timeout=60)
+    assert r.returncode == 0 and r0.returncode == 0, r.stderr + r0.stderr
+    assert r.stdout != r0.stdout  # the longer left link moves the point
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("/**:\n  ros__parameters:\n    geometry:\n      l1_left: -1.0\n")
+    with pytest.raises(P.ConfigError, match="l1_left"):
+        P.load_files([PAPER, bad])

@@ -6,6 +6,7 @@ the launch file against this). Pure: no rclpy, no launch import.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,10 +30,12 @@ class NodeSpec:
     ros_args: tuple[str, ...]
 
 
-def common_ros_args(config: Path, params: Params, sets: list[str], namespace: str
-                    ) -> list[str]:
-    """For every node: the params file, then the command line's overrides, the namespace."""
-    out = ["--params-file", str(config)]
+def common_ros_args(config: Path | Sequence[Path], params: Params, sets: list[str],
+                    namespace: str) -> list[str]:
+    """For every node: the params file(s), then the command line's overrides, the
+    namespace."""
+    out = [a for c in ([config] if isinstance(config, Path) else config)
+           for a in ("--params-file", str(c))]
     overrides = [f"simulation.duration_s:={params.simulation.duration_s!r}",
                  f"simulation.timing:={params.simulation.timing}",
                  f"supervisor.strategy:={params.supervisor.strategy}"]
@@ -72,7 +75,7 @@ def node_specific(name: str, out: Path, lockstep: bool, priority: int = 0) -> li
     return fifo
 
 
-def cell(config: Path, params: Params, out: Path, sets: list[str] | None = None,
+def cell(config: Path | Sequence[Path], params: Params, out: Path, sets: list[str] | None = None,
          namespace: str = "", priority: int = 0) -> list[NodeSpec]:
     """The processes of a cell, the recorder first (it must miss nothing)."""
     common = common_ros_args(config, params, sets or [], namespace)

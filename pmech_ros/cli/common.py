@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
-
 
 from ..core import params as P
 
@@ -21,10 +22,18 @@ class LostControl(Exception):
     written and printed; one line says why (exit code 3)."""
 
 
-def load_config(path: str, sets: list[str] | None = None) -> dict[str, Any]:
-    """The config file, with ``--set KEY=VALUE`` overrides (values parsed as YAML)."""
+def config_paths(config: str | Sequence[str] | None) -> list[Path]:
+    """``--config`` (repeatable: each file overlays the ones before it), found as
+    `cell_spec.find_config` finds one; none given: paper.yaml."""
     from .cell_spec import find_config
-    p = P.load_file(find_config(path))
+    names = [config] if isinstance(config, str) else list(config or ["paper.yaml"])
+    return [find_config(n) for n in names]
+
+
+def load_config(config: str | Sequence[str] | None, sets: list[str] | None = None
+                ) -> dict[str, Any]:
+    """The config file(s), with ``--set KEY=VALUE`` overrides (values parsed as YAML)."""
+    p = P.load_files(config_paths(config))
     changes = {}
     for item in sets or []:
         key, sep, raw = item.partition("=")

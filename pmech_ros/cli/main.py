@@ -51,9 +51,11 @@ PRIORITY = _number(int, 0, high=98)
 
 
 def _common_config(sp: argparse.ArgumentParser) -> None:
-    sp.add_argument("--config", default="paper.yaml",
+    sp.add_argument("--config", action="append", default=None,
                     help="ROS params YAML file: a path, or a name in the installed "
-                    "share/pmech_ros/config (default paper.yaml)")
+                    "share/pmech_ros/config (default paper.yaml); repeatable, each file "
+                    "overlays the ones before it (e.g. --config paper.yaml --config "
+                    "calibrated.yaml)")
     sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a parameter, e.g. --set dynamics.mass=5 (repeatable)")
 

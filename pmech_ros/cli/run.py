@@ -22,9 +22,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .cell_spec import (MANAGED, NODES, NodeSpec, cell, common_ros_args, find_config,
-                        node_specific)
-from .common import Interrupted, LostControl, UsageError
+from .cell_spec import (MANAGED, NODES, NodeSpec, cell, common_ros_args, node_specific)
+from .common import Interrupted, LostControl, UsageError, config_paths
 from .offline import Progress, prepare_out, report, sim_params
 from ..core import simulation as sim
 from ..core import trajectory as traj
@@ -48,7 +47,7 @@ def _die_with_parent() -> None:
 
 def ros_args(args: argparse.Namespace, params: Params) -> list[str]:
     """--ros-args for every node (cell_spec: the same as the launch file's)."""
-    return ["--ros-args", *common_ros_args(find_config(args.config), params,
+    return ["--ros-args", *common_ros_args(config_paths(args.config), params,
                                            getattr(args, "set", []) or [],
                                            args.namespace or "")]
 
@@ -56,7 +55,7 @@ def ros_args(args: argparse.Namespace, params: Params) -> list[str]:
 def cell_spec_of(args: argparse.Namespace, params: Params, out: Path, priority: int
                  ) -> list[NodeSpec]:
     """The cell's processes for these command-line arguments (cell_spec.cell)."""
-    return cell(find_config(args.config), params, out, getattr(args, "set", []) or [],
+    return cell(config_paths(args.config), params, out, getattr(args, "set", []) or [],
                 args.namespace or "", priority)
 
 

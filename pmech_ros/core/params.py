@@ -13,7 +13,7 @@ from __future__ import annotations
 import difflib
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, TypeVar
@@ -618,7 +618,22 @@ def load_file(path: str | Path, node: str | None = None) -> Params:
     Keys of the ``/**`` section apply to every node; keys under a node's own name are
     overlaid when ``node`` is given.
     """
-    path = Path(path)
+    return load_files([path], node)
+
+
+def load_files(paths: Sequence[str | Path], node: str | None = None) -> Params:
+    """Several params files, each overlaying the ones before it (as several
+    ``--params-file`` do for a ROS node: e.g. a config, then `pmech calibrate`'s output)."""
+    values: dict[str, Any] = {}
+    for path in paths:
+        values.update(_file_values(Path(path), node))
+    try:
+        return resolve(values)
+    except ConfigError as e:
+        raise ConfigError(f"{', '.join(map(str, paths))}: {e}") from None
+
+
+def _file_values(path: Path, node: str | None) -> dict[str, Any]:
     try:
         text = path.read_text()
     except OSError as e:
@@ -648,10 +663,7 @@ def load_file(path: str | Path, node: str | None = None) -> Params:
             values[key] = value
     if not values and "/**" not in doc:
         raise ConfigError(f"config file {path}: no '/**: ros__parameters:' section")
-    try:
-        return resolve(values)
-    except ConfigError as e:
-        raise ConfigError(f"{path}: {e}") from None
+    return values
 
 
 def override(params: Params, **changes: Any) -> Params:
