@@ -58,3 +58,18 @@ def test_accuracy_degrades_towards_the_type2_singularity(geom):
     far = acc.worst_case_map(geom, "out-out", np.array([[0.0, 0.2]]), 1e-4)[0]
     near = acc.worst_case_map(geom, "out-out", np.array([[0.0, 0.47]]), 1e-4)[0]
     assert near > 5 * far
+
+
+def test_next_to_type_ii_the_unassembled_samples_are_counted_not_an_error(geom):
+    """(0, 0.5) in out-out is 4 % of det A's range from a type-II position: with ±0.1 mm some
+    sampled mechanisms cannot assemble there (the distal links do not meet). `pmech
+    accuracy` failed on the first such sample; now they are counted and the rest analysed."""
+    x = np.array([0.0, 0.5])
+    q = acc.encoder_angles(geom, x, "out-out")
+    assert abs(kin.det_a(geom, q + geom.q_offset, x)) < 0.05
+    r = acc.analyse(geom, "out-out", x, 1e-4, samples=5000)
+    mc = r["monte_carlo"]
+    assert 0.0 < mc["unassembled_fraction"] < 0.5
+    assert np.isfinite(mc["radial_max"]) and mc["radial_max"] <= r["worst_case_radial"] * 1.5
+    far = acc.analyse(geom, "out-out", [0.0, 0.3], 1e-4, samples=5000)
+    assert far["monte_carlo"]["unassembled_fraction"] == 0.0

@@ -119,6 +119,10 @@ def cmd_accuracy(args: argparse.Namespace) -> None:
               f"Monte Carlo  {mc['samples']} samples: std dx {mc['std'][0] * 1e6:.3f} um, dy "
               f"{mc['std'][1] * 1e6:.3f} um, radial p99 {mc['radial_p99'] * 1e6:.3f} um, "
               f"max {mc['radial_max'] * 1e6:.3f} um"]
+    if mc["unassembled_fraction"] > 0:
+        lines.append(f"             {mc['unassembled_fraction']:.1%} of the sampled mechanisms "
+                     "do not assemble here (next to a type-II position: det A = "
+                     f"{r['det_a']:.3g}); the figures are of the rest")
     _emit(args, r, "\n".join(lines))
 
 
@@ -187,6 +191,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="Monte Carlo samples (default 100000)")
     _json(sp)
     sp.set_defaults(func=cmd_accuracy)
+
+    from .calibrate import add_parser as add_calibrate
+    add_calibrate(sub, _common_config, _number(float, 0.0, high=0.9), COUNT, P.MODES)
 
     sp = sub.add_parser("simulate", help="offline closed loop (no ROS)",
                         description="The paper's closed loop offline: summary.json, "

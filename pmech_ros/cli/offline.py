@@ -104,6 +104,11 @@ def summary_text(s: dict[str, Any], what: str, out: Path) -> str:
         faults = cell.get("supervisor_faults") or []
         lines.append(f"  faults           {len(faults)}" + (
             f", first {faults[0]['t_s']:.2f} s in: {faults[0]['reason']}" if faults else ""))
+    stop = s.get("stop")
+    if stop:
+        rest = (f"at rest in {stop['time_s']:.3f} s, {stop['distance_m'] * 1e3:.1f} mm, peak "
+                f"{stop['peak_torque_nm']:.2f} N m" if stop["at_rest"] else "not at rest")
+        lines.append(f"  stop             {stop['node']}: {stop['reason']}: {rest}")
     if s.get("result", "ok") != "ok":
         lines.append(f"  RESULT           {s['result']}")
     lines.append(f"  files            {out / 'summary.json'}, {out / 'timeseries.csv'}")

@@ -59,9 +59,10 @@ def sensitivity(geom: Geometry, q: ArrayLike, point: ArrayLike) -> Array:
     return -kin.inv2(a_mat) @ constraint_param_jacobian(geom, q, point)
 
 
-def perturbed_point(geom: Geometry, q: ArrayLike, delta: ArrayLike, assembly: ArrayLike
-                    ) -> Array:
-    """Exact output point for parameter errors ``delta`` (..., 10) at encoder angles q."""
+def perturbed_point(geom: Geometry, q: ArrayLike, delta: ArrayLike, assembly: ArrayLike,
+                    strict: bool = True) -> Array:
+    """Exact output point for parameter errors ``delta`` (..., 10) at encoder angles q
+    (``strict=False``: NaN where the perturbed mechanism has no assembly)."""
     d = np.asarray(delta, dtype=float)
     p = nominal_vector(geom) + d
     qt = np.asarray(q, dtype=float) + p[..., 8:10]
@@ -69,7 +70,7 @@ def perturbed_point(geom: Geometry, q: ArrayLike, delta: ArrayLike, assembly: Ar
     b = base_l + p[..., 4:5] * np.stack([np.cos(qt[..., 0]), np.sin(qt[..., 0])], -1)
     e = base_r + p[..., 6:7] * np.stack([np.cos(qt[..., 1]), np.sin(qt[..., 1])], -1)
     l2 = np.stack([p[..., 5], p[..., 7]], -1)
-    return kin.fk_from_elbows(b, e, l2, assembly)
+    return kin.fk_from_elbows(b, e, l2, assembly, strict)
 
 
 def encoder_angles(geom: Geometry, point: ArrayLike, mode: str) -> Array:
@@ -94,7 +95,7 @@ def analyse(geom: Geometry, mode: str, point: ArrayLike, tolerance: ArrayLike,
     for j, name in enumerate(PARAMETERS):
         d = np.zeros(10)
         d[j] = tol[j]
-        exact = perturbed_point(geom, q, d, assembly) - x
+        exact = perturbed_point(geom, q, d, assembly, strict=False) - x
         linear = s[:, j] * tol[j]
         per.append({"parameter": name, "tolerance": float(tol[j]), "dx_dp": s[:, j].tolist(),
                     "linear": linear.tolist(), "exact": exact.tolist(),
@@ -103,7 +104,14 @@ def analyse(geom: Geometry, mode: str, point: ArrayLike, tolerance: ArrayLike,
     rss = np.sqrt(np.sum((s * tol) ** 2, -1))
     rng = np.random.default_rng(seed)
     deltas = rng.uniform(-1.0, 1.0, (samples, 10)) * tol
-    dev = perturbed_point(geom, q, deltas, assembly) - x
+    # near a type-II position a perturbed mechanism may not assemble there at all (the
+    # distal links too short to meet): counted, not an error; the figures are of the rest
+    dev = perturbed_point(geom, q, deltas, assembly, strict=False) - x
+    assembled = np.all(np.isfinite(dev), -1)
+    if not assembled.any():
+        raise kin.UnreachableError(f"no sampled mechanism within +-{tol.max():g} assembles at "
+                                   "this point: it is on a type-II position")
+    dev = dev[assembled]
     radial = np.linalg.norm(dev, axis=-1)
     return {
         "point": x.tolist(),
@@ -117,7 +125,8 @@ def analyse(geom: Geometry, mode: str, point: ArrayLike, tolerance: ArrayLike,
         "monte_carlo": {"samples": samples, "std": dev.std(0).tolist(),
                         "max_abs": np.abs(dev).max(0).tolist(),
                         "radial_p99": float(np.quantile(radial, 0.99)),
-                        "radial_max": float(radial.max())},
+                        "radial_max": float(radial.max()),
+                        "unassembled_fraction": float(1.0 - assembled.mean())},
     }
 
 
