@@ -103,7 +103,7 @@ def bench_simulate() -> list[str]:
         a = pc()
         ref = loop.reference(k)
         b = pc()
-        js = loop.plant.sample()
+        js = loop.plant.measure()
         meas = measured_from_joints(loop.model, js.t, js.q, js.q_dot, js.phi, js.phi_dot,
                                     loop.previous_x)
         loop.previous_x = meas.x

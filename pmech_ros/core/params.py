@@ -302,6 +302,55 @@ class SimulationParams:
 
 
 @dataclass(frozen=True)
+class PlantParams:
+    """``plant.*``: how the simulated mechanism differs from the controller's model, and its
+    sensors and drives (core/imperfect.py). Every effect is off by default (the paper's
+    ideal); config/realistic.yaml turns them on."""
+
+    mass_error_kg: float = _spec("float", 0.0, "kg", "true payload mass minus dynamics.mass",
+                                 low=-1e3, high=1e3)
+    rotor_inertia_error: tuple[float, float] = _spec(
+        "float_array", (0.0, 0.0), "kg m^2", "true J minus dynamics.rotor_inertia, per drive",
+        size=2, low=-100.0, high=100.0)
+    viscous_friction_error: tuple[float, float] = _spec(
+        "float_array", (0.0, 0.0), "N m s/rad",
+        "true viscous friction minus dynamics.viscous_friction, per main drive", size=2,
+        low=-1000.0, high=1000.0)
+    coulomb_friction_nm: tuple[float, float] = _spec(
+        "float_array", (0.0, 0.0), "N m", "Coulomb friction at each main drive (the model has "
+        "none)", size=2, low=0.0, high=1000.0)
+    geometry_error: tuple[float, ...] = _spec(
+        "float_array", (0.0,) * 10, "m, rad", "true geometry minus the config's: base_left x y, "
+        "base_right x y, l1_left, l2_left, l1_right, l2_right, q_offset left right (the "
+        "encoders read true q minus the offset error)", size=10, low=-0.1, high=0.1)
+    encoder_counts: tuple[float, float] = _spec(
+        "float_array", (0.0, 0.0), "counts/rev", "encoder resolution, main (q) and auxiliary "
+        "(phi) set; 0: exact", size=2, low=0.0, high=2.0 ** 32)
+    encoder_noise_rad: tuple[float, float] = _spec(
+        "float_array", (0.0, 0.0), "rad", "encoder noise (Gaussian sigma), main and auxiliary "
+        "set", size=2, low=0.0, high=0.1)
+    velocity_filter_hz: float = _spec(
+        "float", 0.0, "Hz", "velocities from differentiated encoder readings through a "
+        "first-order low-pass at this cutoff, as a drive computes them; 0: exact rates",
+        low=0.0, high=1e5)
+    compliance_rad_per_nm: float = _spec(
+        "float", 0.0, "rad/(N m)", "joint compliance of the main drives: the link lags the "
+        "motor-side encoder by this times the torque, so q and phi disagree", low=0.0,
+        high=1.0)
+    measurement_delay_steps: int = _spec(
+        "int", 0, "steps", "the encoders report the state this many periods old", low=0,
+        high=100)
+    actuation_delay_steps: int = _spec(
+        "int", 0, "steps", "a torque command acts this many periods after it arrives", low=0,
+        high=100)
+    torque_lag_s: float = _spec(
+        "float", 0.0, "s", "first-order lag of each drive's torque (its current loop); 0: none",
+        low=0.0, high=1.0)
+    seed: int = _spec("int", 0, "", "seed of the encoder noise (runs repeat)", low=0,
+                      high=2 ** 31 - 1)
+
+
+@dataclass(frozen=True)
 class Params:
     """Every cell parameter, typed and frozen: ``params.geometry.l1_left``. Built only by
     ``resolve`` (checked); ``flat()`` gives the dotted-name map ROS and the bags use."""
@@ -312,6 +361,7 @@ class Params:
     supervisor: SupervisorParams = field(default_factory=SupervisorParams)
     trajectory: TrajectoryParams = field(default_factory=TrajectoryParams)
     simulation: SimulationParams = field(default_factory=SimulationParams)
+    plant: PlantParams = field(default_factory=PlantParams)
 
     def flat(self) -> dict[str, Any]:
         """Dotted name -> value (arrays as lists), the form of a ROS params file."""

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from . import imperfect
 from . import kinematics as kin
 from .control import Vec2
 from .kinematics import Array, Geometry, UnreachableError
@@ -45,13 +46,21 @@ def saturate(values: Any, limit: float) -> Vec2:
 
 
 class Plant:
-    """RK4 on ``scalar.Model.forward`` (checked against ``dynamics.forward`` in tests)."""
+    """RK4 on ``scalar.Model.forward`` (checked against ``dynamics.forward`` in tests) of the
+    mechanism as built (``plant.*``: core/imperfect.py; by default the config's own model).
+    ``sample()`` is the true state, ``measure()`` what the encoders report of it."""
 
     def __init__(self, params: Params, x0: Any, x_dot0: Any, t0: float = 0.0):
-        self.model = Model(params)
+        self.params = imperfect.true_params(params)
+        self.model = Model(self.params)
         self.limit = float(params.supervisor.torque_limit_nm)
         self.aux_limit = float(params.supervisor.aux_torque_limit_nm)
         self.substeps = int(params.simulation.substeps)
+        dt = 1.0 / float(params.simulation.rate_hz)
+        self.encoders = imperfect.Encoders(params, dt)
+        self.drives = imperfect.Drives(params, dt)
+        self.coulomb = any(float(v) > 0 for v in params.plant.coulomb_friction_nm)
+        self._measured: tuple[int, JointSample] | None = None
         self.t0 = t0
         self.steps = 0  # time is t0 + steps * dt, exactly, so stamps never drift
         self.t = t0
@@ -62,13 +71,19 @@ class Plant:
 
     def step(self, main: Any, aux: Any, dt: float) -> None:
         """Advance by dt with the torques held (zero-order hold), saturated at the limits."""
-        self.effort_main = saturate(main, self.limit)
-        self.effort_aux = saturate(aux, self.aux_limit)
+        applied = self.drives.apply(saturate(main, self.limit) + saturate(aux, self.aux_limit))
+        self.effort_main = (applied[0], applied[1])
+        self.effort_aux = (applied[2], applied[3])
         torques = self.effort_main + self.effort_aux
         h = dt / self.substeps
         s = self.state
         try:
             for _ in range(self.substeps):
+                if self.coulomb:  # held over the sub-step, from its start (smooth: tanh)
+                    m = self.model.maps(*s)
+                    f1, f2 = imperfect.coulomb(self.params, (m.qd1, m.qd2))
+                    torques = (self.effort_main[0] + f1, self.effort_main[1] + f2,
+                               *self.effort_aux)
                 s = self.model.rk4(*s, torques, h)
             self.model.check_reachable(s[0], s[1])  # still inside the workspace?
         except (UnreachableError, ZeroDivisionError):
@@ -81,10 +96,18 @@ class Plant:
         self.t = self.t0 + self.steps * dt
 
     def sample(self) -> JointSample:
+        """The true state of the mechanism now."""
         x, y, vx, vy = self.state
         m = self.model.maps(x, y, vx, vy)
         return JointSample(self.t, (m.q1, m.q2), (m.qd1, m.qd2), (m.phi1, m.phi2),
                            (m.pd1, m.pd2), (x, y), (vx, vy), self.effort_main, self.effort_aux)
+
+    def measure(self) -> JointSample:
+        """What the encoders report now (once per step: asking again gives the same
+        reading, so a repeated publish draws no new noise); ``x`` stays the true point."""
+        if self._measured is None or self._measured[0] != self.steps:
+            self._measured = (self.steps, self.encoders.read(self.sample()))
+        return self._measured[1]
 
 
 def initial_state(params: Params, x_ref: ArrayLike, x_dot_ref: ArrayLike

@@ -84,7 +84,7 @@ def simulate(params: Params, progress: Callable[[int, int], None] | None = None
     rows = []
     for k in range(loop.n_steps + 1):
         ref = loop.reference(k)
-        js = loop.plant.sample()
+        js = loop.plant.measure()  # the encoders; js.x is the true point
         req, cmd = loop.control(ref, js)
         rows.append(row(ref, js, req, cmd, loop.model))
         if k < loop.n_steps:

@@ -138,7 +138,7 @@ class PlantNode(ManagedNode):
 
     # -- publishing ------------------------------------------------------------------------
     def publish_state(self) -> None:
-        js = self.core.sample()
+        js = self.core.measure()  # what the encoders report (x: the true point)
         stamp = stamp_for_step(self.k, self.rate_hz)
         t_ns = ns_of_step(self.k, self.rate_hz)
         self.pub.publish(JointStates(self.k, js.q, js.q_dot, js.phi, js.phi_dot, js.effort_main,
@@ -279,7 +279,7 @@ class PlantNode(ManagedNode):
     def quick_stop_command(self) -> tuple[float, ...]:
         brake, stop = self.quick_stop, self.stop
         assert brake is not None and stop is not None
-        js = self.core.sample()
+        js = self.core.measure()  # the drives brake on their own encoders
         main, aux = brake.command(js.q, js.q_dot, js.phi, js.phi_dot)
         if stop.step(self.k, main + aux, brake.at_rest,
                      lambda: (float(js.x[0]), float(js.x[1]))):
