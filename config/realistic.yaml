@@ -21,3 +21,7 @@
       actuation_delay_steps: 1                 # ... and one to apply the torque
       torque_lag_s: 2.0e-4                     # current loop, ~800 Hz
       seed: 1
+    control:
+      # what the cell's engineer sets for this hardware (not the plant: the controller's own)
+      measurement_delay_steps: 1               # the drives' one-period encoder latency
+      main_law: task                           # feedback not amplified as 1/sigma^2 near type II

@@ -150,3 +150,19 @@ def test_the_realistic_profile_repeats_and_degrades_the_ideal():
     b, sb = sim.simulate(p)
     assert np.array_equal(sa, sb)  # seeded: runs repeat, bit for bit
     assert a["max_tracking_error_m"] > 10 * 1.55e-6  # the imperfections matter
+
+
+def test_a_known_measurement_delay_is_matched_by_the_controller():
+    """One period of encoder latency puts the true point a period ahead of the path (0.7 mm
+    at the paper's 0.7 m/s); told of it (control.measurement_delay_steps), the controller
+    compares each reading with the reference of its own step and the error is micrometres."""
+    late = with_plant(measurement_delay_steps=1)
+    blind, _ = sim.simulate(late)
+    told, _ = sim.simulate(P.override(late, **{"control.measurement_delay_steps": 1}))
+    task, _ = sim.simulate(P.override(late, **{"control.measurement_delay_steps": 1,
+                                               "control.main_law": "task"}))
+    assert blind["max_tracking_error_m"] > 5e-4
+    # the joint-space law amplifies the older feedback near type II (17 um), the task-space
+    # law does not (2.7 um)
+    assert told["max_tracking_error_m"] < 3e-5 and task["max_tracking_error_m"] < 5e-6
+    assert len(told["handovers"]) == len(task["handovers"]) == 2

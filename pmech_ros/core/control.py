@@ -12,6 +12,7 @@ gamma0 = 1 / tau^2, gamma1 = 2 zeta / tau (zeta = sqrt(2)/2, 0.05 s -> 7200, 120
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 
@@ -89,17 +90,24 @@ class Controller:
         self.model = Model(params)
         self.task_law = params.control.main_law == "task"
         self.gamma0, self.gamma1 = gains(params.control.zeta, params.control.settling_time_s)
+        self.delay = int(params.control.measurement_delay_steps)
+        self.past: deque[Reference] = deque(maxlen=self.delay + 1)
 
     def step(self, ref: Reference, meas: Measured) -> Requests:
         g0, g1 = self.gamma0, self.gamma1
         mdl = self.model
+        # readings d periods old are compared with the reference of their own step (else the
+        # true point runs d periods ahead of the path: 0.7 mm at 0.7 m/s, d = 1 at 1 kHz);
+        # the feed-forward acceleration is the current step's
+        self.past.append(ref)
+        then = self.past[0]
 
         def law(i: int, pos: Vec2, vel: Vec2, rpos: Vec2, rvel: Vec2, racc: Vec2) -> float:
             return ct_acceleration(pos[i], vel[i], rpos[i], rvel[i], racc[i], g0, g1)
 
         mp = mdl.maps(meas.x[0], meas.x[1], meas.x_dot[0], meas.x_dot[1])
-        task = mdl.task_force(mp, law(0, meas.x, meas.x_dot, ref.x, ref.x_dot, ref.x_ddot),
-                              law(1, meas.x, meas.x_dot, ref.x, ref.x_dot, ref.x_ddot))
+        task = mdl.task_force(mp, law(0, meas.x, meas.x_dot, then.x, then.x_dot, ref.x_ddot),
+                              law(1, meas.x, meas.x_dot, then.x, then.x_dot, ref.x_ddot))
         main_ok = aux_ok = True
         try:
             if self.task_law:
@@ -109,15 +117,15 @@ class Controller:
                 # paper eq. 5 in q: near type II the q feedback maps to X_ddot through
                 # K_q^-1 and back to M through K_q^-T, i.e. amplified by 1/sigma^2
                 main = mdl.main_torque(
-                    mp, law(0, meas.q, meas.q_dot, ref.q, ref.q_dot, ref.q_ddot),
-                    law(1, meas.q, meas.q_dot, ref.q, ref.q_dot, ref.q_ddot))
+                    mp, law(0, meas.q, meas.q_dot, then.q, then.q_dot, ref.q_ddot),
+                    law(1, meas.q, meas.q_dot, then.q, then.q_dot, ref.q_ddot))
             main_ok = all(math.isfinite(v) for v in main)
         except ZeroDivisionError:  # exactly at the main drives' type II
             main_ok = False
         try:
-            aux = mdl.aux_torque(mp, law(0, meas.phi, meas.phi_dot, ref.phi, ref.phi_dot,
+            aux = mdl.aux_torque(mp, law(0, meas.phi, meas.phi_dot, then.phi, then.phi_dot,
                                          ref.phi_ddot),
-                                 law(1, meas.phi, meas.phi_dot, ref.phi, ref.phi_dot,
+                                 law(1, meas.phi, meas.phi_dot, then.phi, then.phi_dot,
                                      ref.phi_ddot))
             aux_ok = all(math.isfinite(v) for v in aux)
         except ZeroDivisionError:  # exactly at the auxiliary drives' type II

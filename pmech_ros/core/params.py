@@ -145,6 +145,10 @@ class ControlParams:
     settling_time_s: float = _spec(
         "float", 0.05, "s", "transient time t = 3 tau / zeta", low=1e-3, high=10.0, runtime=True
     )
+    measurement_delay_steps: int = _spec(
+        "int", 0, "steps", "how old the encoder readings are when the controller gets them "
+        "(the drives' latency): the error is taken against the reference of that step",
+        low=0, high=100)
 
 
 @dataclass(frozen=True)
