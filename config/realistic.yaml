@@ -9,7 +9,7 @@
       mass_error_kg: 0.35                      # a 5 % heavier payload (7.35 kg)
       rotor_inertia_error: [0.002, -0.0015]    # J off by +20 % / -15 % (kg m^2)
       viscous_friction_error: [0.05, 0.04]     # bearings and seals, N m s/rad
-      coulomb_friction_nm: [0.3, 0.25]         # N m
+      coulomb_friction_error: [0.3, 0.25]      # N m (the model has none)
       # machined links and bases +-50 um, zero offsets after homing +-0.2 mrad
       geometry_error: [3.0e-5, -2.0e-5, -4.0e-5, 2.5e-5, 5.0e-5, -3.0e-5, -2.0e-5, 4.0e-5,
                        1.5e-4, -1.0e-4]

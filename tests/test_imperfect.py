@@ -123,25 +123,42 @@ def test_the_true_dynamics_differ_from_the_model_as_configured():
 
 
 def test_coulomb_friction_takes_exactly_the_energy_it_dissipates():
-    """Coasting with no torque from 0.3 m/s, Coulomb friction only: the kinetic energy lost
-    equals the work of the friction torques, integrated over the run (sum F tanh(qd/e) qd),
-    and the mechanism slows down."""
-    p = P.override(with_plant(coulomb_friction_nm=[0.4, 0.3]), **{
+    """Coasting with no torque from 0.3 m/s, Coulomb friction only (the true plant has it,
+    the model not): the kinetic energy lost equals the work of the friction torques
+    F tanh(q_dot / 1e-3) q_dot, integrated over the run, and the mechanism slows down."""
+    force = (0.4, 0.3)
+    p = P.override(with_plant(coulomb_friction_error=list(force)), **{
         "simulation.substeps": 4})
     inertia = dyn.Inertia.from_params(true_params(p))
+    assert inertia.coulomb.tolist() == list(force)
     plant = Plant(p, (0.0, 0.45), (0.3, 0.0))
     dt, power, energy = 1e-3, [], []
-    from pmech_ros.core.imperfect import coulomb
     for _ in range(300):
         s = plant.sample()
-        f = coulomb(p, s.q_dot)
-        power.append(f[0] * s.q_dot[0] + f[1] * s.q_dot[1])
+        power.append(-sum(f * math.tanh(w / 1e-3) * w for f, w in zip(force, s.q_dot,
+                                                                        strict=True)))
         energy.append(float(dyn.kinetic_energy(inertia, s.q_dot, s.x_dot)))
         plant.step((0.0, 0.0), (0.0, 0.0), dt)
     work = float(np.sum((np.array(power[1:]) + np.array(power[:-1])) / 2) * dt)
     lost = energy[-1] - energy[0]
     assert lost < -1e-3  # it slows down
     assert lost == pytest.approx(work, rel=2e-2)
+
+
+def test_the_model_with_coulomb_friction_agrees_scalar_and_vectorised():
+    """The controller's model may have Coulomb friction too (identified): the scalar
+    kernels' forward dynamics equal dynamics.forward with it."""
+    from pmech_ros.core import kinematics as kin
+    from pmech_ros.core.scalar import Model
+    p = P.override(BASE, **{"dynamics.coulomb_friction": [0.5, 0.2],
+                            "dynamics.viscous_friction": [0.1, 0.05]})
+    model, geom = Model(p), kin.Geometry.from_params(p)
+    x, v = (0.05, 0.4), (0.2, -0.1)
+    a = model.forward(*x, *v, 3.0, -2.0, 0.5, 0.1)
+    b = dyn.forward(geom, dyn.Inertia.from_params(p), "out-out", x, v, [3.0, -2.0], [0.5, 0.1])
+    assert np.allclose(a, b, rtol=1e-10, atol=1e-12)
+    ideal = Model(BASE).forward(*x, *v, 3.0, -2.0, 0.5, 0.1)
+    assert not np.allclose(a, ideal)  # it matters
 
 
 def test_the_realistic_profile_repeats_and_degrades_the_ideal():

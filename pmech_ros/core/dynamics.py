@@ -42,13 +42,19 @@ class Inertia:
     rotor_inertia: Array
     gravity: Array
     friction: Array
+    coulomb: Array  # F_c (N m), as F_c tanh(q_dot / COULOMB_RATE)
 
     @classmethod
     def from_params(cls, p: Params) -> Inertia:
         return cls(mass=float(p.dynamics.mass),
                    rotor_inertia=np.array(p.dynamics.rotor_inertia, dtype=float),
                    gravity=np.array(p.dynamics.gravity, dtype=float),
-                   friction=np.array(p.dynamics.viscous_friction, dtype=float))
+                   friction=np.array(p.dynamics.viscous_friction, dtype=float),
+                   coulomb=np.array(p.dynamics.coulomb_friction, dtype=float))
+
+    def friction_torque(self, q_dot: Array) -> Array:
+        """b q_dot + F_c tanh(q_dot / COULOMB_RATE): what the main drives lose to friction."""
+        return self.friction * q_dot + self.coulomb * np.tanh(q_dot / K.COULOMB_RATE)
 
 
 @dataclass(frozen=True)
@@ -116,7 +122,7 @@ def required_task_force(inertia: Inertia, maps: JointMaps, x_ddot: ArrayLike) ->
     K_q^T M + K_phi^T M* = W = M_X X_ddot - m g + K_q^T (b q_dot + J c_q).
     """
     a = np.asarray(x_ddot, dtype=float)
-    rotor = inertia.friction * maps.q_dot + inertia.rotor_inertia * maps.c_q
+    rotor = inertia.friction_torque(maps.q_dot) + inertia.rotor_inertia * maps.c_q
     return _mv(task_mass(inertia, maps), a) - inertia.mass * inertia.gravity + _mv(
         _t(maps.k_q), rotor)
 
@@ -127,7 +133,7 @@ def forward(geom: Geometry, inertia: Inertia, mode: str, point: ArrayLike, veloc
     maps = joint_maps(geom, mode, point, velocity)
     m_main = np.asarray(torque_main, dtype=float)
     m_aux = np.asarray(torque_aux, dtype=float)
-    rotor = m_main - inertia.friction * maps.q_dot - inertia.rotor_inertia * maps.c_q
+    rotor = m_main - inertia.friction_torque(maps.q_dot) - inertia.rotor_inertia * maps.c_q
     rhs = inertia.mass * inertia.gravity + _mv(_t(maps.k_q), rotor) + _mv(_t(maps.k_phi), m_aux)
     return _mv(inv2(task_mass(inertia, maps)), rhs)
 
@@ -143,7 +149,7 @@ def main_torque(geom: Geometry, inertia: Inertia, q: ArrayLike, q_dot: ArrayLike
     qdd = np.asarray(q_ddot, dtype=float)
     jac = kin.jacobian(geom, q, point)
     a = _mv(jac, qdd) + kin.accel_bias(geom, q, qd, point)
-    return (inertia.rotor_inertia * qdd + inertia.friction * qd
+    return (inertia.rotor_inertia * qdd + inertia.friction_torque(qd)
             + inertia.mass * _mv(_t(jac), a - inertia.gravity))
 
 

@@ -16,16 +16,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .control import Vec2
 from .params import Params, override
 
 if TYPE_CHECKING:  # plant.py imports this module
     from .plant import JointSample
-
-# Coulomb friction as F tanh(omega / COULOMB_RATE): smooth, so RK4 keeps its order; at
-# 1e-3 rad/s it is 76 % of F, far below any speed of a job
-COULOMB_RATE = 1e-3
-
 
 def ideal(params: Params) -> bool:
     """No effect of ``plant.*`` is on."""
@@ -44,17 +38,13 @@ def true_params(params: Params) -> Params:
                                                          pl.rotor_inertia_error, strict=True)],
         "dynamics.viscous_friction": [a + b for a, b in zip(
             d.viscous_friction, pl.viscous_friction_error, strict=True)],
+        "dynamics.coulomb_friction": [a + b for a, b in zip(
+            d.coulomb_friction, pl.coulomb_friction_error, strict=True)],
         "geometry.base_left": [g.base_left[0] + e[0], g.base_left[1] + e[1]],
         "geometry.base_right": [g.base_right[0] + e[2], g.base_right[1] + e[3]],
         "geometry.l1_left": g.l1_left + e[4], "geometry.l2_left": g.l2_left + e[5],
         "geometry.l1_right": g.l1_right + e[6], "geometry.l2_right": g.l2_right + e[7],
     })
-
-
-def coulomb(params: Params, q_dot: Vec2) -> Vec2:
-    """The Coulomb friction torque on each main drive (opposes its rate)."""
-    f1, f2 = (float(v) for v in params.plant.coulomb_friction_nm)
-    return (-f1 * math.tanh(q_dot[0] / COULOMB_RATE), -f2 * math.tanh(q_dot[1] / COULOMB_RATE))
 
 
 class Encoders:

@@ -22,6 +22,10 @@ import numpy as np
 
 Num = Any  # a float (SCALAR) or a numpy array (ARRAY)
 
+# Coulomb friction F tanh(q_dot / COULOMB_RATE): smooth, so RK4 keeps its order; at
+# 1e-3 rad/s it is 76 % of F, far below any speed of a job
+COULOMB_RATE = 1e-3
+
 
 class UnreachableError(ValueError):
     """A point or joint configuration outside the workspace (message says where, how far)."""

@@ -117,6 +117,9 @@ class DynamicsParams:
         low=0.0,
         high=1000.0,
     )
+    coulomb_friction: tuple[float, float] = _spec(
+        "float_array", (0.0, 0.0), "N m", "Coulomb friction at each main drive, F tanh(q_dot / "
+        "1e-3 rad/s) (smooth, so RK4 keeps its order)", size=2, low=0.0, high=1000.0)
 
 
 @dataclass(frozen=True)
@@ -320,9 +323,9 @@ class PlantParams:
         "float_array", (0.0, 0.0), "N m s/rad",
         "true viscous friction minus dynamics.viscous_friction, per main drive", size=2,
         low=-1000.0, high=1000.0)
-    coulomb_friction_nm: tuple[float, float] = _spec(
-        "float_array", (0.0, 0.0), "N m", "Coulomb friction at each main drive (the model has "
-        "none)", size=2, low=0.0, high=1000.0)
+    coulomb_friction_error: tuple[float, float] = _spec(
+        "float_array", (0.0, 0.0), "N m", "true Coulomb friction minus "
+        "dynamics.coulomb_friction, per main drive", size=2, low=-1000.0, high=1000.0)
     geometry_error: tuple[float, ...] = _spec(
         "float_array", (0.0,) * 10, "m, rad", "true geometry minus the config's: base_left x y, "
         "base_right x y, l1_left, l2_left, l1_right, l2_right, q_offset left right (the "

@@ -59,7 +59,6 @@ class Plant:
         dt = 1.0 / float(params.simulation.rate_hz)
         self.encoders = imperfect.Encoders(params, dt)
         self.drives = imperfect.Drives(params, dt)
-        self.coulomb = any(float(v) > 0 for v in params.plant.coulomb_friction_nm)
         self._measured: tuple[int, JointSample] | None = None
         self.t0 = t0
         self.steps = 0  # time is t0 + steps * dt, exactly, so stamps never drift
@@ -79,11 +78,6 @@ class Plant:
         s = self.state
         try:
             for _ in range(self.substeps):
-                if self.coulomb:  # held over the sub-step, from its start (smooth: tanh)
-                    m = self.model.maps(*s)
-                    f1, f2 = imperfect.coulomb(self.params, (m.qd1, m.qd2))
-                    torques = (self.effort_main[0] + f1, self.effort_main[1] + f2,
-                               *self.effort_aux)
                 s = self.model.rk4(*s, torques, h)
             self.model.check_reachable(s[0], s[1])  # still inside the workspace?
         except (UnreachableError, ZeroDivisionError):

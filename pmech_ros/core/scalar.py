@@ -79,6 +79,8 @@ class Model:
         self.j1, self.j2 = (float(v) for v in params.dynamics.rotor_inertia)
         self.gx, self.gy = (float(v) for v in params.dynamics.gravity)
         self.b1, self.b2 = (float(v) for v in params.dynamics.viscous_friction)
+        self.fc1, self.fc2 = (float(v) for v in params.dynamics.coulomb_friction)
+        self.coulomb = bool(self.fc1 or self.fc2)  # off: not a tanh in the hot loop
         self.links = K.Links(self.dx, self.dy, self.cx, self.cy, self.l1l, self.l2l, self.l1r,
                              self.l2r, self.sl, self.sr)
         # the last few points' geometry: one step asks for the reference point, the measured
@@ -162,6 +164,9 @@ class Model:
         k11, k12, k21, k22, qd1, qd2, cq1, cq2 = K.main_rates(arms, vx, vy)
         r1 = m1 - self.b1 * qd1 - self.j1 * cq1
         r2 = m2 - self.b2 * qd2 - self.j2 * cq2
+        if self.coulomb:
+            r1 -= self.fc1 * math.tanh(qd1 / K.COULOMB_RATE)
+            r2 -= self.fc2 * math.tanh(qd2 / K.COULOMB_RATE)
         fx = self.m * self.gx + k11 * r1 + k21 * r2
         fy = self.m * self.gy + k12 * r1 + k22 * r2
         if a1 or a2:  # the auxiliary drives act (zero torque adds exactly nothing)
@@ -181,6 +186,9 @@ class Model:
         mxx, mxy, myy = self.task_mass(mp)
         r1 = self.b1 * mp.qd1 + self.j1 * mp.cq1
         r2 = self.b2 * mp.qd2 + self.j2 * mp.cq2
+        if self.coulomb:
+            r1 += self.fc1 * math.tanh(mp.qd1 / K.COULOMB_RATE)
+            r2 += self.fc2 * math.tanh(mp.qd2 / K.COULOMB_RATE)
         return (mxx * ax + mxy * ay - self.m * self.gx + mp.kq11 * r1 + mp.kq21 * r2,
                 mxy * ax + myy * ay - self.m * self.gy + mp.kq12 * r1 + mp.kq22 * r2)
 
