@@ -183,3 +183,15 @@ def test_a_known_measurement_delay_is_matched_by_the_controller():
     # law does not (2.7 um)
     assert told["max_tracking_error_m"] < 3e-5 and task["max_tracking_error_m"] < 5e-6
     assert len(told["handovers"]) == len(task["handovers"]) == 2
+
+
+def test_a_configured_zero_offset_is_added_back_to_the_encoder_readings():
+    """geometry.q_offset: the encoders read q - offset and the controller adds it back, so
+    the same mechanism tracks the same path whatever its encoders' zero."""
+    zero, _ = sim.simulate(BASE)
+    shifted, _ = sim.simulate(P.override(BASE, **{"geometry.q_offset": [0.01, -0.02]}))
+    assert shifted["max_tracking_error_m"] == pytest.approx(zero["max_tracking_error_m"],
+                                                            rel=1e-3)
+    enc = Encoders(P.override(BASE, **{"geometry.q_offset": [0.01, -0.02]}), 1e-3)
+    s = sample(2)
+    assert enc.read(s).q == pytest.approx((s.q[0] - 0.01, s.q[1] + 0.02), abs=1e-15)

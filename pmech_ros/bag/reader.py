@@ -138,6 +138,30 @@ def stops_from_bag(bag: str | Path, namespace: str = "") -> list[dict[str, Any]]
     return sorted(stops.values(), key=lambda e: e["t_s"])
 
 
+def joint_states_from_bag(bag: str | Path, namespace: str = "") -> dict[str, np.ndarray]:
+    """Every distinct ``joint_states`` sample of a bag (repeats dropped), in stamp order, as
+    arrays: ``t`` (s, from the stamps), and (n, 2) ``q``, ``q_dot``, ``phi``, ``phi_dot``,
+    ``effort_main``, ``effort_aux``; joints found by name (msg_docs/), so a bag this project
+    did not record reads too. A bag without efforts cannot identify anything: BagError."""
+    topic = f"{namespace_prefix(namespace)}/joint_states"
+    by_stamp: dict[int, JointStates] = {}
+    for _, _, _, data in iter_raw(bag, {topic}):
+        msg = _joints(data)
+        try:
+            js = JointStates.decode(msg, 1e9)  # k in ns: the stamp itself
+        except BadMessage as e:
+            raise BagError(f"{bag}: {topic}: {e}") from None
+        by_stamp.setdefault(js.k, js)
+    if not by_stamp:
+        raise BagError(f"{bag}: no {topic} messages")
+    rows = [by_stamp[k] for k in sorted(by_stamp)]
+    if any(js.effort_main is None or js.effort_aux is None for js in rows):
+        raise BagError(f"{bag}: {topic} carries no efforts (the drives' torques)")
+    return {"t": np.array([js.k * 1e-9 for js in rows]),
+            **{f: np.array([getattr(js, f) for js in rows], dtype=float)
+               for f in ("q", "q_dot", "phi", "phi_dot", "effort_main", "effort_aux")}}
+
+
 def series_from_bag(bag: str | Path, params: Params, namespace: str = ""
                     ) -> tuple[np.ndarray, dict[str, int]]:
     """The run's rows (``simulation.COLUMNS``) and per-topic counts of distinct steps."""

@@ -194,6 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .calibrate import add_parser as add_calibrate
     add_calibrate(sub, _common_config, _number(float, 0.0, high=0.9), COUNT, P.MODES)
+    from .identify import add_parsers as add_identify
+    add_identify(sub, _common_config, POSITIVE, _number(float, 0.0, low_open=True, high=0.9),
+                 COUNT)
 
     sp = sub.add_parser("simulate", help="offline closed loop (no ROS)",
                         description="The paper's closed loop offline: summary.json, "
@@ -205,6 +208,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--duration", type=POSITIVE, help="run length, s")
     sp.add_argument("--rate", type=POSITIVE, help="loop rate, Hz")
     sp.add_argument("--plot", action="store_true", help="also draw the figures")
+    sp.add_argument("--bag", action="store_true", help="also write joint_states and "
+                    "output_point as a bag (out/bag), as the cell's recorder does")
     sp.add_argument("--force", action="store_true", help="overwrite an existing output")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     _json(sp, "the summary")

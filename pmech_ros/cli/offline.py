@@ -59,13 +59,55 @@ def sim_params(args: argparse.Namespace) -> Params:
 def simulate(args: argparse.Namespace) -> None:
     p = sim_params(args)
     out = prepare_out(args.out, args.force, ("summary.json", "timeseries.csv"))
-    summary, series = sim.simulate(p, Progress("simulate", args.quiet))
+    writer = None
+    if getattr(args, "bag", False):
+        writer = joint_states_bag(out / "bag", p)
+    try:
+        summary, series = sim.simulate(p, Progress("simulate", args.quiet),
+                                       writer.sample if writer else None)
+    finally:
+        if writer is not None:
+            writer.close()
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     sim.write_csv(str(out / "timeseries.csv"), series)
     if args.plot:
         from . import plots
         plots.run_figures(series, summary, out)
     report(args, summary, "simulate", out)
+
+
+class joint_states_bag:  # noqa: N801 (used as a function: a writer for simulate's steps)
+    """The plant's ``joint_states`` and ``output_point`` of an offline run, as the cell's
+    recorder writes them (stamps k / rate, log time = stamp): `pmech identify`, `pmech plot`
+    and `ros2 bag` read it like a cell's bag."""
+
+    def __init__(self, directory: Path, params: Any):
+        import shutil
+
+        from ..bag.writer import BagWriter
+        from ..interfaces.contract import FRAME, TOPICS
+        if directory.exists():
+            shutil.rmtree(directory)  # prepare_out checked --force for the folder
+        self.rate = float(params.simulation.rate_hz)
+        self.bag = BagWriter(directory)
+        for name in ("joint_states", "output_point"):
+            self.bag.add_topic(f"/{name}", TOPICS[name].type)
+        self.params = params
+        self.frame = FRAME
+
+    def sample(self, k: int, js: Any) -> None:
+        from ..interfaces import cdr
+        from ..interfaces.layouts import JointStates
+        from ..interfaces.stamps import ns_of_step
+        t = ns_of_step(k, self.rate)
+        self.bag.write("/joint_states", JointStates(k, js.q, js.q_dot, js.phi, js.phi_dot,
+                                                    js.effort_main, js.effort_aux
+                                                    ).encode(self.rate), t)
+        self.bag.write("/output_point", cdr.encode_point(t, self.frame, float(js.x[0]),
+                                                         float(js.x[1])), t)
+
+    def close(self) -> None:
+        self.bag.close({"pmech_params": json.dumps(self.params.flat())})
 
 
 SUMMARY_KEYS = ("working_mode", "strategy", "rate_hz", "duration_s", "steps",

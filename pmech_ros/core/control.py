@@ -136,7 +136,9 @@ class Controller:
 
 def measured_from_joints(model: Model, t: float, q: Vec2, q_dot: Vec2, phi: Vec2,
                          phi_dot: Vec2, previous_point: Vec2) -> Measured:
-    """The controller's view of the plant: joint encoders only, output point estimated."""
+    """The controller's view of the plant: joint encoders only (q as read, the zero offsets
+    added here), output point estimated."""
+    q = model.true_angles(q)
     x, y = model.estimate_point(q[0], q[1], phi[0], phi[1], previous_point[0],
                                 previous_point[1])
     mp = model.maps(x, y, 0.0, 0.0)

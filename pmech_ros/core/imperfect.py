@@ -60,7 +60,10 @@ class Encoders:
     def __init__(self, params: Params, dt: float):
         pl = params.plant
         self.dt = dt
-        self.offset = (float(pl.geometry_error[8]), float(pl.geometry_error[9]))
+        # the encoder reads q - (the config's offset + its error): the controller adds the
+        # config's back, so the error is what remains (and what calibration finds)
+        self.offset = (float(params.geometry.q_offset[0] + pl.geometry_error[8]),
+                       float(params.geometry.q_offset[1] + pl.geometry_error[9]))
         self.resolution = tuple(2.0 * math.pi / c if c > 0 else 0.0 for c in pl.encoder_counts)
         self.noise = tuple(float(v) for v in pl.encoder_noise_rad)
         self.compliance = float(pl.compliance_rad_per_nm)
@@ -68,9 +71,8 @@ class Encoders:
         self.alpha = 1.0 - math.exp(-2.0 * math.pi * f * dt) if f > 0 else 0.0
         self.delay = int(pl.measurement_delay_steps)
         self.rng = np.random.default_rng(int(pl.seed))
-        self.active = not ideal(params) and (
-            any(self.offset) or any(self.resolution) or any(self.noise) or
-            self.compliance > 0 or self.alpha > 0 or self.delay > 0)
+        self.active = (any(self.offset) or any(self.resolution) or any(self.noise) or
+                       self.compliance > 0 or self.alpha > 0 or self.delay > 0)
         self.previous: tuple[float, ...] | None = None  # the last readings (q1 q2 phi1 phi2)
         self.rates: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
         self.queue: deque[JointSample] = deque()

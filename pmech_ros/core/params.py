@@ -269,7 +269,7 @@ class TrajectoryParams:
     """``trajectory.*``"""
 
     # trajectory (paper: x = 0, y = 0.7 sin t)
-    kind: str = _spec("str", "sine", "", "reference law", choices=("sine", "path"))
+    kind: str = _spec("str", "sine", "", "reference law", choices=("sine", "path", "fourier"))
     center: tuple[float, float] = _spec(
         "float_array", (0.0, 0.0), "m", "sine: centre (x, y)", size=2
     )
@@ -286,6 +286,12 @@ class TrajectoryParams:
     retime: bool = _spec(
         "bool", False, "", "retime so the main drives pass type-II crossings with bounded torque"
     )
+    fourier_x: tuple[float, ...] = _spec(
+        "float_array", (0.0,) * 6, "m", "fourier: x = center + sum_k a_k sin(k w t) + b_k "
+        "(cos(k w t) - 1), as a1 b1 a2 b2 a3 b3 (w: omega; `pmech excite` writes them)",
+        size=6, low=-1.0, high=1.0)
+    fourier_y: tuple[float, ...] = _spec(
+        "float_array", (0.0,) * 6, "m", "fourier: the same for y", size=6, low=-1.0, high=1.0)
 
 
 @dataclass(frozen=True)

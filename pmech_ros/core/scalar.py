@@ -9,6 +9,7 @@ against them to 1e-12. Formulas and symbols are those of ``dynamics.joint_maps``
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 from . import kernels as K
@@ -80,6 +81,8 @@ class Model:
         self.gx, self.gy = (float(v) for v in params.dynamics.gravity)
         self.b1, self.b2 = (float(v) for v in params.dynamics.viscous_friction)
         self.fc1, self.fc2 = (float(v) for v in params.dynamics.coulomb_friction)
+        # the drives' encoders read q - q_offset (a calibration finds the offsets)
+        self.q_off1, self.q_off2 = (float(v) for v in params.geometry.q_offset)
         self.coulomb = bool(self.fc1 or self.fc2)  # off: not a tanh in the hot loop
         self.links = K.Links(self.dx, self.dy, self.cx, self.cy, self.l1l, self.l2l, self.l1r,
                              self.l2r, self.sl, self.sr)
@@ -227,6 +230,10 @@ class Model:
                 vx + k * (ax1 + 2 * ax2 + 2 * ax3 + ax4), vy + k * (ay1 + 2 * ay2 + 2 * ay3 + ay4))
 
     # -- measurement -----------------------------------------------------------------------
+    def true_angles(self, q_encoder: Sequence[float]) -> tuple[float, float]:
+        """The link angles q of encoder readings (geometry.q_offset added)."""
+        return (q_encoder[0] + self.q_off1, q_encoder[1] + self.q_off2)
+
     def estimate_point(self, q1: float, q2: float, phi1: float, phi2: float, prev_x: float,
                        prev_y: float) -> tuple[float, float]:
         """Output point from both encoder sets: of the main FK's and the aux FK's two

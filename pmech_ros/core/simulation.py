@@ -77,14 +77,18 @@ def row(ref: Reference, js: JointSample, req: Requests, cmd: Command, model: Mod
             model.det_a_aux(x, y), math.hypot(x - ref.x[0], y - ref.x[1])]
 
 
-def simulate(params: Params, progress: Callable[[int, int], None] | None = None
+def simulate(params: Params, progress: Callable[[int, int], None] | None = None,
+             on_sample: Callable[[int, JointSample], None] | None = None
              ) -> tuple[dict[str, Any], Array]:
-    """Run the loop; return (summary, time series with ``COLUMNS``)."""
+    """Run the loop; return (summary, time series with ``COLUMNS``). ``on_sample(k, js)``
+    sees each step's joint states as the plant node would publish them."""
     loop = Loop(params)
     rows = []
     for k in range(loop.n_steps + 1):
         ref = loop.reference(k)
         js = loop.plant.measure()  # the encoders; js.x is the true point
+        if on_sample is not None:
+            on_sample(k, js)
         req, cmd = loop.control(ref, js)
         rows.append(row(ref, js, req, cmd, loop.model))
         if k < loop.n_steps:

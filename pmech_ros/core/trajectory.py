@@ -66,6 +66,31 @@ class SineLaw:
 
 
 @dataclass(frozen=True)
+class FourierLaw:
+    """x = center + sum_k a_k sin(k w t) + b_k (cos(k w t) - 1), k = 1..3, per axis: periodic,
+    starting at the centre (an excitation trajectory for identification)."""
+
+    center: tuple[float, float]
+    coefficients: tuple[tuple[float, ...], tuple[float, ...]]  # (x, y): a1 b1 a2 b2 a3 b3
+    omega: float
+    duration: float | None = None
+
+    def sample(self, t: ArrayLike) -> tuple[Array, Array, Array]:
+        t = np.asarray(t, dtype=float)
+        out = [np.zeros(t.shape + (2,)) for _ in range(3)]
+        for axis, coef in enumerate(self.coefficients):
+            out[0][..., axis] = self.center[axis]
+            for k in range(len(coef) // 2):
+                a, b = coef[2 * k], coef[2 * k + 1]
+                w = (k + 1) * self.omega
+                s, c = np.sin(w * t), np.cos(w * t)
+                out[0][..., axis] += a * s + b * (c - 1.0)
+                out[1][..., axis] += w * (a * c - b * s)
+                out[2][..., axis] += -w * w * (a * s + b * c)
+        return out[0], out[1], out[2]
+
+
+@dataclass(frozen=True)
 class BrakeLaw:
     """A controlled stop (IEC 60204-1 category 2): from position x0 and velocity v0 at t0, a
     constant deceleration ``decel`` along the direction of motion until at rest, then hold
@@ -278,6 +303,10 @@ def from_params(params: Params, start: ArrayLike | None = None) -> Law:
                                np.array(params.dynamics.gravity),
                                law.omega * float(params.simulation.duration_s))
         return law
+    if params.trajectory.kind == "fourier":
+        return FourierLaw(params.trajectory.center, (params.trajectory.fourier_x,
+                                                     params.trajectory.fourier_y),
+                          float(params.trajectory.omega))
     if start is None:
         start = params.trajectory.center
     return SegmentPath.parse(params.trajectory.path, start, params.trajectory.feed_rate)

@@ -9,6 +9,8 @@ from typing import Any, Literal
 
 QosName = Literal["loop", "view", "job"]
 
+FRAME = "pmech_base"  # the mechanism frame: output_point and markers are in it
+
 
 @dataclass(frozen=True)
 class Topic:

@@ -42,7 +42,8 @@ class MarkersNode(PmechNode):
             return
         try:
             js = JointStates.decode(msg, self.rate_hz)
-            x = self.model.estimate_point(*js.q, *js.phi, *self.previous)
+            x = self.model.estimate_point(*self.model.true_angles(js.q), *js.phi,
+                                          *self.previous)
         except (BadMessage, ValueError) as e:
             self.reject("joint_states", str(e))
             return

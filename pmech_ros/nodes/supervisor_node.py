@@ -174,7 +174,8 @@ class SupervisorNode(ManagedNode):
 
         def point() -> tuple[float, float] | None:
             try:  # where it is, from both encoder sets (near where the stop began)
-                return self.model.estimate_point(*q, *phi, *stop.start_x)
+                return self.model.estimate_point(*self.model.true_angles(q), *phi,
+                                                 *stop.start_x)
             except (ValueError, ZeroDivisionError):
                 return None
         if stop.step(k, main + aux, self.brake.at_rest, point):

@@ -10,8 +10,7 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core import kinematics as kin
-
-FRAME = "pmech_base"
+from ..interfaces.contract import FRAME as FRAME  # re-exported: the plant and markers use it
 
 
 def linkage_markers(geom: kin.Geometry, q: Any, x: Any, stamp: Any) -> MarkerArray:
