@@ -1,0 +1,87 @@
+"""G-code in (core/gcode.py): what each accepted word does, in metres and m/s, and that
+anything else is refused naming its line."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from pmech_ros.core.gcode import GcodeError, Placement, parse
+
+BRACKET = """%
+(bracket corner, mm)
+N10 G21 G90 G17
+N20 G0 X10 Y0
+N30 M4 S800 F600 ; dynamic power, 10 mm/s
+N40 G1 X40
+N50 G3 X50 Y10 I0 J10     (a 90 degree fillet)
+N60 G1 Y30
+N70 G2 X40 Y40 R10
+N80 M5
+N90 G0 X0 Y0
+M30
+G1 X999 (after the end: never read)
+"""
+
+
+def test_a_bracket_program_becomes_moves_in_metres():
+    moves = parse(BRACKET)
+    assert [m.kind for m in moves] == ["rapid", "line", "arc", "line", "arc", "rapid"]
+    rapid, line, fillet, up, corner, home = moves
+    assert rapid.end == pytest.approx((0.010, 0.0)) and rapid.laser == "off"
+    assert line.start == pytest.approx((0.010, 0.0)) and line.end == pytest.approx((0.040, 0.0))
+    assert line.feed_m_s == pytest.approx(0.010) and line.laser == "dynamic"
+    assert line.power == pytest.approx(0.8) and line.line == 6
+    assert fillet.center == pytest.approx((0.040, 0.010)) and fillet.ccw
+    assert fillet.sweep == pytest.approx(math.pi / 2)
+    assert fillet.length_m == pytest.approx(0.010 * math.pi / 2)
+    assert corner.center == pytest.approx((0.050, 0.040)) and not corner.ccw  # the minor arc
+    assert corner.sweep == pytest.approx(-math.pi / 2)
+    assert home.laser == "off" and home.feed_m_s is None  # G0 never fires
+
+
+def test_inch_incremental_and_a_full_circle():
+    moves = parse("G20 G91 G1 X1 Y0.5 F60\nG3 I-1 J0\n")
+    assert moves[0].end == pytest.approx((0.0254, 0.0127))
+    assert moves[0].feed_m_s == pytest.approx(0.0254)  # 60 in/min
+    circle = moves[1]
+    assert circle.start == circle.end and circle.sweep == pytest.approx(2 * math.pi)
+    assert circle.center == pytest.approx((0.0, 0.0127))
+
+
+def test_a_negative_radius_takes_the_major_arc():
+    minor = parse("G1 X1 Y0 F100\nG3 X0 Y1 R1\n")[1]
+    major = parse("G1 X1 Y0 F100\nG3 X0 Y1 R-1\n")[1]
+    assert minor.sweep == pytest.approx(math.pi / 2)
+    assert major.sweep == pytest.approx(3 * math.pi / 2)
+    for arc in (minor, major):  # both ends on the arc's circle
+        r = math.dist(arc.center, arc.start)
+        assert math.dist(arc.center, arc.end) == pytest.approx(r)
+
+
+def test_the_placement_rotates_then_moves_the_program():
+    place = Placement(origin=(0.0, 0.6), rotation=math.pi / 2)
+    line, arc = parse("G1 X10 Y0 F600\nG3 X0 Y10 I-10 J0\n", placement=place)
+    assert line.end == pytest.approx((0.0, 0.61))
+    assert arc.center == pytest.approx((0.0, 0.6)) and arc.ccw  # a rotation keeps the sense
+    assert arc.end == pytest.approx((-0.010, 0.6))
+
+
+@pytest.mark.parametrize("program,match", [
+    ("G1 X1 Y1\n", "line 1: G1 without a feed rate"),
+    ("G1 X1 F100\nG18\n", "line 2: G18: only the XY plane"),
+    ("G1 X1 F100\nG41 D1\n", "line 2: G41 is not supported"),
+    ("M7\n", "line 1: M7 is not supported"),
+    ("G1 X1 F100 T2\n", "line 1: word T2 is not supported"),
+    ("G1 X1 F100\nG2 X2 Y0 I0.2 J0\n", "line 2: the end point is"),
+    ("G1 F100 X1 X2\n", "line 1: X given twice"),
+    ("G1 X1 F0\n", "line 1: F0: a feed must be > 0"),
+    ("G1 X1 F100 S2000\n", r"line 1: S2000 outside 0..1000"),
+    ("G1 X1 F100\nG3 X3 Y0 R0.5\n", "line 2: R0.5 mm is too small"),
+    ("X1 Y2\n", "line 1: X/Y without a motion mode"),
+    ("G1 X1 F100 #5\n", "line 1: cannot read '#5'"),
+])
+def test_what_is_not_understood_is_refused_naming_the_line(program, match):
+    with pytest.raises(GcodeError, match=match):
+        parse(program)
