@@ -85,3 +85,8 @@ def test_the_placement_rotates_then_moves_the_program():
 def test_what_is_not_understood_is_refused_naming_the_line(program, match):
     with pytest.raises(GcodeError, match=match):
         parse(program)
+
+
+def test_a_comment_left_open_is_refused():
+    with pytest.raises(GcodeError, match="line 2: a comment"):
+        parse("G21\n(a comment over\n two lines)\n")

@@ -134,12 +134,38 @@ def bench_simulate() -> list[str]:
     ]
 
 
+def bench_planner() -> list[str]:
+    """The job planner on 1000 segments (a zigzag of 1 mm lines: a blend at every corner),
+    against the G-code reading alone as the baseline of the same run."""
+    from ..core import gcode
+    from ..core.planner import JobPlan, pieces_of
+    lines = ["G21 G90 G1 X0 Y0 F6000"] + [f"G1 X{10 * (i % 2)} Y{i}" for i in range(1, 1001)]
+    text = "\n".join(lines)
+    t_parse = best_of(lambda: gcode.parse(text), 3)
+    moves = gcode.parse(text)
+    t_geom = best_of(lambda: pieces_of(moves, 1e-5, 0.2), 3)
+    pieces = pieces_of(moves, 1e-5, 0.2)
+    t_plan = best_of(lambda: JobPlan(pieces, 2.0), 3)
+    plan = JobPlan(pieces, 2.0)
+    return [
+        "## job planner (1000 segments, 10 mm each, a blend at every corner)",
+        f"- G-code reading: {t_parse * 1e3:.1f} ms (baseline)",
+        f"- blends: {t_geom * 1e3:.1f} ms; timing (0.1 mm grid, "
+        f"{len(plan.s)} points): {t_plan * 1e3:.0f} ms; ratio to reading "
+        f"{(t_geom + t_plan) / t_parse:.0f}x",
+        f"- per 1000 segments: {(t_parse + t_geom + t_plan) * 1e3:.0f} ms for "
+        f"{plan.duration:.1f} s of motion",
+    ]
+
+
 def cmd_bench(args: argparse.Namespace) -> None:
     sections: list[list[str]] = []
     if args.what in ("kinematics", "all"):
         sections.append(bench_kinematics(args.points))
     if args.what in ("simulate", "all"):
         sections.append(bench_simulate())
+    if args.what in ("planner", "all"):
+        sections.append(bench_planner())
     if args.what in ("cell", "all"):
         from .cell import bench_cell
         sections.append(bench_cell())

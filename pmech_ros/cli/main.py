@@ -194,6 +194,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .calibrate import add_parser as add_calibrate
     add_calibrate(sub, _common_config, _number(float, 0.0, high=0.9), COUNT, P.MODES)
+    from .job import add_parser as add_job
+    add_job(sub, _common_config)
     from .identify import add_parsers as add_identify
     add_identify(sub, _common_config, POSITIVE, _number(float, 0.0, low_open=True, high=0.9),
                  COUNT)
@@ -308,7 +310,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = sub.add_parser("bench", help="benchmarks that print figures",
                         description="Speed figures with baselines measured in the same run.")
-    sp.add_argument("what", choices=("kinematics", "simulate", "cell", "bag", "soak", "all"),
+    sp.add_argument("what", choices=("kinematics", "simulate", "planner", "cell", "bag", "soak",
+                                     "all"),
                     help="which benchmark")
     sp.add_argument("--out", help="write a markdown report")
     sp.add_argument("--duration", type=POSITIVE, default=600.0, help="soak length, s")

@@ -104,6 +104,9 @@ def parse(text: str, source: str = "program", s_max: float = 1000.0,
     moves: list[Move] = []
     for n, raw in enumerate(text.splitlines(), start=1):
         body = _strip(raw)
+        if "(" in body or ")" in body:
+            raise GcodeError(f"{source}: line {n}: a comment '(' without its ')' on the same "
+                             "line (G-code comments end with their line)")
         if not body or body == "%":
             continue
         rest = _WORD.sub("", body).strip()

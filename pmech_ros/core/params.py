@@ -364,6 +364,29 @@ class PlantParams:
 
 
 @dataclass(frozen=True)
+class JobParams:
+    """``job.*``: how a G-code or DXF job is placed, blended and timed (core/planner.py)."""
+
+    path_tolerance_m: float = _spec(
+        "float", 5e-6, "m", "corner blends stay this close to the programmed corner "
+        "(LinuxCNC G64 P)", low=0.0, high=0.01)
+    max_accel_m_s2: float = _spec(
+        "float", 2.0, "m/s^2", "acceleration limit of the output point along the path, "
+        "tangential and normal together", positive=True, high=1000.0)
+    rapid_feed_m_s: float = _spec("float", 0.2, "m/s", "speed of G0 moves (laser off)",
+                                  positive=True, high=10.0)
+    s_max: float = _spec("float", 1000.0, "", "the S word of full laser power (grbl $30)",
+                         positive=True, high=1e6)
+    origin: tuple[float, float] = _spec(
+        "float_array", (0.0, 0.0), "m", "where the program's origin lies in the mechanism "
+        "frame", size=2, low=-10.0, high=10.0)
+    rotation: float = _spec("float", 0.0, "rad", "rotation of the program about its origin",
+                            low=-math.pi, high=math.pi)
+    settle_s: float = _spec("float", 0.05, "s", "the run goes on this long after the path "
+                            "ends (the last transient)", low=0.0, high=10.0)
+
+
+@dataclass(frozen=True)
 class Params:
     """Every cell parameter, typed and frozen: ``params.geometry.l1_left``. Built only by
     ``resolve`` (checked); ``flat()`` gives the dotted-name map ROS and the bags use."""
@@ -375,6 +398,7 @@ class Params:
     trajectory: TrajectoryParams = field(default_factory=TrajectoryParams)
     simulation: SimulationParams = field(default_factory=SimulationParams)
     plant: PlantParams = field(default_factory=PlantParams)
+    job: JobParams = field(default_factory=JobParams)
 
     def flat(self) -> dict[str, Any]:
         """Dotted name -> value (arrays as lists), the form of a ROS params file."""

@@ -42,11 +42,11 @@ def steps_for(params: Params, law: traj.Law) -> tuple[int, float]:
 class Loop:
     """The four stages as step objects, wired like the ROS cell (used offline and in tests)."""
 
-    def __init__(self, params: Params):
+    def __init__(self, params: Params, law: traj.Law | None = None):
         self.params = params
         self.geom = Geometry.from_params(params)
         self.mode = str(params.control.working_mode)
-        self.law = traj.from_params(params)
+        self.law = traj.from_params(params) if law is None else law
         self.n_steps, self.dt = steps_for(params, self.law)
         self.path_report = traj.check_path(self.geom, self.mode, self.law, self.n_steps * self.dt,
                                            float(params.simulation.rate_hz))
@@ -65,6 +65,7 @@ class Loop:
         meas = measured_from_joints(self.model, js.t, js.q, js.q_dot, js.phi, js.phi_dot,
                                     self.previous_x)
         self.previous_x = meas.x
+        self.measured = meas  # the controller's view of this step (the job's laser uses it)
         req = self.controller.step(ref, meas)
         return req, self.supervisor.step(req, meas)
 

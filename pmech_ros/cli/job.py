@@ -1,0 +1,76 @@
+"""`pmech job FILE`: a G-code job offline through the closed loop (core/job.py): the cut's
+contour error, cycle time, energy per length and laser figures in summary.json."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .common import UsageError, load_config
+
+GCODE = (".nc", ".gcode", ".ngc")
+
+
+def cmd_job(args: argparse.Namespace) -> None:
+    from ..core import gcode
+    from ..core import job as J
+    from ..core.planner import PlanError
+    from .offline import prepare_out
+    p = load_config(args.config, args.set)
+    path = Path(args.file)
+    suffix = path.suffix.lower()
+    if suffix == ".dxf":
+        raise UsageError(f"{path}: DXF is not read yet (issue 14): convert it to G-code")
+    if suffix not in GCODE:
+        raise UsageError(f"{path}: expected a G-code file ({', '.join(GCODE)})")
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise UsageError(f"{path}: {e.strerror}") from None
+    out = prepare_out(args.out, args.force, ("summary.json", "job.csv"))
+    try:
+        moves = gcode.parse(text, str(path), float(p.job.s_max), J.placement_of(p))
+        run = J.run(p, moves)
+    except (gcode.GcodeError, PlanError) as e:
+        raise UsageError(str(e)) from None
+    summary: dict[str, Any] = run.summary | {"job": str(path)}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    np.savetxt(out / "job.csv", run.series, delimiter=",", header=",".join(J.COLUMNS),
+               comments="")
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return
+    s = summary
+    print("\n".join([
+        f"job: {path.name}: {len(moves)} moves, {s['path_length_m'] * 1e3:.1f} mm of cut -> "
+        f"{out}",
+        f"  contour error    max {s['contour_error_max_m'] * 1e6:.3g} um, rms "
+        f"{s['contour_error_rms_m'] * 1e6:.3g} um",
+        f"  cycle time       {s['cycle_time_s']:.3f} s (at the programmed feeds "
+        f"{s['programmed_time_s']:.3f} s); path acceleration up to "
+        f"{s['max_path_accel_m_s2']:.3g} m/s^2",
+        f"  laser            on {s['laser_on_fraction']:.1%} of the time, energy per length "
+        f"within ±{s['energy_per_length_spread']:.2%} outside blends",
+        f"  main torque      peak {max(s['peak_main_torque_nm']):.3g} N m, "
+        f"{len(s['handovers'])} handover(s), {len(s['faults'])} FAULT(s)",
+        *([f"  RESULT           {s['result']}"] if s["result"] != "ok" else [])]))
+
+
+def add_parser(sub: Any, common_config: Any) -> None:
+    sp = sub.add_parser("job", help="a G-code job offline: contour error, cycle time, laser",
+                        description="Plans a G-code job (corner blends within "
+                        "job.path_tolerance_m, feed capped by the acceleration limit and the "
+                        "drives' torque), runs it through the closed loop offline with the "
+                        "laser commanded each step (M3 constant, M4 power follows the speed, "
+                        "off on G0 and whenever the authority is not tracking), and writes "
+                        "summary.json and job.csv.")
+    common_config(sp)
+    sp.add_argument("file", help="G-code file (.nc, .gcode, .ngc)")
+    sp.add_argument("--out", required=True, help="output folder")
+    sp.add_argument("--force", action="store_true", help="overwrite an existing output")
+    sp.add_argument("--json", action="store_true", help="print summary.json")
+    sp.set_defaults(func=cmd_job)

@@ -1,0 +1,204 @@
+"""A laser job through the closed loop (offline: `pmech job FILE`): plan the G-code
+(core/planner.py), run the loop of core/simulation.py with it as the reference, command the
+laser each step, and judge the cut.
+
+The laser, per step: off on rapids and unless the supervisor's authority is one that
+follows the path (main, aux, redundant): so within the very step of a FAULT, a stop or a
+hold (the interlock). ``M3``: the programmed power. ``M4``: power x (speed / programmed
+feed), grbl's laser mode, from the speed the controller measures (the laser cannot know
+the true one); the energy per length deposited is judged on the true speed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from . import simulation as sim
+from . import trajectory as traj
+from .gcode import Move, Placement
+from .kinematics import Array, Geometry
+from .params import Params, override
+from .planner import JobPlan, distance_to_path, pieces_of
+from .supervisor import AUX, FAULT, MAIN, REDUNDANT
+
+FOLLOWING = (MAIN, AUX, REDUNDANT)  # authorities under which the beam may be on
+COLUMNS = ("t", "x", "y", "speed", "laser_power", "contour_error", "cutting", "blend")
+
+
+def placement_of(params: Params) -> Placement:
+    return Placement(tuple(params.job.origin), float(params.job.rotation))  # type: ignore[arg-type]
+
+
+# the feed-forward torque a plan may ask of the main drives, as a fraction of the handover
+# threshold: the rest is the feedback's (and a job then needs no handover off type II)
+TORQUE_SHARE = 0.7
+
+
+def plan(params: Params, moves: list[Move]) -> JobPlan:
+    """The job's timing, with its acceleration limit lowered until the main drives' torque
+    along it stays within ``TORQUE_SHARE`` of the handover threshold (away from type-II
+    positions, where the auxiliary drives carry the path)."""
+    j = params.job
+    pieces = pieces_of(moves, float(j.path_tolerance_m), float(j.rapid_feed_m_s))
+    accel = float(j.max_accel_m_s2)
+    budget = TORQUE_SHARE * float(params.supervisor.handover_torque_nm)
+    for attempt in range(6):
+        job_plan = JobPlan(pieces, accel)
+        if attempt == 0:
+            check_reach(params, job_plan)  # the geometry does not change with the timing
+        peak = peak_torque(params, job_plan)
+        if peak <= budget:
+            return job_plan
+        accel *= 0.95 * budget / peak  # torque ~ acceleration at a job's speeds
+    return job_plan
+
+
+def check_reach(params: Params, job_plan: JobPlan) -> None:
+    """Every point of the plan reachable in the working mode and clear of type I; else a
+    PlanError naming the G-code line (the planner's pieces keep it)."""
+    from . import kinematics as kin
+    from .planner import PlanError
+    geom = Geometry.from_params(params)
+    mode = str(params.control.working_mode)
+    s = np.linspace(0.0, float(job_plan.s[-1]), max(2, int(job_plan.s[-1] / 2e-4)))
+    pts = []
+    for x in s:
+        piece, local = job_plan.piece_at(float(x))
+        pts.append(piece.at(min(local, piece.length))[0])
+    x = np.array(pts)
+    q = kin.ik(geom, x, mode, strict=False)
+    bad = ~np.all(np.isfinite(q), -1)
+    if not bad.any():
+        type1 = np.min(np.abs(kin.type1_measure(geom, q, x)), -1)
+        bad = type1 < 1e-3
+        why = "type-I singular there (an arm stretched or folded)"
+    else:
+        why = "outside the workspace"
+    if bad.any():
+        i = int(np.argmax(bad))
+        piece, _ = job_plan.piece_at(float(s[i]))
+        raise PlanError(f"line {piece.line}: point ({x[i, 0]:.6g}, {x[i, 1]:.6g}) m is {why} "
+                        f"(working mode {mode}; job.origin and job.rotation place the program)")
+
+
+def peak_torque(params: Params, job_plan: JobPlan, rate_hz: float = 1000.0) -> float:
+    """The largest main-drive feed-forward torque along the plan, where |type II| > 0.2."""
+    from . import dynamics as dyn
+    from . import kinematics as kin
+    geom = Geometry.from_params(params)
+    mode = str(params.control.working_mode)
+    t = np.arange(0.0, float(job_plan.duration or 0.0), 1.0 / rate_hz)
+    x, v, a = job_plan.sample(t)
+    maps = dyn.joint_maps(geom, mode, x, v)
+    clear = np.abs(kin.type2_measure(geom, maps.q, x)) > 0.2
+    q_ddot = (maps.k_q @ a[..., None])[..., 0] + maps.c_q
+    torque = dyn.main_torque(geom, dyn.Inertia.from_params(params), maps.q, maps.q_dot,
+                             q_ddot, x)
+    return float(np.max(np.abs(torque[clear]))) if clear.any() else 0.0
+
+
+def laser_power(mode: str, power: float, feed: float, speed: float, authority: str) -> float:
+    """The laser command (0..1) of one step (see the module docstring)."""
+    if mode == "off" or authority not in FOLLOWING:
+        return 0.0
+    if mode == "constant":
+        return power
+    return power * min(speed / feed, 1.0) if feed > 0 else 0.0
+
+
+@dataclass
+class JobRun:
+    summary: dict[str, Any]
+    series: Array  # COLUMNS per step
+    loop_series: Array  # simulation.COLUMNS per step
+
+
+def run(params: Params, moves: list[Move]) -> JobRun:
+    """Plan and run the job offline; summary.json's keys and the per-step series."""
+    job_plan = plan(params, moves)
+    p = override(params, **{"trajectory.kind": "path", "simulation.duration_s":
+                            float(job_plan.duration or 0.0) + float(params.job.settle_s)})
+    geom = Geometry.from_params(p)
+    report = traj.check_path(geom, str(p.control.working_mode), job_plan,
+                             float(job_plan.duration or 0.0), float(p.simulation.rate_hz))
+    loop = sim.Loop(p, law=_Settled(job_plan, float(params.job.settle_s)))
+    rows, job_rows = [], []
+    for k in range(loop.n_steps + 1):
+        ref = loop.reference(k)
+        js = loop.plant.measure()
+        req, cmd = loop.control(ref, js)
+        t = k * loop.dt
+        mode, power, feed = job_plan.laser_at(min(t, float(job_plan.duration or 0.0)))
+        cmd_power = laser_power(mode, power, feed, math.hypot(*loop.measured.x_dot),
+                                cmd.authority)
+        true_speed = math.hypot(*js.x_dot)
+        piece, _ = job_plan.piece_at(job_plan.state(min(t, float(job_plan.duration or 0)))[0])
+        rows.append(sim.row(ref, js, req, cmd, loop.model))
+        job_rows.append([t, js.x[0], js.x[1], true_speed, cmd_power, 0.0,
+                         1.0 if mode != "off" else 0.0, 1.0 if piece.blend else 0.0])
+        if k < loop.n_steps:
+            loop.plant.step(cmd.main, cmd.aux, loop.dt)
+    series = np.array(job_rows)
+    cut = series[:, 6] > 0
+    series[:, 5] = np.where(cut, distance_to_path(moves, series[:, 1:3]), 0.0)
+    loop_series = np.array(rows)
+    base = sim.summarize(p, loop_series, report["singular_crossings"])
+    base["events"] = [e.as_dict() for e in loop.supervisor.events]
+    summary = base | quality(params, moves, job_plan, series, loop.dt)
+    summary["faults"] = [e.as_dict() for e in loop.supervisor.events if e.target == FAULT]
+    return JobRun(summary, series, loop_series)
+
+
+class _Settled:
+    """The job plan, held at its end for ``settle`` s (the loop's last transient)."""
+
+    def __init__(self, plan_: JobPlan, settle: float):
+        self.plan = plan_
+        self.duration: float | None = float(plan_.duration or 0.0) + settle
+
+    def sample1(self, t: float) -> tuple[Any, Any, Any]:
+        return self.plan.sample1(t)
+
+    def sample(self, t: Any) -> tuple[Array, Array, Array]:
+        return self.plan.sample(t)
+
+
+def programmed_time(moves: list[Move], rapid_feed: float) -> float:
+    """The time at the programmed feeds, no acceleration (what a CAM tool estimates)."""
+    return float(sum(m.length_m / (m.feed_m_s or rapid_feed) for m in moves))
+
+
+def quality(params: Params, moves: list[Move], job_plan: JobPlan, series: Array,
+            dt: float) -> dict[str, Any]:
+    """The cut's figures: contour error, cycle time, energy per length and its spread."""
+    t, speed, power, contour, cutting, blend = (series[:, i] for i in (0, 3, 4, 5, 6, 7))
+    on = power > 0
+    cut = (cutting > 0) & on
+    err = contour[cut]
+    # energy per length where the beam cuts outside blends and starts/stops (speed above a
+    # tenth of the feed): what M4 holds constant
+    feed = np.array([job_plan.laser_at(min(x, float(job_plan.duration or 0)))[2] for x in t])
+    steady = cut & (blend == 0) & (speed > 0.1 * feed)
+    epl = power[steady] / speed[steady] if steady.any() else np.array([math.nan])
+    spread = float((epl.max() - epl.min()) / (2 * epl.mean())) if steady.any() else math.nan
+    return {
+        "contour_error_max_m": float(err.max()) if err.size else 0.0,
+        "contour_error_rms_m": float(math.sqrt(np.mean(err ** 2))) if err.size else 0.0,
+        "cycle_time_s": float(job_plan.duration or 0.0),
+        "programmed_time_s": programmed_time(moves, float(params.job.rapid_feed_m_s)),
+        "energy_per_length_spread": spread,
+        "laser_on_fraction": float(np.mean(on)),
+        "path_length_m": float(sum(m.length_m for m in moves if m.kind != "rapid")),
+        "max_path_accel_m_s2": max_accel(job_plan, dt),
+    }
+
+
+def max_accel(job_plan: JobPlan, dt: float) -> float:
+    """The largest acceleration of the planned reference (sampled at the loop's period)."""
+    t = np.arange(0.0, float(job_plan.duration or 0.0), dt)
+    _, _, a = job_plan.sample(t)
+    return float(np.max(np.linalg.norm(a, axis=1))) if len(t) else 0.0

@@ -1,0 +1,249 @@
+"""A job's motion (issue 14): G-code moves (core/gcode.py) as a reference law the loop runs.
+
+Geometry: line-line corners are blended by the tangent arc whose distance from the corner is
+``path_tolerance_m`` (LinuxCNC's G64 P), shortened to at most half of either line; corners
+the planner cannot blend that way (with an arc, or between a rapid and a cut) are passed at
+rest. Rapids run at ``rapid_feed_m_s`` with the laser off.
+
+Timing, on a grid of arc length ``ds``: the speed is at most the programmed feed, at most
+sqrt(a / kappa) on a curve, and the total acceleration, tangential and normal together, at
+most ``max_accel`` everywhere, the blends included (LinuxCNC overshoots its limit there,
+1.9x at P0.01); then a forward and a backward pass (acceleration-limited, the classical
+time-optimal profile). Within a grid cell the tangential acceleration is constant, so s(t)
+is exact there. The torques along the result are checked by `check_torques`.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .gcode import Move, Vec2
+from .kinematics import Array
+
+
+class PlanError(ValueError):
+    """A job that cannot be planned (the message names the G-code line)."""
+
+
+@dataclass(frozen=True)
+class Piece:
+    """A primitive of the blended path: a line (``center`` None) or an arc."""
+
+    start: Vec2
+    end: Vec2
+    length: float
+    feed: float  # m/s, the cap on this piece
+    laser: str  # off | constant | dynamic
+    power: float
+    line: int  # the G-code line it comes from
+    center: Vec2 | None = None
+    radius: float = 0.0
+    angle0: float = 0.0
+    sweep: float = 0.0  # signed
+    blend: bool = False  # a corner blend (not programmed geometry)
+
+    def at(self, s: float) -> tuple[Vec2, Vec2, float]:
+        """Point, unit tangent and signed curvature (+ to the left) at arc length s."""
+        if self.center is None:
+            ux = (self.end[0] - self.start[0]) / self.length
+            uy = (self.end[1] - self.start[1]) / self.length
+            return (self.start[0] + s * ux, self.start[1] + s * uy), (ux, uy), 0.0
+        sign = 1.0 if self.sweep >= 0 else -1.0
+        a = self.angle0 + sign * s / self.radius
+        c, sn = math.cos(a), math.sin(a)
+        return ((self.center[0] + self.radius * c, self.center[1] + self.radius * sn),
+                (-sign * sn, sign * c), sign / self.radius)
+
+
+def _line(a: Vec2, b: Vec2, m: Move, feed: float, laser: str, power: float) -> Piece:
+    return Piece(a, b, math.dist(a, b), feed, laser, power, m.line)
+
+
+def _arc(m: Move, feed: float) -> Piece:
+    assert m.center is not None
+    r = math.dist(m.center, m.start)
+    a0 = math.atan2(m.start[1] - m.center[1], m.start[0] - m.center[0])
+    return Piece(m.start, m.end, abs(m.sweep) * r, feed, m.laser, m.power, m.line, m.center,
+                 r, a0, m.sweep)
+
+
+def pieces_of(moves: Sequence[Move], tolerance: float, rapid_feed: float) -> list[Piece]:
+    """The blended path, in order; zero-length moves dropped."""
+    raw: list[Piece] = []
+    for m in moves:
+        if m.kind == "arc":
+            raw.append(_arc(m, m.feed_m_s or rapid_feed))
+        elif math.dist(m.start, m.end) > 1e-12:
+            feed = rapid_feed if m.kind == "rapid" else (m.feed_m_s or rapid_feed)
+            raw.append(_line(m.start, m.end, m, feed, m.laser, m.power))
+    out: list[Piece] = []
+    i = 0
+    while i < len(raw):
+        cur = raw[i]
+        nxt = raw[i + 1] if i + 1 < len(raw) else None
+        if (nxt is not None and cur.center is None and nxt.center is None
+                and (cur.laser == "off") == (nxt.laser == "off") and tolerance > 0):
+            u = np.subtract(cur.end, cur.start) / cur.length
+            w = np.subtract(nxt.end, nxt.start) / nxt.length
+            turn = math.atan2(u[0] * w[1] - u[1] * w[0], float(u @ w))
+            if 1e-9 < abs(turn) < math.pi - 1e-6:
+                half = abs(turn) / 2
+                rho = tolerance / (1.0 / math.cos(half) - 1.0)
+                d = rho * math.tan(half)
+                d_max = 0.5 * min(cur.length, nxt.length)
+                if d > d_max:
+                    d, rho = d_max, d_max / math.tan(half)
+                corner = cur.end
+                p = (corner[0] - d * u[0], corner[1] - d * u[1])
+                q = (corner[0] + d * w[0], corner[1] + d * w[1])
+                sign = 1.0 if turn > 0 else -1.0
+                center = (p[0] - sign * rho * u[1], p[1] + sign * rho * u[0])
+                a0 = math.atan2(p[1] - center[1], p[0] - center[0])
+                out.append(Piece(cur.start, p, cur.length - d, cur.feed, cur.laser,
+                                 cur.power, cur.line))
+                out.append(Piece(p, q, rho * abs(turn), min(cur.feed, nxt.feed), nxt.laser,
+                                 nxt.power, nxt.line, center, rho, a0, turn, blend=True))
+                raw[i + 1] = Piece(q, nxt.end, nxt.length - d, nxt.feed, nxt.laser,
+                                   nxt.power, nxt.line)
+                i += 1
+                continue
+        out.append(cur)
+        i += 1
+    return [p for p in out if p.length > 1e-12]
+
+
+class JobPlan:
+    """The time-parameterised path: ``sample(t)`` gives (x, x_dot, x_ddot), the reference
+    law's interface (core/trajectory.Law)."""
+
+    def __init__(self, pieces: list[Piece], max_accel: float, ds: float = 1e-4):
+        if not pieces:
+            raise PlanError("the job has no motion")
+        self.pieces = pieces
+        self.max_accel = max_accel
+        starts = np.cumsum([0.0] + [p.length for p in pieces])
+        self.piece_start = starts
+        n = max(2, int(math.ceil(starts[-1] / ds)) + 1)
+        s = np.linspace(0.0, starts[-1], n)
+        # the grid holds every piece boundary, where the speed may have to be zero
+        s = np.unique(np.concatenate([s, starts]))
+        self.s = s
+        idx = np.clip(np.searchsorted(starts, s, side="right") - 1, 0, len(pieces) - 1)
+        curv = np.array([abs(pieces[i].at(min(x - starts[i], pieces[i].length))[2])
+                         for i, x in zip(idx, s, strict=True)])
+        feed = np.array([pieces[i].feed for i in idx])
+        v_cap = np.minimum(feed, np.sqrt(max_accel / np.maximum(curv, 1e-300)))
+        # a boundary between pieces: the smaller of both caps; at rest where the tangent
+        # turns (an unblended corner) or the laser switches
+        for k in range(1, len(pieces)):
+            j = int(np.searchsorted(s, starts[k]))
+            a, b = pieces[k - 1], pieces[k]
+            ta = a.at(a.length)[1]
+            tb = b.at(0.0)[1]
+            kink = ta[0] * tb[0] + ta[1] * tb[1] < 1.0 - 1e-9
+            if kink or (a.laser == "off") != (b.laser == "off"):
+                v_cap[j] = 0.0
+            else:
+                v_cap[j] = min(v_cap[j], v_cap[j - 1] if j > 0 else v_cap[j])
+        v_cap[0] = v_cap[-1] = 0.0
+        v = v_cap.copy()
+        ds_ = np.diff(s)
+        for i in range(len(s) - 1):  # forward: speed up within the acceleration left
+            v[i + 1] = min(v[i + 1], self._reach(v[i], v[i + 1], curv[i], curv[i + 1],
+                                                 ds_[i]))
+        for i in range(len(s) - 1, 0, -1):  # backward: slow down in time
+            v[i - 1] = min(v[i - 1], self._reach(v[i], v[i - 1], curv[i], curv[i - 1],
+                                                 ds_[i - 1]))
+        self.v = v
+        self.curv = curv
+        dt = 2 * ds_ / np.maximum(v[:-1] + v[1:], 1e-300)
+        self.t = np.concatenate([[0.0], np.cumsum(dt)])
+        self.duration: float | None = float(self.t[-1])
+
+    def _reach(self, v0: float, cap: float, k0: float, k1: float, ds: float) -> float:
+        """The speed reachable one cell on from v0: the tangential acceleration is what the
+        normal one leaves at the faster end of the cell (so the total stays within the
+        limit over the whole cell), found by two fixed-point steps."""
+        v1 = min(cap, math.sqrt(v0 * v0 + 2 * self._tangential(v0, max(k0, k1)) * ds))
+        for _ in range(2):
+            a_t = self._tangential(max(v0, v1), max(k0, k1))
+            v1 = min(cap, math.sqrt(v0 * v0 + 2 * a_t * ds))
+        return v1
+
+    def _tangential(self, v: float, kappa: float) -> float:
+        """The tangential acceleration left beside the normal one v^2 kappa (a floor keeps
+        a curve at its cap from stalling the passes)."""
+        an = v * v * kappa
+        return math.sqrt(max(self.max_accel ** 2 - an * an, 0.0)) or 1e-3 * self.max_accel
+
+    def state(self, t: float) -> tuple[float, float, float]:
+        """(s, v, a_t) at time t (constant tangential acceleration within a grid cell)."""
+        if t <= 0.0:
+            return 0.0, 0.0, 0.0
+        if t >= self.t[-1]:
+            return float(self.s[-1]), 0.0, 0.0
+        i = bisect.bisect_right(self.t, t) - 1
+        dt = self.t[i + 1] - self.t[i]
+        a = (self.v[i + 1] - self.v[i]) / dt if dt > 0 else 0.0
+        tau = t - self.t[i]
+        return (float(self.s[i] + self.v[i] * tau + 0.5 * a * tau * tau),
+                float(self.v[i] + a * tau), float(a))
+
+    def piece_at(self, s: float) -> tuple[Piece, float]:
+        k = min(bisect.bisect_right(self.piece_start, s) - 1, len(self.pieces) - 1)
+        return self.pieces[k], s - float(self.piece_start[k])
+
+    def sample1(self, t: float) -> tuple[Vec2, Vec2, Vec2]:
+        s, v, a = self.state(t)
+        piece, local = self.piece_at(s)
+        (x, y), (tx, ty), kappa = piece.at(min(local, piece.length))
+        an = v * v * kappa  # normal acceleration, to the left of the tangent
+        return (x, y), (v * tx, v * ty), (a * tx - an * ty, a * ty + an * tx)
+
+    def sample(self, t: ArrayLike) -> tuple[Array, Array, Array]:
+        ts = np.atleast_1d(np.asarray(t, dtype=float))
+        out = [self.sample1(float(x)) for x in ts]
+        return tuple(np.array([o[i] for o in out]) for i in range(3))  # type: ignore[return-value]
+
+    def laser_at(self, t: float) -> tuple[str, float, float]:
+        """(mode, power, programmed feed) of the piece the reference is on at t."""
+        s, _, _ = self.state(t)
+        piece, _ = self.piece_at(s)
+        return piece.laser, piece.power, piece.feed
+
+
+def distance_to_path(moves: Sequence[Move], points: Array) -> Array:
+    """Each point's distance to the programmed path (the cut moves' own geometry: lines and
+    arcs as written, no blends): the contour error."""
+    pts = np.asarray(points, dtype=float)
+    best = np.full(len(pts), np.inf)
+    for m in moves:
+        if m.kind == "rapid":
+            continue
+        if m.kind == "line" or m.center is None:
+            a, b = np.asarray(m.start), np.asarray(m.end)
+            ab = b - a
+            L2 = float(ab @ ab)
+            u = np.clip(((pts - a) @ ab) / L2, 0.0, 1.0) if L2 > 0 else np.zeros(len(pts))
+            d = np.linalg.norm(pts - (a + u[:, None] * ab), axis=1)
+        else:
+            c = np.asarray(m.center)
+            r = math.dist(m.center, m.start)
+            rel = pts - c
+            ang = np.arctan2(rel[:, 1], rel[:, 0])
+            a0 = math.atan2(m.start[1] - c[1], m.start[0] - c[0])
+            sw = m.sweep
+            frac = ((ang - a0) * (1 if sw >= 0 else -1)) % (2 * math.pi)
+            on_arc = frac <= abs(sw) + 1e-12
+            d_arc = np.abs(np.linalg.norm(rel, axis=1) - r)
+            d_end = np.minimum(np.linalg.norm(pts - np.asarray(m.start), axis=1),
+                               np.linalg.norm(pts - np.asarray(m.end), axis=1))
+            d = np.where(on_arc, d_arc, d_end)
+        best = np.minimum(best, d)
+    return best

@@ -1,0 +1,121 @@
+"""Laser jobs offline (core/planner.py, core/job.py, `pmech job`): blends within the path
+tolerance, the acceleration limit in the blends too, the laser's rules and interlock, and the
+sample jobs' quality targets on the ideal plant."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pmech_ros.core import gcode
+from pmech_ros.core import job as J
+from pmech_ros.core import params as P
+from pmech_ros.core.planner import JobPlan, distance_to_path, pieces_of
+from pmech_ros.core.supervisor import AUX, FAULT, HOLD, MAIN, STOP
+from tests.conftest import PAPER, ROOT
+
+JOBS = ROOT / "config" / "jobs"
+
+
+def pmech(*a: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", *a], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)
+
+
+ZIGZAG = "G21 G1 X10 Y0 F6000\nG1 X0 Y1\nG1 X10 Y2\nG1 X0 Y3\nG1 X10 Y4\n"
+
+
+@pytest.mark.parametrize("tolerance", [1e-6, 1e-5, 1e-4])
+def test_blends_stay_within_the_tolerance_and_the_acceleration_limit(tolerance):
+    """A zigzag of 1 mm pitch (LinuxCNC's small-arc case, where its blends overshoot the
+    acceleration limit 1.9-8.1x): every blend passes within the tolerance of its corner and
+    the sampled acceleration never exceeds the limit by more than the grid's 1 %."""
+    moves = gcode.parse(ZIGZAG)
+    pieces = pieces_of(moves, tolerance, 0.2)
+    blends = [p for p in pieces if p.blend]
+    assert len(blends) == 4
+    for b, corner in zip(blends, [m.end for m in moves[:-1]], strict=True):
+        mid = b.at(b.length / 2)[0]
+        assert math.dist(mid, corner) == pytest.approx(tolerance, rel=1e-6, abs=1e-12)
+    plan = JobPlan(pieces, 2.0)
+    t = np.arange(0.0, plan.duration, 2e-4)
+    x, v, a = plan.sample(t)
+    assert np.max(np.linalg.norm(a, axis=1)) <= 2.0 * 1.01
+    assert np.max(np.linalg.norm(v, axis=1)) <= 0.1 + 1e-9  # never above F6000
+    assert np.all(distance_to_path(moves, x) <= tolerance * 1.001)
+
+
+def test_a_corner_that_cannot_be_blended_is_passed_at_rest():
+    """Line into arc with a kink (no blend of that kind): the speed there is zero."""
+    moves = gcode.parse("G21 G1 X10 Y0 F6000\nG3 X10 Y10 I-5 J5\n")
+    plan = JobPlan(pieces_of(moves, 1e-5, 0.2), 2.0)
+    k = int(np.searchsorted(plan.s, moves[0].length_m))
+    assert plan.v[k] == 0.0 and plan.v.max() > 0.05
+
+
+@pytest.mark.parametrize("authority", [MAIN, AUX, FAULT, STOP, HOLD])
+def test_the_laser_rules_and_its_interlock(authority):
+    on = authority in (MAIN, AUX)
+    assert J.laser_power("constant", 0.8, 0.1, 0.02, authority) == (0.8 if on else 0.0)
+    assert J.laser_power("dynamic", 0.8, 0.1, 0.05, authority) == pytest.approx(
+        0.4 if on else 0.0)
+    assert J.laser_power("dynamic", 0.8, 0.1, 0.5, authority) == (0.8 if on else 0.0)
+    assert J.laser_power("off", 0.8, 0.1, 0.05, authority) == 0.0
+
+
+def test_the_bracket_meets_its_targets_on_the_ideal_plant(tmp_path):
+    """100 mm/s programmed: contour error <= 10 um, energy per length within +-2 % outside
+    blends, the acceleration limit kept, no handover off type II, laser off on rapids."""
+    r = pmech("job", str(JOBS / "bracket.nc"), "--config", str(PAPER), "--config",
+              str(JOBS / "bracket.yaml"), "--out", str(tmp_path), "--json")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s == json.loads((tmp_path / "summary.json").read_text())
+    assert set(s) >= {"contour_error_max_m", "contour_error_rms_m", "cycle_time_s",
+                      "programmed_time_s", "energy_per_length_spread", "laser_on_fraction",
+                      "faults"}
+    assert s["contour_error_max_m"] <= 10e-6 and s["energy_per_length_spread"] <= 0.02
+    assert s["max_path_accel_m_s2"] <= 2.0 * 1.01
+    assert s["handovers"] == [] and s["faults"] == [] and s["result"] == "ok"
+    assert s["programmed_time_s"] < s["cycle_time_s"] < 1.5 * s["programmed_time_s"]
+    rows = np.loadtxt(tmp_path / "job.csv", delimiter=",", skiprows=1)
+    cols = open(tmp_path / "job.csv").readline().strip().split(",")
+    c = {n: rows[:, i] for i, n in enumerate(cols)}
+    assert np.all(c["laser_power"][c["cutting"] == 0] == 0.0)  # off on every rapid
+    assert 0.5 < s["laser_on_fraction"] < 0.95
+
+
+def test_a_job_across_type_ii_is_carried_by_the_auxiliary_drives(tmp_path):
+    r = pmech("job", str(JOBS / "crossing.nc"), "--config", str(PAPER), "--config",
+              str(JOBS / "crossing.yaml"), "--out", str(tmp_path), "--json")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert len(s["singular_crossings"]) == 2 and len(s["handovers"]) >= 1
+    assert s["contour_error_max_m"] <= 10e-6 and s["result"] == "ok"
+    assert max(s["peak_aux_torque_nm"]) <= 20.0
+
+
+def test_a_point_out_of_reach_names_its_line(tmp_path):
+    program = tmp_path / "far.nc"
+    program.write_text("G21\nG1 X0 Y0 F600\nG1 X0 Y900\n")
+    r = pmech("job", str(program), "--config", str(PAPER), "--set", "job.origin=[0.0, 0.6]",
+              "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and "line 3" in r.stderr and "outside the workspace" in r.stderr
+    bad = tmp_path / "bad.nc"
+    bad.write_text("G21\nG1 X1 F600\nG5 X2\n")
+    r = pmech("job", str(bad), "--config", str(PAPER), "--out", str(tmp_path / "o2"))
+    assert r.returncode == 2 and "line 3: G5 is not supported" in r.stderr
+    r = pmech("job", str(tmp_path / "part.dxf"), "--config", str(PAPER), "--out",
+              str(tmp_path / "o3"))
+    assert r.returncode == 2 and "DXF" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_job_is_placed_by_its_origin_and_rotation():
+    p = P.override(P.load_file(PAPER), **{"job.origin": [0.01, 0.6], "job.rotation": 0.5})
+    m = gcode.parse("G21 G1 X10 Y0 F600\n", placement=J.placement_of(p))[0]
+    assert m.end == pytest.approx((0.01 + 0.01 * math.cos(0.5), 0.6 + 0.01 * math.sin(0.5)))
