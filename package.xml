@@ -30,6 +30,8 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- pmech calibrate: Levenberg-Marquardt (scipy.optimize.least_squares) -->
   <exec_depend>python3-scipy</exec_depend>
+  <!-- pmech job: DXF part drawings -->
+  <exec_depend>python3-ezdxf</exec_depend>
   <!-- pip key of rosdistro: mcap-ros2-support depends on the `mcap` library (with zstandard
        and lz4) that the bag writer, reader, player and recorder import -->
   <exec_depend>mcap-ros2-support</exec_depend>

@@ -1,6 +1,7 @@
 """ament_python package: `colcon build` on a native Jazzy install, `pip install -e .` here."""
 
 from glob import glob
+from os.path import isfile
 
 from setuptools import find_packages, setup
 
@@ -13,7 +14,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", glob("config/*")),
+        ("share/" + package_name + "/config", [f for f in glob("config/*") if isfile(f)]),
+        ("share/" + package_name + "/config/jobs", glob("config/jobs/*")),
         ("share/" + package_name + "/msg_docs", glob("msg_docs/*")),
         ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
     ],

@@ -115,3 +115,4 @@ def test_colcon_builds_the_ament_python_package(tmp_path):
         assert (lib / exe).exists(), exe
     share = tmp_path / "install" / "pmech_ros" / "share" / "pmech_ros"
     assert (share / "package.xml").exists() and (share / "config" / "paper.yaml").exists()
+    assert (share / "config" / "jobs" / "bracket.nc").exists()  # the sample jobs too

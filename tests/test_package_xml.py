@@ -12,7 +12,7 @@ from tests.conftest import ROOT
 KEYS = {"numpy": "python3-numpy", "yaml": "python3-yaml", "matplotlib": "python3-matplotlib",
         "mcap": "mcap-ros2-support", "mcap_ros2": "mcap-ros2-support",
         "rosbags": "python3-rosbags-pip", "hypothesis": "python3-hypothesis",
-        "pytest": "python3-pytest", "scipy": "python3-scipy"}
+        "pytest": "python3-pytest", "scipy": "python3-scipy", "ezdxf": "python3-ezdxf"}
 ROS = {"rclpy", "builtin_interfaces", "sensor_msgs", "std_msgs", "geometry_msgs",
        "diagnostic_msgs", "visualization_msgs", "rosgraph_msgs", "rcl_interfaces",
        "lifecycle_msgs", "std_srvs", "ament_index_python", "launch", "launch_ros"}

@@ -23,19 +23,20 @@ def cmd_job(args: argparse.Namespace) -> None:
     p = load_config(args.config, args.set)
     path = Path(args.file)
     suffix = path.suffix.lower()
-    if suffix == ".dxf":
-        raise UsageError(f"{path}: DXF is not read yet (issue 14): convert it to G-code")
-    if suffix not in GCODE:
-        raise UsageError(f"{path}: expected a G-code file ({', '.join(GCODE)})")
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise UsageError(f"{path}: {e.strerror}") from None
+    from ..core import dxf
+    if suffix not in (*GCODE, ".dxf"):
+        raise UsageError(f"{path}: expected a G-code ({', '.join(GCODE)}) or a .dxf file")
+    if not path.is_file():
+        raise UsageError(f"{path}: No such file")
     out = prepare_out(args.out, args.force, ("summary.json", "job.csv"))
     try:
-        moves = gcode.parse(text, str(path), float(p.job.s_max), J.placement_of(p))
+        if suffix == ".dxf":
+            moves = dxf.read(path, p, J.placement_of(p))
+        else:
+            moves = gcode.parse(path.read_text(), str(path), float(p.job.s_max),
+                                J.placement_of(p))
         run = J.run(p, moves)
-    except (gcode.GcodeError, PlanError) as e:
+    except (gcode.GcodeError, dxf.DxfError, PlanError) as e:
         raise UsageError(str(e)) from None
     summary: dict[str, Any] = run.summary | {"job": str(path)}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -61,15 +62,15 @@ def cmd_job(args: argparse.Namespace) -> None:
 
 
 def add_parser(sub: Any, common_config: Any) -> None:
-    sp = sub.add_parser("job", help="a G-code job offline: contour error, cycle time, laser",
-                        description="Plans a G-code job (corner blends within "
+    sp = sub.add_parser("job", help="a G-code or DXF job offline: contour error, cycle time",
+                        description="Plans a G-code or DXF job (corner blends within "
                         "job.path_tolerance_m, feed capped by the acceleration limit and the "
                         "drives' torque), runs it through the closed loop offline with the "
                         "laser commanded each step (M3 constant, M4 power follows the speed, "
                         "off on G0 and whenever the authority is not tracking), and writes "
                         "summary.json and job.csv.")
     common_config(sp)
-    sp.add_argument("file", help="G-code file (.nc, .gcode, .ngc)")
+    sp.add_argument("file", help="G-code (.nc, .gcode, .ngc) or DXF (.dxf) file")
     sp.add_argument("--out", required=True, help="output folder")
     sp.add_argument("--force", action="store_true", help="overwrite an existing output")
     sp.add_argument("--json", action="store_true", help="print summary.json")

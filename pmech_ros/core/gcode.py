@@ -63,6 +63,12 @@ class Move:
     line: int
     center: Vec2 | None = None
     ccw: bool = True
+    where: str = ""  # for messages: "line 12", or a DXF entity (empty: line N)
+
+    @property
+    def origin(self) -> str:
+        """Where in the job file this move comes from, for a message."""
+        return self.where or f"line {self.line}"
 
     @property
     def length_m(self) -> float:

@@ -5,8 +5,10 @@ laser each step, and judge the cut.
 The laser, per step: off on rapids and unless the supervisor's authority is one that
 follows the path (main, aux, redundant): so within the very step of a FAULT, a stop or a
 hold (the interlock). ``M3``: the programmed power. ``M4``: power x (speed / programmed
-feed), grbl's laser mode, from the speed the controller measures (the laser cannot know
-the true one); the energy per length deposited is judged on the true speed.
+feed), grbl's laser mode, with the path's planned speed, as grbl scales by its planner's:
+the speed measured from the encoders carries their noise (on the realistic profile it
+spread the energy per length by +-38 %). The energy per length deposited is judged on the
+true speed, so a tracking error shows in it.
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ def plan(params: Params, moves: list[Move]) -> JobPlan:
     accel = float(j.max_accel_m_s2)
     budget = TORQUE_SHARE * float(params.supervisor.handover_torque_nm)
     for attempt in range(6):
-        job_plan = JobPlan(pieces, accel)
+        job_plan = JobPlan(pieces, accel, float(j.max_accel_step_m_s2))
         if attempt == 0:
             check_reach(params, job_plan)  # the geometry does not change with the timing
         peak = peak_torque(params, job_plan)
@@ -81,7 +83,7 @@ def check_reach(params: Params, job_plan: JobPlan) -> None:
     if bad.any():
         i = int(np.argmax(bad))
         piece, _ = job_plan.piece_at(float(s[i]))
-        raise PlanError(f"line {piece.line}: point ({x[i, 0]:.6g}, {x[i, 1]:.6g}) m is {why} "
+        raise PlanError(f"{piece.where}: point ({x[i, 0]:.6g}, {x[i, 1]:.6g}) m is {why} "
                         f"(working mode {mode}; job.origin and job.rotation place the program)")
 
 
@@ -125,6 +127,7 @@ def run(params: Params, moves: list[Move]) -> JobRun:
     geom = Geometry.from_params(p)
     report = traj.check_path(geom, str(p.control.working_mode), job_plan,
                              float(job_plan.duration or 0.0), float(p.simulation.rate_hz))
+    job_plan.hold_s = 1.0 / float(p.simulation.rate_hz)
     loop = sim.Loop(p, law=_Settled(job_plan, float(params.job.settle_s)))
     rows, job_rows = [], []
     for k in range(loop.n_steps + 1):
@@ -133,8 +136,7 @@ def run(params: Params, moves: list[Move]) -> JobRun:
         req, cmd = loop.control(ref, js)
         t = k * loop.dt
         mode, power, feed = job_plan.laser_at(min(t, float(job_plan.duration or 0.0)))
-        cmd_power = laser_power(mode, power, feed, math.hypot(*loop.measured.x_dot),
-                                cmd.authority)
+        cmd_power = laser_power(mode, power, feed, math.hypot(*ref.x_dot), cmd.authority)
         true_speed = math.hypot(*js.x_dot)
         piece, _ = job_plan.piece_at(job_plan.state(min(t, float(job_plan.duration or 0)))[0])
         rows.append(sim.row(ref, js, req, cmd, loop.model))

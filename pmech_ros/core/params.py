@@ -371,8 +371,12 @@ class JobParams:
         "float", 5e-6, "m", "corner blends stay this close to the programmed corner "
         "(LinuxCNC G64 P)", low=0.0, high=0.01)
     max_accel_m_s2: float = _spec(
-        "float", 2.0, "m/s^2", "acceleration limit of the output point along the path, "
+        "float", 5.0, "m/s^2", "acceleration limit of the output point along the path, "
         "tangential and normal together", positive=True, high=1000.0)
+    max_accel_step_m_s2: float = _spec(
+        "float", 5.0, "m/s^2", "largest step of the acceleration where the curvature steps "
+        "(line into arc, the blends): the speed there is capped to sqrt(step / curvature "
+        "step)", positive=True, high=1000.0)
     rapid_feed_m_s: float = _spec("float", 0.2, "m/s", "speed of G0 moves (laser off)",
                                   positive=True, high=10.0)
     s_max: float = _spec("float", 1000.0, "", "the S word of full laser power (grbl $30)",
@@ -384,6 +388,15 @@ class JobParams:
                             low=-math.pi, high=math.pi)
     settle_s: float = _spec("float", 0.05, "s", "the run goes on this long after the path "
                             "ends (the last transient)", low=0.0, high=10.0)
+    feed_m_s: float = _spec("float", 0.1, "m/s", "DXF: the cutting feed (a drawing has none)",
+                            positive=True, high=10.0)
+    power: float = _spec("float", 1.0, "", "DXF: the laser power, 0..1", low=0.0, high=1.0)
+    laser_mode: str = _spec("str", "dynamic", "", "DXF: 'constant' (as M3) or 'dynamic' "
+                            "(as M4: power follows the speed)", choices=("constant", "dynamic"))
+    dxf_cut_layers: str = _spec("str", "", "", "DXF: the layers to cut, comma-separated "
+                                "(empty: every layer not skipped)")
+    dxf_skip_layers: str = _spec("str", "", "", "DXF: layers never cut (dimensions, notes), "
+                                 "comma-separated")
 
 
 @dataclass(frozen=True)

@@ -47,6 +47,7 @@ class Piece:
     angle0: float = 0.0
     sweep: float = 0.0  # signed
     blend: bool = False  # a corner blend (not programmed geometry)
+    where: str = ""  # the move's origin in the job file, for messages
 
     def at(self, s: float) -> tuple[Vec2, Vec2, float]:
         """Point, unit tangent and signed curvature (+ to the left) at arc length s."""
@@ -62,7 +63,7 @@ class Piece:
 
 
 def _line(a: Vec2, b: Vec2, m: Move, feed: float, laser: str, power: float) -> Piece:
-    return Piece(a, b, math.dist(a, b), feed, laser, power, m.line)
+    return Piece(a, b, math.dist(a, b), feed, laser, power, m.line, where=m.origin)
 
 
 def _arc(m: Move, feed: float) -> Piece:
@@ -70,7 +71,7 @@ def _arc(m: Move, feed: float) -> Piece:
     r = math.dist(m.center, m.start)
     a0 = math.atan2(m.start[1] - m.center[1], m.start[0] - m.center[0])
     return Piece(m.start, m.end, abs(m.sweep) * r, feed, m.laser, m.power, m.line, m.center,
-                 r, a0, m.sweep)
+                 r, a0, m.sweep, where=m.origin)
 
 
 def pieces_of(moves: Sequence[Move], tolerance: float, rapid_feed: float) -> list[Piece]:
@@ -106,11 +107,12 @@ def pieces_of(moves: Sequence[Move], tolerance: float, rapid_feed: float) -> lis
                 center = (p[0] - sign * rho * u[1], p[1] + sign * rho * u[0])
                 a0 = math.atan2(p[1] - center[1], p[0] - center[0])
                 out.append(Piece(cur.start, p, cur.length - d, cur.feed, cur.laser,
-                                 cur.power, cur.line))
+                                 cur.power, cur.line, where=cur.where))
                 out.append(Piece(p, q, rho * abs(turn), min(cur.feed, nxt.feed), nxt.laser,
-                                 nxt.power, nxt.line, center, rho, a0, turn, blend=True))
+                                 nxt.power, nxt.line, center, rho, a0, turn, blend=True,
+                                 where=nxt.where))
                 raw[i + 1] = Piece(q, nxt.end, nxt.length - d, nxt.feed, nxt.laser,
-                                   nxt.power, nxt.line)
+                                   nxt.power, nxt.line, where=nxt.where)
                 i += 1
                 continue
         out.append(cur)
@@ -122,7 +124,8 @@ class JobPlan:
     """The time-parameterised path: ``sample(t)`` gives (x, x_dot, x_ddot), the reference
     law's interface (core/trajectory.Law)."""
 
-    def __init__(self, pieces: list[Piece], max_accel: float, ds: float = 1e-4):
+    def __init__(self, pieces: list[Piece], max_accel: float, max_accel_step: float = math.inf,
+                 ds: float = 1e-4):
         if not pieces:
             raise PlanError("the job has no motion")
         self.pieces = pieces
@@ -151,6 +154,12 @@ class JobPlan:
                 v_cap[j] = 0.0
             else:
                 v_cap[j] = min(v_cap[j], v_cap[j - 1] if j > 0 else v_cap[j])
+                # a curvature step is a step of the normal acceleration, v^2 dk, which the
+                # drives' current loops (plant.torque_lag_s) cannot follow at once: bounded
+                # (job.max_accel_step_m_s2), as a jerk limit would
+                dk = abs(a.at(a.length)[2] - b.at(0.0)[2])
+                if dk > 0:
+                    v_cap[j] = min(v_cap[j], math.sqrt(max_accel_step / dk))
         v_cap[0] = v_cap[-1] = 0.0
         v = v_cap.copy()
         ds_ = np.diff(s)
@@ -167,20 +176,15 @@ class JobPlan:
         self.duration: float | None = float(self.t[-1])
 
     def _reach(self, v0: float, cap: float, k0: float, k1: float, ds: float) -> float:
-        """The speed reachable one cell on from v0: the tangential acceleration is what the
-        normal one leaves at the faster end of the cell (so the total stays within the
-        limit over the whole cell), found by two fixed-point steps."""
-        v1 = min(cap, math.sqrt(v0 * v0 + 2 * self._tangential(v0, max(k0, k1)) * ds))
-        for _ in range(2):
-            a_t = self._tangential(max(v0, v1), max(k0, k1))
-            v1 = min(cap, math.sqrt(v0 * v0 + 2 * a_t * ds))
-        return v1
-
-    def _tangential(self, v: float, kappa: float) -> float:
-        """The tangential acceleration left beside the normal one v^2 kappa (a floor keeps
-        a curve at its cap from stalling the passes)."""
-        an = v * v * kappa
-        return math.sqrt(max(self.max_accel ** 2 - an * an, 0.0)) or 1e-3 * self.max_accel
+        """The speed reachable one cell on from v0 with the total acceleration within the
+        limit at the cell's faster end: u = v1^2 solves (u - v0^2)^2 / (2 ds)^2 + u^2 k^2
+        = a^2 (tangential and normal at v1, k the cell's larger curvature), a quadratic."""
+        k, a = max(k0, k1), self.max_accel
+        c = 1.0 + 4.0 * ds * ds * k * k
+        u0 = v0 * v0
+        disc = u0 * u0 - c * (u0 * u0 - 4.0 * ds * ds * a * a)
+        u = (u0 + math.sqrt(max(disc, 0.0))) / c
+        return min(cap, math.sqrt(max(u, 0.0)))
 
     def state(self, t: float) -> tuple[float, float, float]:
         """(s, v, a_t) at time t (constant tangential acceleration within a grid cell)."""
@@ -199,12 +203,27 @@ class JobPlan:
         k = min(bisect.bisect_right(self.piece_start, s) - 1, len(self.pieces) - 1)
         return self.pieces[k], s - float(self.piece_start[k])
 
-    def sample1(self, t: float) -> tuple[Vec2, Vec2, Vec2]:
+    # the loop's period: the acceleration a step asks for is the mean over that step, since
+    # the drives hold its torque over it (zero-order hold). The path's acceleration steps
+    # (at rest between a rapid and a cut: -a to +a) otherwise act a period late: on the
+    # sample plate the point then lagged the path by 20 um for 20 ms after every start
+    hold_s = 0.0
+
+    def _point(self, t: float) -> tuple[Vec2, Vec2, float, float]:
         s, v, a = self.state(t)
         piece, local = self.piece_at(s)
         (x, y), (tx, ty), kappa = piece.at(min(local, piece.length))
-        an = v * v * kappa  # normal acceleration, to the left of the tangent
-        return (x, y), (v * tx, v * ty), (a * tx - an * ty, a * ty + an * tx)
+        return (x, y), (v * tx, v * ty), a, v * v * kappa
+
+    def sample1(self, t: float) -> tuple[Vec2, Vec2, Vec2]:
+        x, vel, a, an = self._point(t)
+        if self.hold_s > 0.0:
+            _, after, _, _ = self._point(t + self.hold_s)
+            return x, vel, ((after[0] - vel[0]) / self.hold_s,
+                            (after[1] - vel[1]) / self.hold_s)
+        speed = math.hypot(*vel)
+        tx, ty = (vel[0] / speed, vel[1] / speed) if speed > 0 else (0.0, 0.0)
+        return x, vel, (a * tx - an * ty, a * ty + an * tx)
 
     def sample(self, t: ArrayLike) -> tuple[Array, Array, Array]:
         ts = np.atleast_1d(np.asarray(t, dtype=float))

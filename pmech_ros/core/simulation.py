@@ -65,7 +65,6 @@ class Loop:
         meas = measured_from_joints(self.model, js.t, js.q, js.q_dot, js.phi, js.phi_dot,
                                     self.previous_x)
         self.previous_x = meas.x
-        self.measured = meas  # the controller's view of this step (the job's laser uses it)
         req = self.controller.step(ref, meas)
         return req, self.supervisor.step(req, meas)
 
