@@ -86,10 +86,12 @@ def test_the_sample_plate_meets_its_targets(tmp_path):
     contour error <= 10 um, energy per length within +-2 %, the acceleration limit kept."""
     r = subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", "job",
                         str(JOBS / "plate.dxf"), "--config", str(PAPER), "--config",
-                        str(JOBS / "plate.yaml"), "--out", str(tmp_path), "--json"],
+                        str(JOBS / "plate.yaml"), "--out", str(tmp_path), "--json",
+                        "--plot"],
                        cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["contour_error_max_m"] <= 10e-6 and s["energy_per_length_spread"] <= 0.02
     assert s["max_path_accel_m_s2"] <= 5.0 * 1.001 and s["result"] == "ok"
     assert 0.190 < s["path_length_m"] < 0.200  # the DIMS line (40 mm) is not cut
+    assert s["figures"] == [str(tmp_path / "job.png")] and (tmp_path / "job.png").stat().st_size

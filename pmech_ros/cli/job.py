@@ -39,9 +39,13 @@ def cmd_job(args: argparse.Namespace) -> None:
     except (gcode.GcodeError, dxf.DxfError, PlanError) as e:
         raise UsageError(str(e)) from None
     summary: dict[str, Any] = run.summary | {"job": str(path)}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     np.savetxt(out / "job.csv", run.series, delimiter=",", header=",".join(J.COLUMNS),
                comments="")
+    if args.plot:
+        from . import plots
+        summary["figures"] = [str(plots.job_figure(run.series, J.COLUMNS, moves,
+                                                   out / "job.png", path.name))]
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if args.json:
         print(json.dumps(summary, indent=2))
         return
@@ -73,5 +77,7 @@ def add_parser(sub: Any, common_config: Any) -> None:
     sp.add_argument("file", help="G-code (.nc, .gcode, .ngc) or DXF (.dxf) file")
     sp.add_argument("--out", required=True, help="output folder")
     sp.add_argument("--force", action="store_true", help="overwrite an existing output")
+    sp.add_argument("--plot", action="store_true", help="also draw job.png: the path "
+                    "coloured by contour error, speed and laser power")
     sp.add_argument("--json", action="store_true", help="print summary.json")
     sp.set_defaults(func=cmd_job)

@@ -138,3 +138,36 @@ def workspace_maps(p: Any, out: Path, grid: int = 300, tolerance: float = 1e-4,
     plt.close(fig)
     tick(1, 1)
     return [out / "maps.png"]
+
+
+def job_figure(series: np.ndarray, columns: tuple[str, ...], moves: Any, path: Path,
+               title: str = "") -> Path:
+    """A job's figure: the path coloured by contour error (the programmed path thin below),
+    and speed and laser power along the time axis."""
+    c = {n: series[:, i] for i, n in enumerate(columns)}
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(13, 5.5),
+                                  gridspec_kw={"width_ratios": [1.1, 1.0]})
+    for m in moves:
+        if m.kind == "rapid":
+            xs, ys = [m.start[0], m.end[0]], [m.start[1], m.end[1]]
+            ax.plot(np.array(xs) * 1e3, np.array(ys) * 1e3, ":", color="0.7", lw=0.8)
+    cut = c["cutting"] > 0
+    sc = ax.scatter(c["x"][cut] * 1e3, c["y"][cut] * 1e3, c=c["contour_error"][cut] * 1e6,
+                    s=2, cmap="viridis")
+    fig.colorbar(sc, ax=ax, label="contour error (um)")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_title(title or "path (rapids dotted)")
+    ax2.plot(c["t"], c["speed"] * 1e3, label="speed (mm/s)", lw=1)
+    ax2.set_xlabel("t (s)")
+    ax2.set_ylabel("speed (mm/s)")
+    axp = ax2.twinx()
+    axp.plot(c["t"], c["laser_power"], color="tab:red", lw=0.8, label="laser power")
+    axp.set_ylabel("laser power (0..1)", color="tab:red")
+    axp.set_ylim(-0.02, 1.05)
+    ax2.set_title("speed and laser power")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
