@@ -130,3 +130,51 @@ def test_redundant_allocation_is_exact_and_minimum_norm(geom):
     s = np.repeat(1 / np.sqrt(weights), 2)
     u = s * np.linalg.lstsq(g * s, w, rcond=None)[0]
     assert np.allclose(np.concatenate([main, aux]), u)
+
+
+def test_in_in_inverse_dynamics_stay_finite_through_the_type_ii_crossing(paper_params):
+    """The paper's path in in-in crosses its type-II position at t* ~ 2.851841 s with a
+    finite torque. Given x_ddot, main_torque divides by det A once, and the consistent path
+    keeps the ratio finite: 1 us and 0.1 us before t* (where the q_ddot form gave -791 and
+    -5974 N m) it matches the limit extrapolated from samples 1-4 ms away to 1e-6, and the
+    two drives' torques are opposite (the scenario is symmetric) to 1e-8."""
+    from pmech_ros.core import params as P
+    from pmech_ros.core import trajectory as traj
+    p = P.override(paper_params, **{"control.working_mode": "in-in"})
+    geom, inertia = Geometry.from_params(p), dyn.Inertia.from_params(p)
+    law = traj.from_params(p)
+
+    def torque(t):
+        x, v, a = law.sample(np.atleast_1d(t))
+        maps = dyn.joint_maps(geom, "in-in", x, v)
+        qdd = (maps.k_q @ a[..., None])[..., 0] + maps.c_q
+        return dyn.main_torque(geom, inertia, maps.q, maps.q_dot, qdd, x, a)
+
+    t_star = 2.851841
+    x, v, _ = law.sample(np.array([t_star]))
+    assert abs(kin.type2_measure(geom, kin.ik(geom, x, "in-in"), x)[0]) < 1e-6
+    far = np.array([-4e-3, -3e-3, -2e-3, -1e-3, 1e-3, 2e-3, 3e-3, 4e-3])
+    samples = torque(t_star + far)[:, 0]
+    limit = np.polyval(np.polyfit(far, samples, 7), 0.0)
+    assert limit == pytest.approx(-0.2934, abs=1e-4)
+    for dt in (-1e-6, -1e-7, 1e-7, 1e-6):
+        m = torque(t_star + dt)[0]
+        slope = (samples[4] - samples[3]) / 2e-3  # M changes this much over dt itself
+        assert abs(m[0] - (limit + slope * dt)) <= 1e-6 * abs(limit), (dt, m, limit)
+        assert abs(m[0] + m[1]) <= 1e-8 * abs(m[0])
+    # the q_ddot form, for the record of why: it is off by orders of magnitude there
+    x, v, a = law.sample(np.array([t_star - 1e-6]))
+    maps = dyn.joint_maps(geom, "in-in", x, v)
+    qdd = (maps.k_q @ a[..., None])[..., 0] + maps.c_q
+    assert abs(dyn.main_torque(geom, inertia, maps.q, maps.q_dot, qdd, x)[0, 0]) > 10.0
+
+
+def test_both_forms_of_main_torque_agree_off_type_ii(paper_params):
+    geom, inertia = Geometry.from_params(paper_params), dyn.Inertia.from_params(paper_params)
+    t = np.linspace(0.0, 1.0, 11)
+    x, v, a = path(t)
+    maps = dyn.joint_maps(geom, "out-out", x, v)
+    qdd = (maps.k_q @ a[..., None])[..., 0] + maps.c_q
+    plain = dyn.main_torque(geom, inertia, maps.q, maps.q_dot, qdd, x)
+    task = dyn.main_torque(geom, inertia, maps.q, maps.q_dot, qdd, x, a)
+    assert np.allclose(plain, task, rtol=1e-9, atol=1e-9)

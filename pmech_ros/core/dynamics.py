@@ -139,18 +139,30 @@ def forward(geom: Geometry, inertia: Inertia, mode: str, point: ArrayLike, veloc
 
 
 def main_torque(geom: Geometry, inertia: Inertia, q: ArrayLike, q_dot: ArrayLike,
-                q_ddot: ArrayLike, point: ArrayLike) -> Array:
+                q_ddot: ArrayLike, point: ArrayLike, x_ddot: ArrayLike | None = None
+                ) -> Array:
     """Inverse dynamics of the main drives (aux torque-free), eq. 2 with ERRATA 2::
 
         M = J q_ddot + b q_dot + jac^T m (a - g),   a = jac q_ddot + jac_dot q_dot
-    """
+
+    with jac = dX/dq = -A^-1 B. Given the task acceleration ``x_ddot`` (a reference has it)
+    a is not re-derived through A^-1, and jac^T F = -B (A^T)^-1 F is one solve: near a
+    type-II position the form without it divides by det A twice (in-in, 1 us before its
+    crossing: -791 N m for a true -0.2934), this one once, which a consistent path (its F
+    within the range of A^T) keeps finite (1e-9 of the value 0.1 us before the crossing)."""
     q = np.asarray(q, dtype=float)
     qd = np.asarray(q_dot, dtype=float)
     qdd = np.asarray(q_ddot, dtype=float)
-    jac = kin.jacobian(geom, q, point)
-    a = _mv(jac, qdd) + kin.accel_bias(geom, q, qd, point)
-    return (inertia.rotor_inertia * qdd + inertia.friction_torque(qd)
-            + inertia.mass * _mv(_t(jac), a - inertia.gravity))
+    if x_ddot is None:
+        jac = kin.jacobian(geom, q, point)
+        a = _mv(jac, qdd) + kin.accel_bias(geom, q, qd, point)
+        return (inertia.rotor_inertia * qdd + inertia.friction_torque(qd)
+                + inertia.mass * _mv(_t(jac), a - inertia.gravity))
+    a_mat, b_mat = kin.matrices(geom, q, point)
+    f = inertia.mass * (np.asarray(x_ddot, dtype=float) - inertia.gravity)
+    y = _mv(inv2(_t(a_mat)), f)  # (A^T)^-1 F
+    jtf = -np.stack([b_mat[..., 0, 0] * y[..., 0], b_mat[..., 1, 1] * y[..., 1]], -1)
+    return inertia.rotor_inertia * qdd + inertia.friction_torque(qd) + jtf
 
 
 def aux_torque(inertia: Inertia, maps: JointMaps, phi_ddot: ArrayLike) -> Array:

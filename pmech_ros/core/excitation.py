@@ -74,7 +74,7 @@ def evaluate(params: Params, law: FourierLaw, limits: Limits) -> dict[str, Any]:
     maps = dyn.joint_maps(geom, mode, x, v)
     q_ddot = (maps.k_q @ a[..., None])[..., 0] + maps.c_q
     inertia = dyn.Inertia.from_params(params)
-    torque = dyn.main_torque(geom, inertia, q, maps.q_dot, q_ddot, x)
+    torque = dyn.main_torque(geom, inertia, q, maps.q_dot, q_ddot, x, a)
     peak = float(np.max(np.abs(torque)))
     speed = float(np.max(np.linalg.norm(v, axis=-1)))
     y, _ = regressor(params, x, v, a, maps.q_dot, q_ddot, torque, np.zeros_like(torque))

@@ -99,7 +99,7 @@ def peak_torque(params: Params, job_plan: JobPlan, rate_hz: float = 1000.0) -> f
     clear = np.abs(kin.type2_measure(geom, maps.q, x)) > 0.2
     q_ddot = (maps.k_q @ a[..., None])[..., 0] + maps.c_q
     torque = dyn.main_torque(geom, dyn.Inertia.from_params(params), maps.q, maps.q_dot,
-                             q_ddot, x)
+                             q_ddot, x, a)
     return float(np.max(np.abs(torque[clear]))) if clear.any() else 0.0
 
 
