@@ -131,6 +131,27 @@ def test_bag_is_readable_by_the_mcap_reader_with_its_own_decoder(lockstep_run):
     assert per_topic["/drive_command"] == counted["/drive_command"]
 
 
+def test_lockstep_on_the_realistic_plant_equals_offline_to_the_bit(tmp_path):
+    """The imperfect plant (seeded noise, quantisation, delays, compliance) and the
+    controller's delay match run in the nodes exactly as offline: the plant node draws the
+    encoders' noise once per step, whatever it republishes. The window compares each
+    reading with the reference of its own step (with a one-period latency, against step k's
+    it saw 0.7 mm at step 1 and stopped the cell)."""
+    realistic = ROOT / "config" / "realistic.yaml"
+    sets = ["plant.geometry_error=[0,0,0,0,0,0,0,0,0,0]"]  # as calibrated: inside the window
+    r = pmech(new_domain(), "run", "--config", str(PAPER), "--config", str(realistic),
+              "--out", str(tmp_path), "--duration", DURATION, "--quiet",
+              *(a for s in sets for a in ("--set", s)))
+    assert r.returncode == 0, r.stderr + r.stdout
+    p = P.override(P.load_files([PAPER, realistic]), **{
+        "simulation.duration_s": float(DURATION), "plant.geometry_error": [0.0] * 10})
+    summary, series = sim.simulate(p)
+    rows = np.loadtxt(tmp_path / "timeseries.csv", delimiter=",", skiprows=1)
+    assert rows.shape == series.shape
+    assert np.max(np.abs(rows - series)) <= 1e-9  # timeseries.csv's own precision
+    assert summary["max_tracking_error_m"] > 10 * 1.55e-6  # the imperfections are there
+
+
 def test_single_process_gives_the_same_run(tmp_path, offline):
     r = pmech(new_domain(), "run", "--config", str(PAPER), "--out", str(tmp_path),
               "--duration", DURATION, "--single-process", "--quiet")

@@ -93,6 +93,12 @@ class Controller:
         self.delay = int(params.control.measurement_delay_steps)
         self.past: deque[Reference] = deque(maxlen=self.delay + 1)
 
+    @property
+    def reading_reference(self) -> Reference:
+        """The reference of the step the last reading was taken at (the last step's own
+        when there is no measurement delay)."""
+        return self.past[0]
+
     def step(self, ref: Reference, meas: Measured) -> Requests:
         g0, g1 = self.gamma0, self.gamma1
         mdl = self.model

@@ -202,13 +202,15 @@ class ControllerNode(PmechNode):
         # judged against step k's own reference: a stand-in from an earlier step is behind by
         # the speed times its age (0.7 mm a period at the paper's peak), which is no tracking
         # error; the controller's own stop is judged by its re-anchoring
+        req = self.core.step(ref, meas)
         if self.holding is None and not stand_in:
-            why = self.window.check(k, math.dist(meas.x, ref.x))
+            # a reading control.measurement_delay_steps old is judged against the reference
+            # of its own step (the controller's delay match), not against step k's
+            why = self.window.check(k, math.dist(meas.x, self.core.reading_reference.x))
             if why is not None:
                 self.get_logger().error(f"STOP: {why}: loss of control, the supervisor stops "
                                         "the mechanism")
                 self.diagnose()
-        req = self.core.step(ref, meas)
         # with the measurement it was computed for: the supervisor then listens to nothing else
         self.last_msg = TorqueRequest(k, req, meas, self.window.reason is not None).encode(
             self.rate_hz)
