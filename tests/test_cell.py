@@ -146,9 +146,8 @@ def test_lockstep_on_the_realistic_plant_equals_offline_to_the_bit(tmp_path):
     p = P.override(P.load_files([PAPER, realistic]), **{
         "simulation.duration_s": float(DURATION), "plant.geometry_error": [0.0] * 10})
     summary, series = sim.simulate(p)
-    rows = np.loadtxt(tmp_path / "timeseries.csv", delimiter=",", skiprows=1)
-    assert rows.shape == series.shape
-    assert np.max(np.abs(rows - series)) <= 1e-9  # timeseries.csv's own precision
+    sim.write_csv(str(tmp_path / "offline.csv"), series)  # the same text, byte for byte
+    assert (tmp_path / "timeseries.csv").read_text() == (tmp_path / "offline.csv").read_text()
     assert summary["max_tracking_error_m"] > 10 * 1.55e-6  # the imperfections are there
 
 
