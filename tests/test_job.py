@@ -68,11 +68,12 @@ def test_the_laser_rules_and_its_interlock(authority):
     assert J.laser_power("off", 0.8, 0.1, 0.05, authority) == 0.0
 
 
-def test_the_bracket_meets_its_targets_on_the_ideal_plant(tmp_path):
-    """100 mm/s programmed: contour error <= 10 um (0.38 um measured), energy per length
-    within +-2 % outside blends (0.07 %), the acceleration limit kept, no handover off type
-    II, laser off on rapids."""
-    r = pmech("job", str(JOBS / "bracket.nc"), "--config", str(PAPER), "--config",
+@pytest.mark.parametrize("program", ["bracket.nc", "lettering.nc"])
+def test_the_sample_jobs_meet_their_targets_on_the_ideal_plant(tmp_path, program):
+    """100 and 80 mm/s programmed: contour error <= 10 um (0.38 and 2.7 um measured),
+    energy per length within +-2 % outside blends (0.07, 0.08 %), the acceleration limit
+    kept, no handover off type II, laser off on rapids."""
+    r = pmech("job", str(JOBS / program), "--config", str(PAPER), "--config",
               str(JOBS / "bracket.yaml"), "--out", str(tmp_path), "--json")
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
@@ -82,8 +83,8 @@ def test_the_bracket_meets_its_targets_on_the_ideal_plant(tmp_path):
                       "faults"}
     assert s["contour_error_max_m"] <= 10e-6 and s["energy_per_length_spread"] <= 0.02
     # the step's mean acceleration as feed-forward (planner.JobPlan.hold_s): without it the
-    # point lagged 8 um behind each start from rest
-    assert s["contour_error_max_m"] <= 2e-6
+    # bracket's point lagged 8 um behind each start from rest
+    assert s["contour_error_max_m"] <= (2e-6 if program == "bracket.nc" else 5e-6)
     assert s["max_path_accel_m_s2"] <= 5.0 * 1.001  # job.max_accel_m_s2 (or less: torque)
     assert s["handovers"] == [] and s["faults"] == [] and s["result"] == "ok"
     assert s["programmed_time_s"] < s["cycle_time_s"] < 1.5 * s["programmed_time_s"]
