@@ -11,4 +11,4 @@
     supervisor:
       strategy: main_only
     simulation:
-      duration_s: 10
+      duration_s: 6
