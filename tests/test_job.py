@@ -127,3 +127,22 @@ def test_a_job_is_placed_by_its_origin_and_rotation():
     p = P.override(P.load_file(PAPER), **{"job.origin": [0.01, 0.6], "job.rotation": 0.5})
     m = gcode.parse("G21 G1 X10 Y0 F600\n", placement=J.placement_of(p))[0]
     assert m.end == pytest.approx((0.01 + 0.01 * math.cos(0.5), 0.6 + 0.01 * math.sin(0.5)))
+
+
+def test_a_job_through_the_ros_cell_cuts_what_the_offline_loop_cuts(tmp_path):
+    """`pmech job --cell`: every node plans the file alike (trajectory.kind job), the
+    lockstep cell runs it, and the job's figures from the bag equal the offline ones."""
+    from tests.rosutil import new_domain
+    from tests.rosutil import pmech as ros_pmech
+    common = (str(JOBS / "lettering.nc"), "--config", str(PAPER), "--config",
+              str(JOBS / "bracket.yaml"), "--json")
+    offline = pmech("job", *common, "--out", str(tmp_path / "offline"))
+    cell = ros_pmech(new_domain(), "job", *common, "--cell", "--out", str(tmp_path / "cell"))
+    assert offline.returncode == 0 and cell.returncode == 0, offline.stderr + cell.stderr
+    a = json.loads(offline.stdout)
+    b = json.loads(cell.stdout)  # the cell run's own summary went to stderr
+    for key in ("contour_error_max_m", "contour_error_rms_m", "cycle_time_s",
+                "energy_per_length_spread", "laser_on_fraction", "max_tracking_error_m"):
+        assert b[key] == pytest.approx(a[key], rel=1e-9, abs=1e-12), key
+    assert b["cell"]["steps_recorded"] == b["cell"]["steps_expected"]
+    assert (tmp_path / "cell" / "cell" / "bag" / "metadata.yaml").exists()

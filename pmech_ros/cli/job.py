@@ -35,9 +35,11 @@ def cmd_job(args: argparse.Namespace) -> None:
         else:
             moves = gcode.parse(path.read_text(), str(path), float(p.job.s_max),
                                 J.placement_of(p))
-        run = J.run(p, moves)
+        run = J.run(p, moves) if not args.cell else None
     except (gcode.GcodeError, dxf.DxfError, PlanError) as e:
         raise UsageError(str(e)) from None
+    if run is None:
+        run = through_cell(args, p, path, moves, out)
     summary: dict[str, Any] = run.summary | {"job": str(path)}
     np.savetxt(out / "job.csv", run.series, delimiter=",", header=",".join(J.COLUMNS),
                comments="")
@@ -65,6 +67,44 @@ def cmd_job(args: argparse.Namespace) -> None:
         *([f"  RESULT           {s['result']}"] if s["result"] != "ok" else [])]))
 
 
+def through_cell(args: argparse.Namespace, p: Any, path: Path, moves: Any, out: Path) -> Any:
+    """The job through the ROS cell: `pmech run` with trajectory.kind job (every node plans
+    the file alike), then the job's figures from its bag."""
+    from ..core import job as J
+    from .common import LostControl
+    from .main import build_parser
+    argv = ["run", *(a for c in (args.config or ["paper.yaml"]) for a in ("--config", c)),
+            *(a for s in args.set for a in ("--set", s)), "--set", "trajectory.kind=job",
+            "--set", f"trajectory.job_file={path.resolve()}", "--out", str(out / "cell"),
+            "--quiet", "--force", "--mode", args.mode,
+            *(["--namespace", args.namespace] if args.namespace else [])]
+    run_args = build_parser().parse_args(argv)
+    run_args.json = False
+    lost = None
+    import contextlib
+    import sys
+    try:
+        with contextlib.redirect_stdout(sys.stderr):  # stdout is the job's (--json)
+            run_args.func(run_args)
+    except LostControl as e:
+        lost = e  # the run's summary was written; the job's figures still say what was cut
+    cell = json.loads((out / "cell" / "summary.json").read_text())
+    loop = np.loadtxt(out / "cell" / "timeseries.csv", delimiter=",", skiprows=1, ndmin=2)
+    job_plan = J.plan(p, moves)
+    # the point's speed from the drives' encoders (the bag has the true point's position,
+    # not its velocity): exact on the ideal plant, what the drives saw on an imperfect one
+    from ..bag.reader import joint_states_from_bag
+    from ..core import identification as idf
+    _, v = idf.points(p, idf.Samples(**joint_states_from_bag(out / "cell" / "bag",
+                                                             args.namespace or "")))
+    series = J.series_of_run(p, moves, job_plan, loop, np.hypot(v[:, 0], v[:, 1]))
+    summary = cell | J.quality(p, moves, job_plan, series, p.dt)
+    summary["faults"] = cell["cell"].get("supervisor_faults", [])
+    if lost is not None:
+        summary["result"] = cell["result"]
+    return J.JobRun(summary, series, loop)
+
+
 def add_parser(sub: Any, common_config: Any) -> None:
     sp = sub.add_parser("job", help="a G-code or DXF job offline: contour error, cycle time",
                         description="Plans a G-code or DXF job (corner blends within "
@@ -77,6 +117,12 @@ def add_parser(sub: Any, common_config: Any) -> None:
     sp.add_argument("file", help="G-code (.nc, .gcode, .ngc) or DXF (.dxf) file")
     sp.add_argument("--out", required=True, help="output folder")
     sp.add_argument("--force", action="store_true", help="overwrite an existing output")
+    sp.add_argument("--cell", action="store_true", help="run it through the ROS cell "
+                    "(`pmech run` with trajectory.kind job; out/cell holds that run's bag "
+                    "and summary)")
+    sp.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                    help="with --cell: the cell's timing (default lockstep)")
+    sp.add_argument("--namespace", default="", help="with --cell: the cell's namespace")
     sp.add_argument("--plot", action="store_true", help="also draw job.png: the path "
                     "coloured by contour error, speed and laser power")
     sp.add_argument("--json", action="store_true", help="print summary.json")

@@ -119,6 +119,41 @@ class JobRun:
     loop_series: Array  # simulation.COLUMNS per step
 
 
+GCODE = (".nc", ".gcode", ".ngc")
+
+
+def load_moves(params: Params, path: str) -> list[Move]:
+    """A G-code or DXF job file's moves, placed by job.origin / job.rotation."""
+    from pathlib import Path
+
+    from . import dxf
+    from .gcode import parse
+    from .planner import PlanError
+    file = Path(path)
+    suffix = file.suffix.lower()
+    if suffix not in (*GCODE, ".dxf"):
+        raise PlanError(f"{file}: expected a G-code ({', '.join(GCODE)}) or a .dxf file")
+    if not file.is_file():
+        raise PlanError(f"{file}: No such file")
+    if suffix == ".dxf":
+        return dxf.read(file, params, placement_of(params))
+    return parse(file.read_text(), str(file), float(params.job.s_max), placement_of(params))
+
+
+def job_law(params: Params) -> traj.Law:
+    """trajectory.kind job: the planned job file as the reference law, held at its end for
+    job.settle_s, fed with each period's mean acceleration (what every node of the cell
+    builds alike, so a lockstep cell runs the offline job to the bit)."""
+    from . import dxf, gcode
+    from .planner import PlanError
+    try:
+        job_plan = plan(params, load_moves(params, str(params.trajectory.job_file)))
+    except (gcode.GcodeError, dxf.DxfError, PlanError) as e:
+        raise traj.PathError(f"trajectory.job_file: {e}") from None
+    job_plan.hold_s = params.dt
+    return _Settled(job_plan, float(params.job.settle_s))
+
+
 def run(params: Params, moves: list[Move]) -> JobRun:
     """Plan and run the job offline; summary.json's keys and the per-step series."""
     job_plan = plan(params, moves)
@@ -167,6 +202,32 @@ class _Settled:
 
     def sample(self, t: Any) -> tuple[Array, Array, Array]:
         return self.plan.sample(t)
+
+
+def series_of_run(params: Params, moves: list[Move], job_plan: JobPlan, loop_series: Array,
+                  speed: Array) -> Array:
+    """The job's per-step ``COLUMNS`` from a run's recorded loop series (simulation.COLUMNS:
+    a cell's bag, `pmech run`) and the point's speed per step: the laser by the same rule,
+    from the plan and the recorded authority."""
+    from .simulation import AUTHORITY_CODE, COLUMNS as LOOP
+    col = {n: loop_series[:, i] for i, n in enumerate(LOOP)}
+    names = {code: name for name, code in AUTHORITY_CODE.items()}
+    t, x, y = col["t"], col["x"], col["y"]
+    rows = []
+    end = float(job_plan.duration or 0.0)
+    for k in range(len(t)):
+        tk = min(float(t[k]), end)
+        mode, power, feed = job_plan.laser_at(tk)
+        v_ref = math.hypot(*job_plan.sample1(tk)[1])
+        authority = names[int(round(col["authority"][k]))]
+        piece, _ = job_plan.piece_at(job_plan.state(tk)[0])
+        rows.append([t[k], x[k], y[k], speed[k], laser_power(mode, power, feed, v_ref,
+                                                             authority),
+                     0.0, 1.0 if mode != "off" else 0.0, 1.0 if piece.blend else 0.0])
+    out = np.array(rows)
+    cut = out[:, 6] > 0
+    out[:, 5] = np.where(cut, distance_to_path(moves, out[:, 1:3]), 0.0)
+    return out
 
 
 def programmed_time(moves: list[Move], rapid_feed: float) -> float:

@@ -269,7 +269,8 @@ class TrajectoryParams:
     """``trajectory.*``"""
 
     # trajectory (paper: x = 0, y = 0.7 sin t)
-    kind: str = _spec("str", "sine", "", "reference law", choices=("sine", "path", "fourier"))
+    kind: str = _spec("str", "sine", "", "reference law", choices=("sine", "path", "fourier",
+                                                                  "job"))
     center: tuple[float, float] = _spec(
         "float_array", (0.0, 0.0), "m", "sine: centre (x, y)", size=2
     )
@@ -280,6 +281,9 @@ class TrajectoryParams:
     path: str = _spec(
         "str", "", "", "path: 'M x y; L x y; A cx cy angle; P x y T' (see trajectory.py)"
     )
+    job_file: str = _spec(
+        "str", "", "", "job: a G-code (.nc .gcode .ngc) or DXF file, planned with job.* "
+        "(core/job.py); every node reads it, so give a path they all see")
     feed_rate: float = _spec(
         "float", 0.1, "m/s", "path: feed rate on lines and arcs", positive=True, high=100.0
     )

@@ -303,6 +303,9 @@ def from_params(params: Params, start: ArrayLike | None = None) -> Law:
                                np.array(params.dynamics.gravity),
                                law.omega * float(params.simulation.duration_s))
         return law
+    if params.trajectory.kind == "job":
+        from .job import job_law  # the job planner builds on this module
+        return job_law(params)
     if params.trajectory.kind == "fourier":
         return FourierLaw(params.trajectory.center, (params.trajectory.fourier_x,
                                                      params.trajectory.fourier_y),
