@@ -146,3 +146,17 @@ def test_a_job_through_the_ros_cell_cuts_what_the_offline_loop_cuts(tmp_path):
         assert b[key] == pytest.approx(a[key], rel=1e-9, abs=1e-12), key
     assert b["cell"]["steps_recorded"] == b["cell"]["steps_expected"]
     assert (tmp_path / "cell" / "cell" / "bag" / "metadata.yaml").exists()
+
+
+def test_a_node_given_a_bad_job_file_stops_at_start_naming_it(tmp_path):
+    from tests.rosutil import new_domain, ros_env
+    bad = tmp_path / "bad.nc"
+    bad.write_text("G21\nG1 X1 F600\nG7\n")
+    for job_file, words in ((tmp_path / "none.nc", "No such file"),
+                            (bad, "line 3: G7 is not supported")):
+        r = subprocess.run([sys.executable, "-m", "pmech_ros.nodes.trajectory_node",
+                            "--ros-args", "--params-file", str(PAPER), "-p",
+                            "trajectory.kind:=job", "-p", f"trajectory.job_file:={job_file}"],
+                           cwd=ROOT, env=ros_env(new_domain()), capture_output=True,
+                           text=True, timeout=60)
+        assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr

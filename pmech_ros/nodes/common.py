@@ -31,6 +31,7 @@ from std_srvs.srv import Trigger
 from ..core import params as P
 from ..core.safety import peer_stale
 from ..core.params import Params
+from ..core.trajectory import PathError
 from ..interfaces.cdr import JointStateData
 from ..interfaces.layouts import BadMessage, decode_joint_state
 from ..interfaces.stamps import ns_of_step, split_ns, step_of_ns
@@ -469,6 +470,9 @@ def run_node(factory: Callable[[], Node], drain_s: float = 0.0) -> int:
             node = factory()
         except P.ConfigError as e:
             print(f"{name}: bad parameter: {e}", file=sys.stderr)
+            return 2
+        except PathError as e:  # a path or job file that cannot run (names the line)
+            print(f"{name}: bad trajectory: {e}", file=sys.stderr)
             return 2
         done = getattr(node, "done", None)
         spin([node], done, drain_s)
