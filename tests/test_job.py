@@ -95,22 +95,21 @@ def test_the_sample_jobs_meet_their_targets_on_the_ideal_plant(tmp_path, program
     assert 0.5 < s["laser_on_fraction"] < 0.95
 
 
-def test_a_job_across_type_ii_is_carried_by_the_auxiliary_drives(tmp_path):
-    r = pmech("job", str(JOBS / "crossing.nc"), "--config", str(PAPER), "--config",
-              str(JOBS / "crossing.yaml"), "--out", str(tmp_path), "--json")
-    assert r.returncode == 0, r.stderr
-    s = json.loads(r.stdout)
+def test_a_job_across_type_ii_is_carried_by_the_auxiliary_drives():
+    p = P.load_files([PAPER, JOBS / "crossing.yaml"])
+    s = J.run(p, J.load_moves(p, str(JOBS / "crossing.nc"))).summary
     assert len(s["singular_crossings"]) == 2 and len(s["handovers"]) >= 1
     assert s["contour_error_max_m"] <= 10e-6 and s["result"] == "ok"
     assert max(s["peak_aux_torque_nm"]) <= 20.0
 
 
 def test_a_point_out_of_reach_names_its_line(tmp_path):
+    from pmech_ros.core.planner import PlanError
     program = tmp_path / "far.nc"
     program.write_text("G21\nG1 X0 Y0 F600\nG1 X0 Y900\n")
-    r = pmech("job", str(program), "--config", str(PAPER), "--set", "job.origin=[0.0, 0.6]",
-              "--out", str(tmp_path / "out"))
-    assert r.returncode == 2 and "line 3" in r.stderr and "outside the workspace" in r.stderr
+    p = P.override(P.load_file(PAPER), **{"job.origin": [0.0, 0.6]})
+    with pytest.raises(PlanError, match="line 3: point .* outside the workspace"):
+        J.plan(p, J.load_moves(p, str(program)))
     bad = tmp_path / "bad.nc"
     bad.write_text("G21\nG1 X1 F600\nG5 X2\n")
     r = pmech("job", str(bad), "--config", str(PAPER), "--out", str(tmp_path / "o2"))
