@@ -20,7 +20,7 @@ demo: setup
 	$(BIN)/pmech run --config config/paper.yaml --out out/demo --force --plot
 
 test: setup
-	$(BIN)/python -m pytest -q tests
+	$(BIN)/python -m pytest -q --durations=12 tests
 
 # the quick loop: everything that starts no ROS process
 test-fast: setup
