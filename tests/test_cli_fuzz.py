@@ -47,6 +47,14 @@ NUMBERS = {
     "replay " + str(SAMPLE) + "   ": (["--duration", "{v}"], ["0", "-1"]),
     "bench kinematics": (["--points", "{v}"], ["0", "-3", "x"]),
     "bench soak": (["--duration", "{v}"], ["0", "-1"]),
+    "calibrate": (["--plan", "{v}"], ["0", "-3", "x", "2"]),
+    "calibrate nope.csv": (["--holdout", "{v}"], ["-0.1", "1.5", "nan"]),
+    "job config/jobs/bracket.nc --out {tmp}/j": (["--set", "job.origin={v}"],
+                                                 ["[0]", "x", "[nan, 0.6]"]),
+    "job config/jobs/lettering.nc --out {tmp}/j": (["--set", "job.max_accel_m_s2={v}"],
+                                                   ["0", "-1", "nan"]),
+    "excite --out {tmp}/e": (["--speed", "{v}"], ["0", "-1", "nan"]),
+    "identify nope": (["--smooth", "{v}"], ["0", "-1", "x"]),
 }
 CASES = [(cmd.strip(), [a.replace("{v}", v) for a in args])
          for cmd, (args, values) in NUMBERS.items() for v in values]
@@ -63,6 +71,11 @@ CASES += [
     ("ik --point 5 5", []),  # unreachable
     ("replay", ["nope.mcap"]),
     ("plot", ["nope", "-o", "{tmp}/p.png"]),
+    ("job", ["nope.nc", "--out", "{tmp}/j"]),
+    ("job", ["README.md", "--out", "{tmp}/j"]),
+    ("job config/jobs/bracket.nc --out {tmp}/j", ["--set", "job.origin=[5.0, 5.0]"]),
+    ("identify", ["nope", "--config", "nope.yaml"]),
+    ("calibrate", ["README.md"]),
     ("bag info", ["nope"]),
     ("bag recover", ["nope"]),
     ("bag export", ["nope", "--csv", "{tmp}/e"]),

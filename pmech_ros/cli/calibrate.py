@@ -17,7 +17,10 @@ def cmd_calibrate(args: argparse.Namespace) -> None:
     p = load_config(args.config, args.set)
     geom = kin.Geometry.from_params(p)
     if args.plan is not None:
-        poses = cal.plan(geom, args.plan, args.mode or p.control.working_mode)
+        try:
+            poses = cal.plan(geom, args.plan, args.mode or p.control.working_mode)
+        except cal.CalibrationError as e:
+            raise UsageError(str(e)) from None
         text = cal.points_csv(poses)
         if args.output:
             Path(args.output).write_text(text)
