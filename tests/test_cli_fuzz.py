@@ -133,7 +133,7 @@ def test_pmech_help_describes_the_commands():
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0
     for cmd in ("ik", "fk", "accuracy", "simulate", "analyze", "run", "replay", "plot", "bag",
-                "bench"):
+                "bench", "job", "calibrate", "excite", "identify"):
         assert f"    {cmd}" in r.stdout, cmd
     assert str(PAPER.name) in subprocess.run(
         [sys.executable, "-m", "pmech_ros.cli.main", "simulate", "--help"], cwd=ROOT,

@@ -146,7 +146,9 @@ def _lazy(module: str, func: str) -> Callable[[argparse.Namespace], None]:
 DESCRIPTION = """Simulation and control of the five-bar laser-beam steering mechanism.
 
 Position problems (ik, fk), accuracy, the offline closed loop (simulate, analyze), the ROS 2
-cell (run), bags (replay, plot, bag), benchmarks (bench). `pmech <command> --help` for each.
+cell (run), bags (replay, plot, bag), laser jobs from G-code or DXF (job), the real
+mechanism's geometry and dynamics (calibrate, excite, identify), benchmarks (bench).
+`pmech <command> --help` for each.
 Errors are one line on stderr and exit code 2; Ctrl-C says what was kept (exit code 130); a
 cell run that lost control (stopped) or went to FAULT prints its summary, then one line why,
 and exits with code 3."""
