@@ -59,6 +59,12 @@ topics:
     publishers:
     - plant_node
     subscribers: []
+  laser:
+    type: sensor_msgs/msg/JointState
+    qos: loop
+    publishers:
+    - supervisor_node
+    subscribers: []
   markers:
     type: visualization_msgs/msg/MarkerArray
     qos: view

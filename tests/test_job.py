@@ -145,6 +145,18 @@ def test_a_job_through_the_ros_cell_cuts_what_the_offline_loop_cuts(tmp_path):
         assert b[key] == pytest.approx(a[key], rel=1e-9, abs=1e-12), key
     assert b["cell"]["steps_recorded"] == b["cell"]["steps_expected"]
     assert (tmp_path / "cell" / "cell" / "bag" / "metadata.yaml").exists()
+    # the beam the supervisor published on `laser`, step by step, is the offline rule's
+    from pmech_ros.bag.reader import laser_from_bag
+    sent = laser_from_bag(tmp_path / "cell" / "cell" / "bag", 1000.0)
+    rows = np.loadtxt(tmp_path / "offline" / "job.csv", delimiter=",", skiprows=1)
+    assert len(sent) == len(rows)
+    assert np.array_equal([sent[k] for k in range(len(rows))], rows[:, 4])
+    # and `pmech plot` draws it
+    r = pmech("plot", str(tmp_path / "cell" / "cell" / "bag"), "-o", str(tmp_path / "p.png"),
+              "--json")
+    assert r.returncode == 0, r.stderr
+    ranges = json.loads(r.stdout.splitlines()[-1])["ranges"]
+    assert ranges["laser power (0..1)"] == pytest.approx([-0.05, 1.05])
 
 
 def test_a_node_given_a_bad_job_file_stops_at_start_naming_it(tmp_path):

@@ -25,7 +25,8 @@ from ..core.simulation import AUTHORITY_CODE
 from ..interfaces import cdr
 from ..interfaces.cdr import JointStateData
 from ..interfaces.contract import PER_STEP, namespace_prefix
-from ..interfaces.layouts import (ERROR, BadMessage, DriveCommand, JointStates, ReferenceSample,
+from ..interfaces.layouts import (ERROR, BadMessage, DriveCommand, JointStates, LaserCommand,
+                                  ReferenceSample,
                                   SupervisorState, TorqueRequest, decode_joint_state)
 from ..interfaces.stamps import step_of_ns
 
@@ -160,6 +161,19 @@ def joint_states_from_bag(bag: str | Path, namespace: str = "") -> dict[str, np.
     return {"t": np.array([js.k * 1e-9 for js in rows]),
             **{f: np.array([getattr(js, f) for js in rows], dtype=float)
                for f in ("q", "q_dot", "phi", "phi_dot", "effort_main", "effort_aux")}}
+
+
+def laser_from_bag(bag: str | Path, rate_hz: float, namespace: str = "") -> dict[int, float]:
+    """The ``laser`` topic of a job run: step k -> commanded power (empty: no job)."""
+    topic = f"{namespace_prefix(namespace)}/laser"
+    out: dict[int, float] = {}
+    for _, _, _, data in iter_raw(bag, {topic}):
+        try:
+            cmd = LaserCommand.decode(_joints(data), rate_hz)
+        except BadMessage as e:
+            raise BagError(f"{bag}: {topic}: {e}") from None
+        out.setdefault(cmd.k, cmd.power)
+    return out
 
 
 def series_from_bag(bag: str | Path, params: Params, namespace: str = ""

@@ -231,9 +231,12 @@ def cmd_plot(args: argparse.Namespace) -> None:
                             "its loop topics share no step")
                          + f" (namespace '{namespace or '/'}'; `pmech bag info` lists what "
                            "it has)")
+    from ..bag.reader import laser_from_bag
+    rate = float(params.simulation.rate_hz)
     ranges = plots.run_figure(series, out, f"{args.bag}: {params.control.working_mode}, "
                               f"{params.supervisor.strategy}",
-                              params.supervisor.torque_limit_nm)
+                              params.supervisor.torque_limit_nm,
+                              laser_from_bag(args.bag, rate, namespace), rate)
     print(f"{out}: {len(series)} steps, {series[-1, 0]:.3f} s")
     if getattr(args, "json", False):
         print(json.dumps({"steps": len(series), "ranges": ranges}))

@@ -98,6 +98,13 @@ def through_cell(args: argparse.Namespace, p: Any, path: Path, moves: Any, out: 
     _, v = idf.points(p, idf.Samples(**joint_states_from_bag(out / "cell" / "bag",
                                                              args.namespace or "")))
     series = J.series_of_run(p, moves, job_plan, loop, np.hypot(v[:, 0], v[:, 1]))
+    # the beam as the supervisor commanded it, from the bag's `laser` topic (a step without
+    # one had no beam: the figures count what was sent, not what the rule would give)
+    from ..bag.reader import laser_from_bag
+    sent = laser_from_bag(out / "cell" / "bag", float(p.simulation.rate_hz),
+                          args.namespace or "")
+    steps = np.rint(series[:, 0] * float(p.simulation.rate_hz)).astype(int)
+    series[:, 4] = [sent.get(int(k), 0.0) for k in steps]
     summary = cell | J.quality(p, moves, job_plan, series, p.dt)
     summary["faults"] = cell["cell"].get("supervisor_faults", [])
     if lost is not None:

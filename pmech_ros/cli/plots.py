@@ -55,20 +55,29 @@ def _panel(ax: Any, c: Mapping[str, np.ndarray], which: int, limit: float | None
     ax.legend(loc="upper right", fontsize=8)
 
 
-def run_figure(series: np.ndarray, path: Path, title: str = "", limit: float | None = None
+def run_figure(series: np.ndarray, path: Path, title: str = "", limit: float | None = None,
+               laser: Mapping[int, float] | None = None, rate_hz: float = 1000.0
                ) -> dict[str, tuple[float, float]]:
-    """All four panels stacked on one time axis; returns each panel's y-axis limits (and the
-    time axis) so a caller can check what was drawn."""
+    """All four panels stacked on one time axis (a fifth, the laser's commanded power, for a
+    job's bag); returns each panel's y-axis limits (and the time axis) so a caller can check
+    what was drawn."""
     c = _columns(series)
-    fig, axes = plt.subplots(4, 1, figsize=(10, 11), sharex=True)
-    for i, ax in enumerate(axes):
+    n = 5 if laser else 4
+    fig, axes = plt.subplots(n, 1, figsize=(10, 11 + 2 * (n - 4)), sharex=True)
+    for i, ax in enumerate(axes[:4]):
         _panel(ax, c, i, limit)
+    if laser:
+        ks = np.array(sorted(laser))
+        axes[4].step(ks / rate_hz, [laser[k] for k in ks], where="post", color="tab:red",
+                     lw=0.9)
+        axes[4].set_ylabel("laser power (0..1)")
+        axes[4].set_ylim(-0.05, 1.05)
     axes[-1].set_xlabel("time t (s)")
     fig.suptitle(title or "pmech run")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     ranges = {name: tuple(float(v) for v in ax.get_ylim())
-              for name, ax in zip(PANELS, axes, strict=False)}
+              for name, ax in zip((*PANELS, "laser power (0..1)"), axes, strict=False)}
     ranges["time t (s)"] = tuple(float(v) for v in axes[-1].get_xlim())
     plt.close(fig)
     return ranges

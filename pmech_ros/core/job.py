@@ -163,15 +163,16 @@ def run(params: Params, moves: list[Move]) -> JobRun:
     report = traj.check_path(geom, str(p.control.working_mode), job_plan,
                              float(job_plan.duration or 0.0), float(p.simulation.rate_hz))
     job_plan.hold_s = 1.0 / float(p.simulation.rate_hz)
-    loop = sim.Loop(p, law=_Settled(job_plan, float(params.job.settle_s)))
+    law = _Settled(job_plan, float(params.job.settle_s))
+    loop = sim.Loop(p, law=law)
     rows, job_rows = [], []
     for k in range(loop.n_steps + 1):
         ref = loop.reference(k)
         js = loop.plant.measure()
         req, cmd = loop.control(ref, js)
         t = k * loop.dt
-        mode, power, feed = job_plan.laser_at(min(t, float(job_plan.duration or 0.0)))
-        cmd_power = laser_power(mode, power, feed, math.hypot(*ref.x_dot), cmd.authority)
+        mode, _, _ = job_plan.laser_at(min(t, float(job_plan.duration or 0.0)))
+        cmd_power = law.laser(t, cmd.authority)
         true_speed = math.hypot(*js.x_dot)
         piece, _ = job_plan.piece_at(job_plan.state(min(t, float(job_plan.duration or 0)))[0])
         rows.append(sim.row(ref, js, req, cmd, loop.model))
@@ -202,6 +203,13 @@ class _Settled:
 
     def sample(self, t: Any) -> tuple[Array, Array, Array]:
         return self.plan.sample(t)
+
+    def laser(self, t: float, authority: str) -> float:
+        """The beam's power at time t under ``authority`` (the rule of laser_power, with the
+        planned speed): what the supervisor publishes on ``laser`` each step."""
+        tk = min(t, float(self.plan.duration or 0.0))
+        mode, power, feed = self.plan.laser_at(tk)
+        return laser_power(mode, power, feed, math.hypot(*self.plan.sample1(tk)[1]), authority)
 
 
 def series_of_run(params: Params, moves: list[Move], job_plan: JobPlan, loop_series: Array,

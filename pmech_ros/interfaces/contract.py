@@ -55,6 +55,9 @@ TOPICS: dict[str, Topic] = {
                               ("supervisor_node",), (), per_step=True),
     "output_point": Topic("geometry_msgs/msg/PointStamped", "loop", ("plant_node",), (),
                           per_step=True),
+    # a job's beam (trajectory.kind job): one per step, with the drive command; the laser
+    # source's driver subscribes (msg_docs/README.md)
+    "laser": Topic("sensor_msgs/msg/JointState", "loop", ("supervisor_node",), ()),
     "markers": Topic("visualization_msgs/msg/MarkerArray", "view", ("plant_node",), ()),
     "clock": Topic("rosgraph_msgs/msg/Clock", "loop", ("plant_node",), (),
                    root_name="/clock"),

@@ -201,6 +201,28 @@ class DriveCommand:
         return cls(step_of_ns(msg.stamp_ns, rate_hz), _pair(e, 0), _pair(e, 2))
 
 
+LASER_NAMES = ("laser",)
+
+
+@dataclass(frozen=True)
+class LaserCommand:
+    """``laser``: the beam's power for step k, 0..1 (0: off), as the supervisor commands it
+    with that step's drive command (core/job.py's rule and interlock)."""
+
+    k: int
+    power: float
+
+    def encode(self, rate_hz: float) -> bytes:
+        return cdr.encode(ns_of_step(self.k, rate_hz), LASER_NAMES, (self.power,), (), ())
+
+    @classmethod
+    def decode(cls, msg: JointStateData, rate_hz: float) -> LaserCommand:
+        p = read_joints(msg, LASER_NAMES, ("position",))["position"]
+        if not 0.0 <= p[0] <= 1.0:
+            raise BadMessage(f"laser power {p[0]!r} outside 0..1")
+        return cls(step_of_ns(msg.stamp_ns, rate_hz), float(p[0]))
+
+
 ZERO = (0.0, 0.0)
 
 

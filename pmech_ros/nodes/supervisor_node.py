@@ -41,6 +41,7 @@ from ..core.supervisor import AUX, FAULT, HOLD, STOP, Command, Supervisor
 from ..interfaces import cdr
 from ..interfaces.cdr import JointStateData
 from ..interfaces.layouts import (ERROR, OK, WARN, BadMessage, DriveCommand, JointStates,
+                                  LaserCommand,
                                   SupervisorState, TorqueRequest)
 from ..interfaces.stamps import step_of_ns
 from .common import ManagedNode, run_node, stale_after, take_joints
@@ -63,6 +64,7 @@ class SupervisorNode(ManagedNode):
         self.state_sub: Any = None  # joint_states, from the first FAULT on
         self.pub = self.create_publisher(JointState, "drive_command", LOOP_QOS)
         self.state_pub = self.create_publisher(DiagnosticArray, "supervisor/state", LOOP_QOS)
+        self.laser_pub = self.create_publisher(JointState, "laser", LOOP_QOS)
         self.request_topic = self.subscribe_joints("torque_request", self.on_request).topic_name
         self.state_topic = self.resolve_topic_name("joint_states")
         self.offer_rearm(lambda: self.core.rearm(self.graph(), self.request_age()),
@@ -76,7 +78,11 @@ class SupervisorNode(ManagedNode):
     def configure_node(self) -> None:
         # the run's last step, as the plant counts it: requests that end there end the run,
         # they are not stale (the plant drains 0.2 s before it exits, beyond the watchdog)
-        final_step, _ = sim.steps_for(self.params, traj.from_params(self.params))
+        law = traj.from_params(self.params)
+        final_step, _ = sim.steps_for(self.params, law)
+        # a job's laser, commanded here with each drive command: so the interlock (off
+        # unless the authority follows the path) acts within the very step
+        self.job_law = law if self.params.trajectory.kind == "job" else None
         self.core = Supervisor(self.params, final_step)
         self.model = self.core.model
         self.brake = JointBrake.from_params(self.params)
@@ -249,7 +255,14 @@ class SupervisorNode(ManagedNode):
                                 level).encode(self.rate_hz)
         self.pub.publish(out)
         self.state_pub.publish(state)
+        if self.job_law is not None:
+            self.laser_pub.publish(LaserCommand(k, self.laser_power(k, cmd)).encode(
+                self.rate_hz))
         return out, state
+
+    def laser_power(self, k: int, cmd: Command) -> float:
+        assert self.job_law is not None
+        return float(self.job_law.laser(k * self.dt, cmd.authority))
 
     def diagnose(self) -> None:
         cmd = self.last_cmd
