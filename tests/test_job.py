@@ -171,3 +171,29 @@ def test_a_node_given_a_bad_job_file_stops_at_start_naming_it(tmp_path):
                            cwd=ROOT, env=ros_env(new_domain()), capture_output=True,
                            text=True, timeout=60)
         assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr
+
+
+def test_the_beam_goes_off_in_the_step_the_cell_stops(tmp_path):
+    """A following-error window of 0.4 um (the job tracks within 0.56 um) trips mid-cut, at
+    step 345: the supervisor stops and holds, and from that very step the `laser` it sends is 0
+    (the interlock), while it was on before. Lockstep, so the place repeats."""
+    from pmech_ros.bag.reader import laser_from_bag, series_from_bag, bag_params
+    from pmech_ros.core.simulation import AUTHORITY_CODE
+    from tests.rosutil import new_domain
+    from tests.rosutil import pmech as ros_pmech
+    r = ros_pmech(new_domain(), "job", str(JOBS / "lettering.nc"), "--config", str(PAPER),
+                  "--config", str(JOBS / "bracket.yaml"), "--set",
+                  "supervisor.following_error_m=4e-7", "--cell", "--out", str(tmp_path),
+                  "--json")
+    assert r.returncode == 0, r.stderr  # the job's figures were made; the run says why
+    s = json.loads(r.stdout)
+    assert s["result"].startswith("stopped: controller_node: following error"), s["result"]
+    bag = tmp_path / "cell" / "bag"
+    params = bag_params(bag)
+    series, _ = series_from_bag(bag, params)
+    sent = laser_from_bag(bag, 1000.0)
+    following = {AUTHORITY_CODE[a] for a in J.FOLLOWING}
+    authority = {int(round(row[0] * 1000)): int(row[21]) for row in series}
+    stopped = [k for k, a in authority.items() if a not in following]
+    assert stopped and any(p > 0 for k, p in sent.items() if k < min(stopped))
+    assert all(sent.get(k, 0.0) == 0.0 for k in stopped)
