@@ -150,44 +150,29 @@ def job_law(params: Params) -> traj.Law:
         job_plan = plan(params, load_moves(params, str(params.trajectory.job_file)))
     except (gcode.GcodeError, dxf.DxfError, PlanError) as e:
         raise traj.PathError(f"trajectory.job_file: {e}") from None
+    return settled(params, job_plan)
+
+
+def settled(params: Params, job_plan: JobPlan) -> _Settled:
+    """The plan as the loop's reference law: fed each period's mean acceleration, held at
+    its end for job.settle_s (offline and in every node of the cell alike)."""
     job_plan.hold_s = params.dt
     return _Settled(job_plan, float(params.job.settle_s))
 
 
 def run(params: Params, moves: list[Move]) -> JobRun:
-    """Plan and run the job offline; summary.json's keys and the per-step series."""
+    """Plan and run the job offline; summary.json's keys and the per-step series (built as
+    a cell's are, from the loop's series: `series_of_run`)."""
     job_plan = plan(params, moves)
-    p = override(params, **{"trajectory.kind": "path", "simulation.duration_s":
-                            float(job_plan.duration or 0.0) + float(params.job.settle_s)})
-    geom = Geometry.from_params(p)
-    report = traj.check_path(geom, str(p.control.working_mode), job_plan,
-                             float(job_plan.duration or 0.0), float(p.simulation.rate_hz))
-    job_plan.hold_s = 1.0 / float(p.simulation.rate_hz)
-    law = _Settled(job_plan, float(params.job.settle_s))
-    loop = sim.Loop(p, law=law)
-    rows, job_rows = [], []
-    for k in range(loop.n_steps + 1):
-        ref = loop.reference(k)
-        js = loop.plant.measure()
-        req, cmd = loop.control(ref, js)
-        t = k * loop.dt
-        mode, _, _ = job_plan.laser_at(min(t, float(job_plan.duration or 0.0)))
-        cmd_power = law.laser(t, cmd.authority)
-        true_speed = math.hypot(*js.x_dot)
-        piece, _ = job_plan.piece_at(job_plan.state(min(t, float(job_plan.duration or 0)))[0])
-        rows.append(sim.row(ref, js, req, cmd, loop.model))
-        job_rows.append([t, js.x[0], js.x[1], true_speed, cmd_power, 0.0,
-                         1.0 if mode != "off" else 0.0, 1.0 if piece.blend else 0.0])
-        if k < loop.n_steps:
-            loop.plant.step(cmd.main, cmd.aux, loop.dt)
-    series = np.array(job_rows)
-    cut = series[:, 6] > 0
-    series[:, 5] = np.where(cut, distance_to_path(moves, series[:, 1:3]), 0.0)
-    loop_series = np.array(rows)
-    base = sim.summarize(p, loop_series, report["singular_crossings"])
-    base["events"] = [e.as_dict() for e in loop.supervisor.events]
-    summary = base | quality(params, moves, job_plan, series, loop.dt)
-    summary["faults"] = [e.as_dict() for e in loop.supervisor.events if e.target == FAULT]
+    law = settled(params, job_plan)
+    p = override(params, **{"trajectory.kind": "path",
+                            "simulation.duration_s": float(law.duration or 0.0)})
+    speeds: list[float] = []
+    base, loop_series = sim.simulate(p, on_sample=lambda k, js: speeds.append(
+        math.hypot(*js.x_dot)), law=law)
+    series = series_of_run(params, moves, job_plan, loop_series, np.array(speeds))
+    summary = base | quality(params, moves, job_plan, series, params.dt)
+    summary["faults"] = [e for e in base["events"] if e["to"] == FAULT]
     return JobRun(summary, series, loop_series)
 
 
@@ -223,15 +208,14 @@ def series_of_run(params: Params, moves: list[Move], job_plan: JobPlan, loop_ser
     t, x, y = col["t"], col["x"], col["y"]
     rows = []
     end = float(job_plan.duration or 0.0)
+    law = _Settled(job_plan, 0.0)
     for k in range(len(t)):
         tk = min(float(t[k]), end)
-        mode, power, feed = job_plan.laser_at(tk)
-        v_ref = math.hypot(*job_plan.sample1(tk)[1])
-        authority = names[int(round(col["authority"][k]))]
+        mode, _, _ = job_plan.laser_at(tk)
+        power = law.laser(tk, names[int(round(col["authority"][k]))])
         piece, _ = job_plan.piece_at(job_plan.state(tk)[0])
-        rows.append([t[k], x[k], y[k], speed[k], laser_power(mode, power, feed, v_ref,
-                                                             authority),
-                     0.0, 1.0 if mode != "off" else 0.0, 1.0 if piece.blend else 0.0])
+        rows.append([t[k], x[k], y[k], speed[k], power, 0.0, 1.0 if mode != "off" else 0.0,
+                     1.0 if piece.blend else 0.0])
     out = np.array(rows)
     cut = out[:, 6] > 0
     out[:, 5] = np.where(cut, distance_to_path(moves, out[:, 1:3]), 0.0)

@@ -78,11 +78,12 @@ def row(ref: Reference, js: JointSample, req: Requests, cmd: Command, model: Mod
 
 
 def simulate(params: Params, progress: Callable[[int, int], None] | None = None,
-             on_sample: Callable[[int, JointSample], None] | None = None
-             ) -> tuple[dict[str, Any], Array]:
+             on_sample: Callable[[int, JointSample], None] | None = None,
+             law: traj.Law | None = None) -> tuple[dict[str, Any], Array]:
     """Run the loop; return (summary, time series with ``COLUMNS``). ``on_sample(k, js)``
-    sees each step's joint states as the plant node would publish them."""
-    loop = Loop(params)
+    sees each step's joint states as the plant node would publish them; ``law`` replaces
+    the configured reference law."""
+    loop = Loop(params, law)
     rows = []
     for k in range(loop.n_steps + 1):
         ref = loop.reference(k)
