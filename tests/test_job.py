@@ -185,7 +185,7 @@ def test_the_beam_goes_off_in_the_step_the_cell_stops(tmp_path):
                   "--config", str(JOBS / "bracket.yaml"), "--set",
                   "supervisor.following_error_m=4e-7", "--cell", "--out", str(tmp_path),
                   "--json")
-    assert r.returncode == 0, r.stderr  # the job's figures were made; the run says why
+    assert r.returncode == 3, r.stderr  # the figures are written, and the exit says why
     s = json.loads(r.stdout)
     assert s["result"].startswith("stopped: controller_node: following error"), s["result"]
     bag = tmp_path / "cell" / "bag"

@@ -50,9 +50,15 @@ def cmd_job(args: argparse.Namespace) -> None:
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if args.json:
         print(json.dumps(summary, indent=2))
-        return
-    s = summary
-    print("\n".join([
+    else:
+        print(job_text(summary, path, moves, out))
+    if summary["result"] != "ok":  # after the summary: it says what was cut
+        from .common import LostControl
+        raise LostControl(f"the job did not end as planned: {summary['result']}")
+
+
+def job_text(s: dict[str, Any], path: Path, moves: Any, out: Path) -> str:
+    return "\n".join([
         f"job: {path.name}: {len(moves)} moves, {s['path_length_m'] * 1e3:.1f} mm of cut -> "
         f"{out}",
         f"  contour error    max {s['contour_error_max_m'] * 1e6:.3g} um, rms "
@@ -64,7 +70,7 @@ def cmd_job(args: argparse.Namespace) -> None:
         f"within ±{s['energy_per_length_spread']:.2%} outside blends",
         f"  main torque      peak {max(s['peak_main_torque_nm']):.3g} N m, "
         f"{len(s['handovers'])} handover(s), {len(s['faults'])} FAULT(s)",
-        *([f"  RESULT           {s['result']}"] if s["result"] != "ok" else [])]))
+        *([f"  RESULT           {s['result']}"] if s["result"] != "ok" else [])])
 
 
 def through_cell(args: argparse.Namespace, p: Any, path: Path, moves: Any, out: Path) -> Any:
