@@ -133,12 +133,13 @@ def test_a_job_through_the_ros_cell_cuts_what_the_offline_loop_cuts(tmp_path):
     lockstep cell runs it, and the job's figures from the bag equal the offline ones."""
     from tests.rosutil import new_domain
     from tests.rosutil import pmech as ros_pmech
-    common = (str(JOBS / "lettering.nc"), "--config", str(PAPER), "--config",
-              str(JOBS / "bracket.yaml"), "--json")
-    offline = pmech("job", *common, "--out", str(tmp_path / "offline"))
-    cell = ros_pmech(new_domain(), "job", *common, "--cell", "--out", str(tmp_path / "cell"))
-    assert offline.returncode == 0 and cell.returncode == 0, offline.stderr + cell.stderr
-    a = json.loads(offline.stdout)
+    p = P.load_files([PAPER, JOBS / "bracket.yaml"])
+    offline = J.run(p, J.load_moves(p, str(JOBS / "lettering.nc")))
+    cell = ros_pmech(new_domain(), "job", str(JOBS / "lettering.nc"), "--config", str(PAPER),
+                     "--config", str(JOBS / "bracket.yaml"), "--json", "--cell", "--out",
+                     str(tmp_path / "cell"))
+    assert cell.returncode == 0, cell.stderr
+    a = offline.summary
     b = json.loads(cell.stdout)  # the cell run's own summary went to stderr
     for key in ("contour_error_max_m", "contour_error_rms_m", "cycle_time_s",
                 "energy_per_length_spread", "laser_on_fraction", "max_tracking_error_m"):
@@ -148,7 +149,7 @@ def test_a_job_through_the_ros_cell_cuts_what_the_offline_loop_cuts(tmp_path):
     # the beam the supervisor published on `laser`, step by step, is the offline rule's
     from pmech_ros.bag.reader import laser_from_bag
     sent = laser_from_bag(tmp_path / "cell" / "cell" / "bag", 1000.0)
-    rows = np.loadtxt(tmp_path / "offline" / "job.csv", delimiter=",", skiprows=1)
+    rows = offline.series
     assert len(sent) == len(rows)
     assert np.array_equal([sent[k] for k in range(len(rows))], rows[:, 4])
     # and `pmech plot` draws it
