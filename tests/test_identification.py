@@ -140,3 +140,23 @@ def test_bad_bags_say_why(tmp_path):
     gappy = idf.Samples(t, *(np.zeros((len(t), 2)) for _ in range(6)))
     with pytest.raises(idf.IdentificationError, match="not evenly spaced"):
         idf.identify(P.load_file(PAPER), gappy)
+
+
+def test_simulate_writes_a_bag_other_tools_read(tmp_path):
+    """`pmech simulate --bag`: joint_states and output_point, one per step, stamped k/rate,
+    read by rosbags (an independent reader) with the same values as the offline run."""
+    from rosbags.highlevel import AnyReader
+    r = pmech("simulate", "--config", str(PAPER), "--out", str(tmp_path), "--duration", "0.2",
+              "--bag", "--quiet")
+    assert r.returncode == 0, r.stderr
+    with AnyReader([tmp_path / "bag"]) as reader:
+        msgs = [(c.topic, reader.deserialize(raw, c.msgtype))
+                for c, _, raw in reader.messages()]
+    states = [m for t, m in msgs if t == "/joint_states"]
+    points = [m for t, m in msgs if t == "/output_point"]
+    assert len(states) == len(points) == 201
+    assert [s.header.stamp.sec * 10 ** 9 + s.header.stamp.nanosec for s in states[:3]] == [
+        0, 1_000_000, 2_000_000]
+    assert list(states[0].name) == ["q1", "q2", "phi1", "phi2"] and len(states[0].effort) == 4
+    rows = np.loadtxt(tmp_path / "timeseries.csv", delimiter=",", skiprows=1)
+    assert points[-1].point.y == pytest.approx(rows[-1, 4], abs=1e-12)
