@@ -161,30 +161,33 @@ class JobPlan:
                 if dk > 0:
                     v_cap[j] = min(v_cap[j], math.sqrt(max_accel_step / dk))
         v_cap[0] = v_cap[-1] = 0.0
-        v = v_cap.copy()
         ds_ = np.diff(s)
-        for i in range(len(s) - 1):  # forward: speed up within the acceleration left
-            v[i + 1] = min(v[i + 1], self._reach(v[i], v[i + 1], curv[i], curv[i + 1],
-                                                 ds_[i]))
-        for i in range(len(s) - 1, 0, -1):  # backward: slow down in time
-            v[i - 1] = min(v[i - 1], self._reach(v[i], v[i - 1], curv[i], curv[i - 1],
-                                                 ds_[i - 1]))
+        # per cell, the quadratic of _reach: c u^2 - 2 u0 u + u0^2 - d = 0 (plain floats:
+        # the two passes are sequential, numpy per element would be slower)
+        kk = np.maximum(curv[:-1], curv[1:])
+        cc = (1.0 + 4.0 * ds_ * ds_ * kk * kk).tolist()
+        dd = (4.0 * ds_ * ds_ * max_accel * max_accel).tolist()
+        v = v_cap.tolist()
+        sqrt = math.sqrt
+        for i in range(len(v) - 1):  # forward: speed up within the acceleration left
+            u0 = v[i] * v[i]
+            c = cc[i]
+            reach = sqrt(max((u0 + sqrt(max(u0 * u0 - c * (u0 * u0 - dd[i]), 0.0))) / c, 0.0))
+            if reach < v[i + 1]:
+                v[i + 1] = reach
+        for i in range(len(v) - 1, 0, -1):  # backward: slow down in time
+            u0 = v[i] * v[i]
+            c = cc[i - 1]
+            reach = sqrt(max((u0 + sqrt(max(u0 * u0 - c * (u0 * u0 - dd[i - 1]), 0.0))) / c,
+                             0.0))
+            if reach < v[i - 1]:
+                v[i - 1] = reach
+        v = np.array(v)
         self.v = v
         self.curv = curv
         dt = 2 * ds_ / np.maximum(v[:-1] + v[1:], 1e-300)
         self.t = np.concatenate([[0.0], np.cumsum(dt)])
         self.duration: float | None = float(self.t[-1])
-
-    def _reach(self, v0: float, cap: float, k0: float, k1: float, ds: float) -> float:
-        """The speed reachable one cell on from v0 with the total acceleration within the
-        limit at the cell's faster end: u = v1^2 solves (u - v0^2)^2 / (2 ds)^2 + u^2 k^2
-        = a^2 (tangential and normal at v1, k the cell's larger curvature), a quadratic."""
-        k, a = max(k0, k1), self.max_accel
-        c = 1.0 + 4.0 * ds * ds * k * k
-        u0 = v0 * v0
-        disc = u0 * u0 - c * (u0 * u0 - 4.0 * ds * ds * a * a)
-        u = (u0 + math.sqrt(max(disc, 0.0))) / c
-        return min(cap, math.sqrt(max(u, 0.0)))
 
     def state(self, t: float) -> tuple[float, float, float]:
         """(s, v, a_t) at time t (constant tangential acceleration within a grid cell)."""
