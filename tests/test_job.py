@@ -128,6 +128,7 @@ def test_a_job_is_placed_by_its_origin_and_rotation():
     assert m.end == pytest.approx((0.01 + 0.01 * math.cos(0.5), 0.6 + 0.01 * math.sin(0.5)))
 
 
+@pytest.mark.cell
 def test_a_job_through_the_ros_cell_cuts_what_the_offline_loop_cuts(tmp_path):
     """`pmech job --cell`: every node plans the file alike (trajectory.kind job), the
     lockstep cell runs it, and the job's figures from the bag equal the offline ones."""
@@ -160,6 +161,7 @@ def test_a_job_through_the_ros_cell_cuts_what_the_offline_loop_cuts(tmp_path):
     assert ranges["laser power (0..1)"] == pytest.approx([-0.05, 1.05])
 
 
+@pytest.mark.cell
 def test_a_node_given_a_bad_job_file_stops_at_start_naming_it(tmp_path):
     from tests.rosutil import new_domain, ros_env
     bad = tmp_path / "bad.nc"
@@ -174,6 +176,7 @@ def test_a_node_given_a_bad_job_file_stops_at_start_naming_it(tmp_path):
         assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.cell
 def test_the_beam_goes_off_in_the_step_the_cell_stops(tmp_path):
     """A following-error window of 0.4 um (the job tracks within 0.56 um) trips mid-cut, at
     step 345: the supervisor stops and holds, and from that very step the `laser` it sends is 0
