@@ -400,10 +400,13 @@ def test_bad_input_is_rejected_counted_and_never_reaches_the_drives(cell):
 def test_launcher_ctrl_c_ends_every_node_and_finalises_the_bag(tmp_path):
     domain = new_domain()
     out = tmp_path / "run"
+    # started with SIGINT ignored, as a background job of a script inherits it (the suite
+    # itself ran so under `nohup ... &`: the launcher then ignored the signal and ran all 30 s)
     proc = subprocess.Popen([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
                              str(PAPER), "--out", str(out), "--mode", "realtime", "--duration",
                              "30", "--quiet", *MONITORS_OFF_SET], cwd=ROOT, env=ros_env(domain),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     assert wait_for(lambda: (out / "bag").exists() and (out / "pids.json").exists(), 30)
     log = out / "logs" / "plant_node.log"  # running: the launcher's manager activated it
     assert wait_for(lambda: log.exists() and "activate: done" in log.read_text(), 60)

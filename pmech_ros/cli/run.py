@@ -282,6 +282,10 @@ def _sigterm(signum: int, frame: Any) -> None:
 
 def cmd_run(args: argparse.Namespace) -> None:
     signal.signal(signal.SIGTERM, _sigterm)
+    # started in the background of a script, a process inherits SIGINT ignored (and Python
+    # then keeps it so): `kill -INT` did nothing, the cell ran its whole job (a 30 s run took
+    # 37 s to end; beside a CPU hog past a test's 60 s). The cell must stop on it anyway
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     params = run_params(args)
     out = prepare_out(args.out, args.force, ("summary.json", "bag"))
     if (out / "bag").exists():
