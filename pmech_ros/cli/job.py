@@ -12,29 +12,16 @@ import numpy as np
 
 from .common import UsageError, load_config
 
-GCODE = (".nc", ".gcode", ".ngc")
-
-
 def cmd_job(args: argparse.Namespace) -> None:
-    from ..core import gcode
+    from ..core import dxf, gcode
     from ..core import job as J
     from ..core.planner import PlanError
     from .offline import prepare_out
     p = load_config(args.config, args.set)
     path = Path(args.file)
-    suffix = path.suffix.lower()
-    from ..core import dxf
-    if suffix not in (*GCODE, ".dxf"):
-        raise UsageError(f"{path}: expected a G-code ({', '.join(GCODE)}) or a .dxf file")
-    if not path.is_file():
-        raise UsageError(f"{path}: No such file")
-    out = prepare_out(args.out, args.force, ("summary.json", "job.csv"))
     try:
-        if suffix == ".dxf":
-            moves = dxf.read(path, p, J.placement_of(p))
-        else:
-            moves = gcode.parse(path.read_text(), str(path), float(p.job.s_max),
-                                J.placement_of(p))
+        moves = J.load_moves(p, str(path))  # the same reader every node of a cell job uses
+        out = prepare_out(args.out, args.force, ("summary.json", "job.csv"))
         run = J.run(p, moves) if not args.cell else None
     except (gcode.GcodeError, dxf.DxfError, PlanError) as e:
         raise UsageError(str(e)) from None
