@@ -22,6 +22,7 @@
   <exec_depend>std_srvs</exec_depend>
   <!-- the managed nodes (rclpy.lifecycle) and pmech run's lifecycle manager -->
   <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
   <!-- launch/cell.launch.py -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

@@ -36,6 +36,8 @@ setup(
             "plant_node = pmech_ros.nodes.plant_node:main",
             "recorder_node = pmech_ros.nodes.recorder_node:main",
             "markers_node = pmech_ros.nodes.markers_node:main",
+            "loop_container = pmech_ros.nodes.loop_container:main",
+            "lifecycle_manager = pmech_ros.nodes.manager:main",
         ],
     },
 )

@@ -1,14 +1,19 @@
 """`ros2 launch pmech_ros cell.launch.py [config:=paper.yaml] [namespace:=cell_a]
-[timing:=lockstep|realtime] [out:=out/launch] [set:="dynamics.mass=5 ..."]`
+[timing:=lockstep|realtime] [out:=out/launch] [set:="dynamics.mass=5 ..."]
+[processes:=composed|separate]`
 
-The same cell as `pmech run`: the four nodes and the recorder, each its own process, with
-the same executables, parameters, namespace and remaps (both read pmech_ros/cli/cell_spec.py;
-tests/test_launch.py checks it). `pmech run` also turns the bag into summary.json; here the
-bag is written to ``out``/bag and `pmech plot` / `pmech bag info` read it.
+The same cell as `pmech run`: the same processes, executables, parameters, namespace and
+remaps (both read pmech_ros/cli/cell_spec.py; tests/test_launch.py checks it). By default
+(``composed``) controller, supervisor and plant share one loop_container process, the
+trajectory node and the recorder have one each; ``separate``: every node its own process.
+`pmech run` also turns the bag into summary.json; here the bag is written to ``out``/bag and
+`pmech plot` / `pmech bag info` read it.
 
 The supervisor and the plant are lifecycle nodes started unconfigured (as `pmech run` starts
-them); launch_ros's lifecycle events drive them as `pmech run`'s manager does: configure the
-supervisor, activate it, then configure and activate the plant (which starts the run).
+them). Composed, the lifecycle_manager process brings them up through their services, as
+`pmech run`'s own manager does (launch_ros's lifecycle events address one node per
+process); separate, launch_ros's lifecycle events do the same: configure the supervisor,
+activate it, then configure and activate the plant (which starts the run).
 `ros2 lifecycle set /supervisor_node deactivate` is then the controlled stop.
 """
 
@@ -27,6 +32,7 @@ ARGUMENTS = {
     "timing": ("lockstep", "lockstep (deterministic) or realtime (wall clock, 1 kHz)"),
     "out": ("out/launch", "folder for the bag and the plant's statistics"),
     "set": ("", "parameter overrides KEY=VALUE, space separated (as pmech --set)"),
+    "processes": ("composed", "composed (the loop's nodes in one process) or separate"),
 }
 
 
@@ -44,8 +50,12 @@ def nodes(context, *args, **kwargs):
     out = Path(arg("out")).resolve()
     out.mkdir(parents=True, exist_ok=True)
     actions, managed = [], {}
-    for spec in cell(config, params, out, sets, arg("namespace")):
-        if spec.executable in MANAGED:
+    layout = arg("processes")
+    for spec in cell(config, params, out, sets, arg("namespace"), layout=layout):
+        if spec.nodes:  # a container of several nodes (nodes/loop_container.py)
+            node = Node(package="pmech_ros", executable=spec.executable, output="screen",
+                        arguments=list(spec.arguments), ros_arguments=list(spec.ros_args))
+        elif spec.executable in MANAGED:
             node = LifecycleNode(package="pmech_ros", executable=spec.executable,
                                  name=spec.executable, namespace=arg("namespace"),
                                  output="screen", ros_arguments=list(spec.ros_args))
@@ -54,6 +64,11 @@ def nodes(context, *args, **kwargs):
             node = Node(package="pmech_ros", executable=spec.executable, output="screen",
                         ros_arguments=list(spec.ros_args))
         actions.append(node)
+    if layout == "composed":
+        return actions + [Node(package="pmech_ros", executable="lifecycle_manager",
+                               output="screen", arguments=[
+                                   "--namespace", arg("namespace"),
+                                   "--rate", repr(float(params.simulation.rate_hz))])]
     return actions + bring_up([managed[name] for name in MANAGED])
 
 

@@ -26,11 +26,17 @@ topics:
     subscribers:
     - trajectory_node
     - controller_node
-  reference:
-    type: sensor_msgs/msg/JointState
+  reference_horizon:
+    type: trajectory_msgs/msg/JointTrajectory
     qos: loop
     publishers:
     - trajectory_node
+    subscribers:
+    - controller_node
+  reference:
+    type: sensor_msgs/msg/JointState
+    qos: loop
+    publishers: []
     subscribers:
     - controller_node
   torque_request:

@@ -169,3 +169,42 @@ def test_a_decode_names_what_is_wrong():
             L.DriveCommand.decode(L.decode_joint_state(serialize_message(bad)), 1000.0)
     assert L.DriveCommand.decode(L.decode_joint_state(serialize_message(msg)), 1000.0).efforts \
         == (1.0, 2.0, 3.0, 4.0)
+
+
+def test_trajectory_reads_back_through_rclpy_and_decodes_rclpy():
+    """The reference horizon's JointTrajectory, both directions, every alignment case (odd
+    name lengths, empty and unequal arrays, no points)."""
+    from builtin_interfaces.msg import Duration
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    rng = random.Random(11)
+    for _ in range(300):
+        stamp_ns, names, _, _ = random_case(rng)
+        points = [tuple([rng.uniform(-5, 5) for _ in range(rng.randint(0, 6))]
+                        for _ in range(3)) + (rng.randint(0, 2**31 * 10**9 - 1),)
+                  for _ in range(rng.randint(0, 5))]
+        m = deserialize_message(cdr.encode_trajectory(stamp_ns, names, points),
+                                JointTrajectory)
+        assert ns_of(m.header.stamp) == stamp_ns and list(m.joint_names) == names
+        assert [(list(p.positions), list(p.velocities), list(p.accelerations),
+                 p.time_from_start.sec * 10**9 + p.time_from_start.nanosec)
+                for p in m.points] == [(*map(list, p[:3]), p[3]) for p in points]
+        theirs = JointTrajectory(joint_names=names, points=[JointTrajectoryPoint(
+            positions=p[0], velocities=p[1], accelerations=p[2],
+            effort=[1.5] * len(p[0]), time_from_start=Duration(
+                sec=p[3] // 10**9, nanosec=p[3] % 10**9)) for p in points])
+        theirs.header.stamp.sec, theirs.header.stamp.nanosec = divmod(stamp_ns, 10**9)
+        got = cdr.decode_trajectory(serialize_message(theirs))
+        assert got.stamp_ns == stamp_ns and got.name == names
+        assert [(list(p.position), list(p.velocity), list(p.acceleration), list(p.effort),
+                 p.t_ns) for p in got.points] == [
+            (*map(list, p[:3]), [1.5] * len(p[0]), p[3]) for p in points]
+
+
+def test_trajectory_decode_refuses_damage():
+    data = cdr.encode_trajectory(5, ["q1", "x"], [((1.0, 2.0), (3.0, 4.0), (5.0, 6.0), 7)])
+    cdr.decode_trajectory(data)
+    for cut in range(len(data) - 1):
+        with pytest.raises(ValueError):
+            cdr.decode_trajectory(data[:cut])
+    with pytest.raises(ValueError, match="XCDR1"):
+        cdr.decode_trajectory(b"\x00\x00" + data[2:])

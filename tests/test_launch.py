@@ -8,6 +8,8 @@ import importlib.util
 import sys
 import types
 
+import pytest
+
 from pmech_ros.cli import run
 from pmech_ros.core import params as P
 from tests.conftest import PAPER, ROOT
@@ -113,25 +115,39 @@ def transitions(events, start):
     return done
 
 
-def test_the_launch_file_starts_what_pmech_run_starts(monkeypatch, tmp_path):
+@pytest.mark.parametrize("layout", ["composed", "separate"])
+def test_the_launch_file_starts_what_pmech_run_starts(monkeypatch, tmp_path, layout):
     values = {"config": str(PAPER), "namespace": "cell_a", "timing": "realtime",
-              "out": str(tmp_path), "set": "dynamics.mass=5.0 control.zeta=0.8"}
+              "out": str(tmp_path), "set": "dynamics.mass=5.0 control.zeta=0.8",
+              "processes": layout}
     declared, nodes, _ = launched(monkeypatch, values)
-    assert set(declared) == set(values)
+    assert set(declared) == set(values) and declared["processes"] == "composed"
     args = argparse.Namespace(config=str(PAPER), namespace="cell_a",
-                              set=["dynamics.mass=5.0", "control.zeta=0.8"])
+                              set=["dynamics.mass=5.0", "control.zeta=0.8"], processes=layout)
     params = P.override(P.load_file(PAPER), **{"simulation.timing": "realtime"})
-    want = [(s.executable, list(s.ros_args)) for s in run.cell_spec_of(args, params, tmp_path, 0)]
-    got = [(n.kwargs["executable"], n.kwargs["ros_arguments"]) for n in nodes]
+    want = [(s.executable, list(s.arguments), list(s.ros_args))
+            for s in run.cell_spec_of(args, params, tmp_path, 0)]
+    got = [(n.kwargs["executable"], n.kwargs.get("arguments", []), n.kwargs["ros_arguments"])
+           for n in nodes if n.kwargs["executable"] != "lifecycle_manager"]
     assert got == want
     assert all(n.kwargs["package"] == "pmech_ros" for n in nodes)
     # every executable is a console script of setup.py (what ros2 launch runs)
     setup = (ROOT / "setup.py").read_text()
-    assert all(f'"{exe} = pmech_ros.nodes.{exe}:main"' in setup for exe, _ in got)
-    assert ("-r", "__ns:=/cell_a") in zip(got[0][1], got[0][1][1:], strict=False)
+    exes = [n.kwargs["executable"] for n in nodes]
+    assert all(f'"{exe} = pmech_ros.nodes.' in setup for exe in exes)
+    assert ("-r", "__ns:=/cell_a") in zip(got[0][2], got[0][2][1:], strict=False)
     lifecycle = {n.kwargs["name"]: n.kwargs["namespace"] for n in nodes
                  if isinstance(n, LifecycleNode)}
-    assert lifecycle == {"supervisor_node": "cell_a", "plant_node": "cell_a"}
+    if layout == "separate":
+        assert lifecycle == {"supervisor_node": "cell_a", "plant_node": "cell_a"}
+        assert "lifecycle_manager" not in exes
+    else:  # the managed nodes are in the container; the manager process brings them up
+        assert lifecycle == {}
+        assert exes.count("loop_container") == 1 and exes.count("lifecycle_manager") == 1
+        manager = [n for n in nodes if n.kwargs["executable"] == "lifecycle_manager"][0]
+        assert manager.kwargs["arguments"][:2] == ["--namespace", "cell_a"]
+        container = [w for w in want if w[0] == "loop_container"][0]
+        assert container[1][0] == "controller_node" and "autostart:=false" in container[1]
 
 
 def test_the_launch_file_brings_the_lifecycle_nodes_up_as_pmech_run_does(monkeypatch, tmp_path):
@@ -139,7 +155,7 @@ def test_the_launch_file_brings_the_lifecycle_nodes_up_as_pmech_run_does(monkeyp
 
     from pmech_ros.nodes.manager import MANAGED
     values = {"config": str(PAPER), "namespace": "", "timing": "lockstep",
-              "out": str(tmp_path), "set": ""}
+              "out": str(tmp_path), "set": "", "processes": "separate"}
     _, nodes, events = launched(monkeypatch, values)
     start = [e for e in events if isinstance(e, EmitEvent)]
     configure, activate = Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE

@@ -15,7 +15,8 @@ KEYS = {"numpy": "python3-numpy", "yaml": "python3-yaml", "matplotlib": "python3
         "pytest": "python3-pytest", "scipy": "python3-scipy", "ezdxf": "python3-ezdxf"}
 ROS = {"rclpy", "builtin_interfaces", "sensor_msgs", "std_msgs", "geometry_msgs",
        "diagnostic_msgs", "visualization_msgs", "rosgraph_msgs", "rcl_interfaces",
-       "lifecycle_msgs", "std_srvs", "ament_index_python", "launch", "launch_ros"}
+       "lifecycle_msgs", "std_srvs", "ament_index_python", "launch", "launch_ros",
+       "trajectory_msgs"}
 OWN = {"pmech_ros", "tests"}
 
 

@@ -19,6 +19,7 @@ import yaml
 from mcap.reader import make_reader
 
 from ..core import params as P
+from ..core.control import Reference
 from ..core.params import Params
 from ..core.scalar import Model
 from ..core.simulation import AUTHORITY_CODE
@@ -26,8 +27,8 @@ from ..interfaces import cdr
 from ..interfaces.cdr import JointStateData
 from ..interfaces.contract import PER_STEP, namespace_prefix
 from ..interfaces.layouts import (ERROR, BadMessage, DriveCommand, JointStates, LaserCommand,
-                                  ReferenceSample,
-                                  SupervisorState, TorqueRequest, decode_joint_state)
+                                  ReferenceHorizon, ReferenceSample, SupervisorState,
+                                  TorqueRequest, decode_joint_state)
 from ..interfaces.stamps import step_of_ns
 
 
@@ -176,6 +177,27 @@ def laser_from_bag(bag: str | Path, rate_hz: float, namespace: str = "") -> dict
     return out
 
 
+def references_from_bag(bag: str | Path, rate_hz: float, namespace: str = ""
+                        ) -> dict[int, Reference]:
+    """Step k -> the reference of step k: from ``reference_horizon`` (streamed ahead, the
+    first sample of each step), and from ``reference`` (one per message: bags from before
+    the horizon, or a generator that sends per step)."""
+    ns = namespace_prefix(namespace)
+    out: dict[int, Reference] = {}
+    try:
+        for topic, _, _, data in iter_raw(bag, {f"{ns}/reference", f"{ns}/reference_horizon"}):
+            if topic.endswith("_horizon"):
+                h = ReferenceHorizon.decode(data, rate_hz)
+                for i, ref in enumerate(h.refs):
+                    out.setdefault(h.k0 + i, ref)
+            else:
+                sample = ReferenceSample.decode(_joints(data), rate_hz)
+                out.setdefault(sample.k, sample.ref)
+    except BadMessage as e:
+        raise BagError(f"{bag}: a reference does not follow msg_docs/ ({e})") from None
+    return out
+
+
 def series_from_bag(bag: str | Path, params: Params, namespace: str = ""
                     ) -> tuple[np.ndarray, dict[str, int]]:
     """The run's rows (``simulation.COLUMNS``) and per-topic counts of distinct steps."""
@@ -184,6 +206,7 @@ def series_from_bag(bag: str | Path, params: Params, namespace: str = ""
     ns = namespace_prefix(namespace)
     want = {f"{ns}/{t}": t for t in PER_STEP}
     raw: dict[str, dict[int, bytes]] = {t: {} for t in want.values()}
+    refs = references_from_bag(bag, rate, namespace)
     for topic, _, _, data in iter_raw(bag, set(want)):
         stamp = cdr.stamp_ns(data)
         if stamp is None:
@@ -192,8 +215,8 @@ def series_from_bag(bag: str | Path, params: Params, namespace: str = ""
         raw[want[topic]].setdefault(step_of_ns(stamp, rate), data)
     # per step; bags recorded before (bags/paper_sample) have it on change only: newest <= k
     states = raw.pop("supervisor/state")
-    steps = sorted(set.intersection(*(set(v) for v in raw.values()))) if all(raw.values()) \
-        and states else []
+    steps = sorted(set(refs).intersection(*(set(v) for v in raw.values()))) \
+        if all(raw.values()) and states and refs else []
     state_steps = sorted(states)
     model = Model(params)
     rows = []
@@ -202,7 +225,7 @@ def series_from_bag(bag: str | Path, params: Params, namespace: str = ""
             i = bisect.bisect_right(state_steps, k) - 1
             if i < 0:
                 continue  # no authority known yet for this step
-            ref = ReferenceSample.decode(_joints(raw["reference"][k]), rate).ref
+            ref = refs[k]
             js = JointStates.decode(_joints(raw["joint_states"][k]), rate)
             pt = cdr.decode_point(raw["output_point"][k])
             req = TorqueRequest.decode(_joints(raw["torque_request"][k]), rate).requests
@@ -216,6 +239,7 @@ def series_from_bag(bag: str | Path, params: Params, namespace: str = ""
     except (BadMessage, ValueError, KeyError) as e:
         raise BagError(f"{bag}: a loop message does not follow msg_docs/ ({e})") from None
     counts = {t: len(v) for t, v in raw.items()}
+    counts["reference"] = len(refs)
     counts["supervisor/state"] = len(states)
     return np.array(rows), counts
 

@@ -315,6 +315,122 @@ def run(kind: str, steps: int, env: dict[str, str], priority: int = 0, codec: bo
                     p.wait()
 
 
+
+
+def floor_in_process(steps: int, rate: float = RATE) -> dict[str, Any]:
+    """The raw floor of one process: plant (a 1 kHz wall timer, as the realtime head),
+    trajectory, controller and supervisor as four rclpy nodes on one EventsExecutor, the
+    cell's topics and QoS, JointStates through cdr.py, computing nothing; measured as the
+    cell's plant measures (state-to-command latency, late, missed). Runs in this process
+    (call it in a fresh one: ``python -m pmech_ros.bench.raw floor STEPS``)."""
+    import rclpy
+    from sensor_msgs.msg import JointState
+
+    from ..interfaces import cdr
+    from ..interfaces.layouts import JOINTS, REFERENCE_NAMES, REQUEST_NAMES, read_joints
+    from ..interfaces.stamps import ns_of_step, step_of_ns
+    from ..nodes.common import make_executor, tame_gc
+    from ..nodes.qos import LOOP_QOS, LOOP_SUB_QOS_REALTIME as SUB
+    from ..rt.histogram import LatencyHistogram
+    rclpy.init()
+    nodes = [rclpy.create_node(f"floor_{n}") for n in ("plant", "trajectory", "controller",
+                                                       "supervisor")]
+    plant, trajectory, controller, supervisor = nodes
+
+    def js(names: tuple[str, ...], k: int, fields: str = "pve") -> bytes:
+        p, v, e = (_fill(names, 0.1 * (i + 1)) if f in fields else [] for i, f in
+                   enumerate("pve"))
+        return cdr.encode(ns_of_step(k, rate), names, p, v, e)
+
+    def k_of(data: bytes) -> int:
+        return step_of_ns(cdr.stamp_ns(data) or 0, rate)
+    state_pub = plant.create_publisher(JointState, "joint_states", LOOP_QOS)
+    ref_pub = trajectory.create_publisher(JointState, "reference", LOOP_QOS)
+    req_pub = controller.create_publisher(JointState, "torque_request", LOOP_QOS)
+    cmd_pub = supervisor.create_publisher(JointState, "drive_command", LOOP_QOS)
+    have: dict[str, set[int]] = {"ref": set(), "state": set()}
+
+    def arrived(kind: str, data: bytes, names: tuple[str, ...], fields: tuple[str, ...]
+                ) -> None:
+        msg = cdr.decode(data)
+        read_joints(msg, names, fields)
+        k = k_of(data)
+        have[kind].add(k)
+        if k in have["ref"] and k in have["state"]:
+            have["ref"].discard(k)
+            have["state"].discard(k)
+            req_pub.publish(js(REQUEST_NAMES, k))
+    sent_ref = [-1]
+
+    def on_state_trajectory(data: bytes) -> None:
+        k = k_of(data)
+        for j in (k, k + 1):
+            if j > sent_ref[0]:
+                ref_pub.publish(js(REFERENCE_NAMES, j))
+                sent_ref[0] = j
+    trajectory.create_subscription(JointState, "joint_states", on_state_trajectory, SUB,
+                                   raw=True)
+    controller.create_subscription(JointState, "reference", lambda d: arrived(
+        "ref", d, REFERENCE_NAMES, ("position", "velocity", "effort")), SUB, raw=True)
+    controller.create_subscription(JointState, "joint_states", lambda d: arrived(
+        "state", d, JOINTS, ("position", "velocity")), SUB, raw=True)
+
+    def on_request(data: bytes) -> None:
+        read_joints(cdr.decode(data), REQUEST_NAMES, ("position", "velocity", "effort"))
+        cmd_pub.publish(js(JOINTS, k_of(data), "e"))
+    supervisor.create_subscription(JointState, "torque_request", on_request, SUB, raw=True)
+    lat = LatencyHistogram()
+    sent: dict[int, float] = {}
+    st = {"k": 0, "late": 0, "received": 0}
+
+    def back(data: bytes) -> None:
+        k = k_of(data)
+        t = sent.pop(k, None)
+        if t is None:
+            return
+        lat.append(time.monotonic() - t)
+        st["received"] += 1
+        if k != st["k"] - 1:
+            st["late"] += 1
+    plant.create_subscription(JointState, "drive_command", back, SUB, raw=True)
+    clock: dict[str, float] = {}
+
+    def tick() -> None:
+        if "t0" not in clock:
+            clock["t0"] = time.monotonic()
+        if st["k"] >= steps:
+            return
+        sent[st["k"]] = time.monotonic()
+        state_pub.publish(js(JOINTS, st["k"]))
+        st["k"] += 1
+    executor = make_executor()
+    for n in nodes:
+        executor.add_node(n)
+    # matching within one participant is immediate; 0.5 s for the executor to settle
+    start = time.monotonic() + 0.5
+    tame_gc()
+    while time.monotonic() < start:
+        executor.spin_once(timeout_sec=0.05)
+    plant.create_timer(1.0 / rate, tick)
+    while st["k"] < steps:
+        executor.spin_once(timeout_sec=0.05)
+    end = time.monotonic() + 0.1
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.01)
+    q = lat.quantile_ms
+    out = {"steps": steps, "latency_ms": {"p50": q(0.5), "p99": q(0.99), "max": lat.max_ms()},
+           "late_fraction": st["late"] / steps,
+           "missed_fraction": (steps - st["received"]) / steps}
+    executor.shutdown()
+    for n in nodes:
+        n.destroy_node()
+    rclpy.shutdown()
+    return out
+
+
 if __name__ == "__main__":
-    _main(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "cdr",
-          float(sys.argv[5]))
+    if sys.argv[1] == "floor":
+        print(json.dumps(floor_in_process(int(sys.argv[2]))))
+    else:
+        _main(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "cdr",
+              float(sys.argv[5]))

@@ -15,6 +15,12 @@ from ..interfaces.contract import MANAGED_NODES
 
 NODES = ("controller_node", "supervisor_node", "trajectory_node", "plant_node")
 RECORDER = "recorder_node"
+CONTAINER = "loop_container"  # nodes/loop_container.py
+# the loop's per-step hops stay in one process (the trajectory streams its reference ahead
+# and the recorder is off the loop's path): README, Timing
+LOOP = ("controller_node", "supervisor_node", "plant_node")
+# composed (the default), every node its own process, or all of them in the launcher's
+LAYOUTS = ("composed", "separate", "single")
 # lifecycle nodes (nodes/common.py ManagedNode), in activation order: started unconfigured
 # (autostart:=false) and driven by the launcher's manager (nodes/manager.py) or by the launch
 # file's lifecycle events, so nothing drives before the supervisor is armed
@@ -24,10 +30,17 @@ RECORDER_BELOW_LOOP = 10  # realtime FIFO: the recorder's priority under the loo
 
 @dataclass(frozen=True)
 class NodeSpec:
-    """One process of the cell: ``<executable> --ros-args <ros_args>``."""
+    """One process of the cell: ``<executable> <arguments> --ros-args <ros_args>``, holding
+    ``nodes`` (one node, or the container's)."""
 
     executable: str
     ros_args: tuple[str, ...]
+    arguments: tuple[str, ...] = ()
+    nodes: tuple[str, ...] = ()
+
+    @property
+    def holds(self) -> tuple[str, ...]:
+        return self.nodes or (self.executable,)
 
 
 def common_ros_args(config: Path | Sequence[Path], params: Params, sets: list[str],
@@ -76,12 +89,25 @@ def node_specific(name: str, out: Path, lockstep: bool, priority: int = 0) -> li
 
 
 def cell(config: Path | Sequence[Path], params: Params, out: Path, sets: list[str] | None = None,
-         namespace: str = "", priority: int = 0) -> list[NodeSpec]:
-    """The processes of a cell, the recorder first (it must miss nothing)."""
+         namespace: str = "", priority: int = 0, layout: str = "composed") -> list[NodeSpec]:
+    """The processes of a cell, the recorder first (it must miss nothing). ``composed``: the
+    loop's nodes (LOOP) in one loop_container; ``separate``: every node its own process.
+    The managed nodes start unconfigured either way (a lifecycle manager brings them up)."""
+    if layout not in ("composed", "separate"):
+        raise ValueError(f"layout {layout!r}: not one of composed, separate")
     common = common_ros_args(config, params, sets or [], namespace)
     lockstep = params.simulation.timing == "lockstep"
-    return [NodeSpec(name, (*common, *node_specific(name, out, lockstep, priority)))
-            for name in (RECORDER, *NODES)]
+    alone = (RECORDER, *NODES) if layout == "separate" else \
+        (RECORDER, *(n for n in NODES if n not in LOOP))
+    specs = [NodeSpec(name, (*common, *node_specific(name, out, lockstep, priority)))
+             for name in alone]
+    if layout == "composed":
+        arguments: list[str] = []
+        for name in LOOP:
+            own = node_specific(name, out, lockstep, priority)
+            arguments += [name, *(a for a in own if a != "-p")]
+        specs.append(NodeSpec(CONTAINER, tuple(common), tuple(arguments), LOOP))
+    return specs
 
 
 def find_config(path: str) -> Path:

@@ -243,8 +243,13 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--strategy", choices=P.STRATEGIES,
                     help="drive allocation (default: supervisor.strategy)")
     sp.add_argument("--namespace", default="", help="namespace of the cell (default: root)")
+    sp.add_argument("--processes", choices=("composed", "separate", "single"),
+                    default="composed",
+                    help="composed (default): controller, supervisor and plant in one process "
+                    "(one executor), trajectory and recorder each in its own; separate: every "
+                    "node its own process; single: all nodes in this one")
     sp.add_argument("--single-process", action="store_true",
-                    help="all nodes in this process on one executor")
+                    help="the same as --processes single")
     sp.add_argument("--realtime-priority", type=PRIORITY, metavar="N",
                     help="SCHED_FIFO priority of the loop nodes, 0 to 98 (trajectory N-5); 0 "
                     "= normal scheduling (the default; see README, Scheduling)")

@@ -1,5 +1,7 @@
-"""`pmech run`: the ROS 2 cell. Four nodes and the recorder as separate OS processes (or one
-process with one executor, ``--single-process``, the way ROS 2 composes nodes).
+"""`pmech run`: the ROS 2 cell. By default (``--processes composed``) the loop's nodes
+(controller, supervisor, plant) share one process and one executor (nodes/loop_container.py),
+the trajectory node streams its reference ahead from its own, and the recorder has its own;
+``--processes separate``: every node its own process; ``single``: all of them in this one.
 
 Every child runs with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless the environment chose
 otherwise. Children are started as ``python -m pmech_ros.nodes.<node> --ros-args ...``, the
@@ -22,7 +24,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .cell_spec import (MANAGED, NODES, NodeSpec, cell, common_ros_args, node_specific)
+from .cell_spec import (MANAGED, NodeSpec, cell, common_ros_args, node_specific)
 from .common import Interrupted, LostControl, UsageError, config_paths
 from .offline import Progress, prepare_out, report, sim_params
 from ..core import simulation as sim
@@ -56,7 +58,13 @@ def cell_spec_of(args: argparse.Namespace, params: Params, out: Path, priority: 
                  ) -> list[NodeSpec]:
     """The cell's processes for these command-line arguments (cell_spec.cell)."""
     return cell(config_paths(args.config), params, out, getattr(args, "set", []) or [],
-                args.namespace or "", priority)
+                args.namespace or "", priority, layout_of(args))
+
+
+def layout_of(args: argparse.Namespace) -> str:
+    """composed (default), separate or single (--single-process is --processes single)."""
+    return "single" if getattr(args, "single_process", False) else \
+        getattr(args, "processes", None) or "composed"
 
 
 def loop_priority(args: argparse.Namespace, lockstep: bool) -> int:
@@ -89,6 +97,7 @@ class Cell:
         self.logs = out / "logs"
         self.logs.mkdir(exist_ok=True)
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.holds: dict[str, tuple[str, ...]] = {}  # process -> the nodes in it
         self.cpu: dict[str, float] = {}
         self.rss: dict[str, tuple[float, float]] = {}
         self.killed: list[str] = []  # did not end within the timeout after SIGINT
@@ -98,9 +107,12 @@ class Cell:
             log = open(self.logs / f"{spec.executable}.log", "wb")
             # `python -m pmech_ros.nodes.<node>`: the module its console script runs
             self.procs[spec.executable] = subprocess.Popen(
-                [sys.executable, "-m", f"pmech_ros.nodes.{spec.executable}", "--ros-args",
-                 *spec.ros_args], stdout=log, stderr=subprocess.STDOUT, env=env,
+                [sys.executable, "-m", f"pmech_ros.nodes.{spec.executable}", *spec.arguments,
+                 "--ros-args", *spec.ros_args], stdout=log, stderr=subprocess.STDOUT, env=env,
                 stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
+            self.holds[spec.executable] = spec.holds
+        # the process of the plant: the run ends when it does
+        self.plant = next(n for n, h in self.holds.items() if "plant_node" in h)
         (out / "pids.json").write_text(json.dumps({n: p.pid for n, p in self.procs.items()}))
 
     def sample_cpu(self) -> None:
@@ -116,7 +128,7 @@ class Cell:
 
     def dead(self) -> list[tuple[str, int]]:
         return [(n, p.returncode) for n, p in self.procs.items()
-                if p.poll() is not None and n != "plant_node"]
+                if p.poll() is not None and n != self.plant]
 
     def stop(self, names: list[str], timeout: float = 10.0) -> None:
         for n in names:
@@ -168,7 +180,7 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
         guard.start()
     started = time.monotonic()
     bar = Progress("run", args.quiet)
-    plant = cell.procs["plant_node"]
+    plant = cell.procs[cell.plant]
     manager = None
     try:
         manager = bring_up(cell, params, args.namespace or "")
@@ -178,7 +190,7 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
                 name, code = dead[0]
                 cell.stop(list(cell.procs))
                 raise RuntimeError(f"{name} died (exit code {code}):\n{cell.tail(name)}")
-            bar(progress_of(cell.logs / "plant_node.log"), n_steps)
+            bar(progress_of(cell.logs / f"{cell.plant}.log"), n_steps)
             cell.sample_cpu()
             if time.monotonic() - started < 1.5:  # the first RSS is taken once started up
                 cell.rss.clear()
@@ -197,10 +209,10 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
             guard.stop()
     bar(n_steps, n_steps)
     code = plant.returncode
-    cell.stop(["controller_node", "supervisor_node", "trajectory_node"])
+    cell.stop([n for n in cell.procs if n not in ("recorder_node", cell.plant)])
     cell.stop(["recorder_node"])
     if code != 0:
-        raise RuntimeError(f"plant_node failed (exit code {code}):\n{cell.tail('plant_node')}")
+        raise RuntimeError(f"{cell.plant} failed (exit code {code}):\n{cell.tail(cell.plant)}")
     hung = killed_in_teardown(cell.killed, cell.logs)
     failed = [(n, p.returncode) for n, p in cell.procs.items()
               if p.returncode not in (0, -2) and n not in hung]
@@ -210,7 +222,8 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
         print(f"pmech run: warning: {', '.join(hung)} hung in the ROS teardown after its work "
               "was done (killed after 10 s; nothing lost, the stack is in its log)",
               file=sys.stderr)
-    return cell.cpu, cell.rss, guard.demoted if guard else None, hung
+    cpu = {n: cell.cpu.get(n, 0.0) for n in cell.procs}  # every process, even one not sampled
+    return cpu, cell.rss, guard.demoted if guard else None, hung
 
 
 def bring_up(cell: Cell, params: Params, namespace: str) -> Any:
@@ -297,7 +310,7 @@ def cmd_run(args: argparse.Namespace) -> None:
                                   float(params.simulation.rate_hz))
     t0 = time.monotonic()
     try:
-        if args.single_process:
+        if layout_of(args) == "single":
             t_cpu = time.process_time()
             run_single(args, params, out)
             cpu = {"all nodes": time.process_time() - t_cpu}
@@ -313,12 +326,12 @@ def cmd_run(args: argparse.Namespace) -> None:
                           f"last); the bag so far is in {out / 'bag'}: `pmech bag info` reads "
                           "it, `pmech bag recover` rebuilds it if it was cut") from None
     wall = time.monotonic() - t0
-    if args.single_process:
+    if layout_of(args) == "single":
         from ..nodes.common import fifo_dropped
         dropped = ["all nodes"] if fifo_dropped() else []
         hung = []
     else:
-        dropped = logged(NODES, out / "logs", DROPPED) + (
+        dropped = logged([n for n in cpu if n != "recorder_node"], out / "logs", DROPPED) + (
             ["launcher (all nodes)"] if launcher_dropped else [])
     if dropped:
         print(f"pmech run: warning: SCHED_FIFO dropped (normal threads starved) in "
@@ -328,7 +341,7 @@ def cmd_run(args: argparse.Namespace) -> None:
     if len(series) == 0:
         raise UsageError(f"the bag {out / 'bag'} holds no complete step ({counts})")
     summary = sim.summarize(params, series, path_report["singular_crossings"])
-    summary["cell"] = {"processes": 1 if args.single_process else 5, "wall_s": wall,
+    summary["cell"] = {"processes": len(cpu), "layout": layout_of(args), "wall_s": wall,
                        "rss_mb": rss,
                        "steps_recorded": len(series), "steps_expected": n_steps + 1,
                        "namespace": args.namespace or "/", "timing": params.simulation.timing,

@@ -1,4 +1,5 @@
-"""sensor_msgs/JointState (and the plant's geometry_msgs/PointStamped) in CDR (XCDR1, little
+"""sensor_msgs/JointState (and the plant's geometry_msgs/PointStamped, the trajectory's
+trajectory_msgs/JointTrajectory) in CDR (XCDR1, little
 endian), the bytes rmw_fastrtps puts on the wire, without rclpy's message objects. The
 loop's hops use it: building a JointState and having rclpy convert it for publish costs
 ~13 us here, these ~5 us; taking one and converting it ~12 us, these ~6 us, and a 1 kHz
@@ -118,6 +119,31 @@ def encode_status(stamp_ns: int, level: int, name: str, message: str, hardware_i
     return bytes(out)
 
 
+def encode_trajectory(stamp_ns: int, names: Sequence[str],
+                      points: Sequence[tuple[Sequence[float], Sequence[float], Sequence[float],
+                                             int]]) -> bytes:
+    """trajectory_msgs/JointTrajectory: the header as JointState's, joint_names, then each
+    point's positions, velocities, accelerations, effort (empty) and time_from_start (int32
+    sec, uint32 nanosec; from the header stamp). The trajectory node's reference horizon."""
+    out = _header(stamp_ns, "")
+    _pad(out, 4)
+    out += _U32.pack(len(names))
+    for n in names:
+        _string(out, n)
+    _pad(out, 4)
+    out += _U32.pack(len(points))
+    for position, velocity, acceleration, t_ns in points:
+        for values in (position, velocity, acceleration, ()):
+            _pad(out, 4)
+            out += _U32.pack(len(values))
+            if values:
+                _pad(out, 8)
+                out += struct.pack(f"<{len(values)}d", *values)
+        _pad(out, 4)
+        out += _STAMP.pack(*divmod(t_ns, 1_000_000_000))
+    return bytes(out)
+
+
 class _Reader:
     """Sequential reads of XCDR1 little-endian fields (alignment from the end of the 4-byte
     encapsulation); ValueError on truncation, bad lengths or bad UTF-8."""
@@ -196,6 +222,49 @@ def decode(data: bytes) -> JointStateData | None:
     names = [r.string() for _ in range(r.count("joint names"))]
     position, velocity, effort = r.doubles(), r.doubles(), r.doubles()
     return JointStateData(stamp, frame_id, names, position, velocity, effort)
+
+
+class TrajectoryPointData(NamedTuple):
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+    acceleration: tuple[float, ...]
+    effort: tuple[float, ...]
+    t_ns: int  # time_from_start
+
+
+class TrajectoryData(NamedTuple):
+    """A trajectory_msgs/JointTrajectory's fields, the stamp in ns."""
+    stamp_ns: int
+    frame_id: str
+    name: list[str]
+    points: list[TrajectoryPointData]
+
+
+MAX_POINTS = 100_000  # a count beyond this is a corrupt message, not a horizon
+
+
+def decode_trajectory(data: bytes) -> TrajectoryData:
+    """trajectory_msgs/JointTrajectory (little-endian XCDR1); ValueError otherwise."""
+    if not _little_endian_xcdr1(data):
+        raise ValueError("not little-endian XCDR1")
+    r = _Reader(data)
+    stamp, frame_id = r.header()
+    names = [r.string() for _ in range(r.count("joint names"))]
+    n = r.u32()
+    if n > MAX_POINTS:
+        raise ValueError(f"{n} points")
+    points = []
+    for _ in range(n):
+        position, velocity, acceleration, effort = (r.doubles(), r.doubles(), r.doubles(),
+                                                    r.doubles())
+        r.align(4)
+        if r.pos + 8 > r.end:
+            raise ValueError("truncated")
+        sec, nanosec = _STAMP.unpack_from(r.data, r.pos)
+        r.pos += 8
+        points.append(TrajectoryPointData(position, velocity, acceleration, effort,
+                                          sec * 1_000_000_000 + nanosec))
+    return TrajectoryData(stamp, frame_id, names, points)
 
 
 class PointData(NamedTuple):

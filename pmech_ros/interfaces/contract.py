@@ -45,8 +45,11 @@ TOPICS: dict[str, Topic] = {
     # (joint_states: and the supervisor while in FAULT: it answers each with zero torque)
     "joint_states": Topic("sensor_msgs/msg/JointState", "loop", ("plant_node",),
                           ("trajectory_node", "controller_node"), per_step=True),
-    "reference": Topic("sensor_msgs/msg/JointState", "loop", ("trajectory_node",),
-                       ("controller_node",), per_step=True),
+    # the reference streamed ahead (one point per step); ``reference`` takes one step per
+    # message from a generator that sends per step (the project's trajectory node does not)
+    "reference_horizon": Topic("trajectory_msgs/msg/JointTrajectory", "loop",
+                               ("trajectory_node",), ("controller_node",)),
+    "reference": Topic("sensor_msgs/msg/JointState", "loop", (), ("controller_node",)),
     "torque_request": Topic("sensor_msgs/msg/JointState", "loop", ("controller_node",),
                             ("supervisor_node",), per_step=True),
     "drive_command": Topic("sensor_msgs/msg/JointState", "loop", ("supervisor_node",),

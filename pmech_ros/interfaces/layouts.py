@@ -9,8 +9,13 @@ topic              type                         layout
 =================  ===========================  =============================================
 joint_states       sensor_msgs/JointState       ``JointStates``: q1 q2 phi1 phi2; position,
                                                 velocity, effort = applied torque (optional)
-reference          sensor_msgs/JointState       ``ReferenceSample``: q1 q2 phi1 phi2 x y;
-                                                position, velocity, effort = acceleration
+reference_horizon  trajectory_msgs/Joint-       ``ReferenceHorizon``: the reference of steps
+                   Trajectory                   k0 .. k0 + n - 1 (stamp: step k0; point i at
+                                                i / rate): q1 q2 phi1 phi2 x y; positions,
+                                                velocities, accelerations
+reference          sensor_msgs/JointState       ``ReferenceSample``: one step's reference (a
+                                                one-sample horizon, for a generator that
+                                                sends per step): effort = acceleration
 torque_request     sensor_msgs/JointState       ``TorqueRequest``: q1 q2 phi1 phi2 x y;
                                                 position, velocity = the measurement it was
                                                 computed for; effort = main M (q1 q2), aux M*
@@ -146,6 +151,47 @@ class ReferenceSample:
         return cls(k, Reference(time_of_step(k, rate_hz), _pair(p, 4), _pair(v, 4), _pair(a, 4),
                                 _pair(p, 0), _pair(v, 0), _pair(a, 0), _pair(p, 2), _pair(v, 2),
                                 _pair(a, 2)))
+
+
+@dataclass(frozen=True)
+class ReferenceHorizon:
+    """``reference_horizon``: the reference of steps k0, k0 + 1, ... streamed ahead of the
+    loop in one message, so the reference is not a per-step hop (the controller keeps it
+    and stops under control when it runs dry)."""
+
+    k0: int
+    refs: tuple[Reference, ...]
+
+    def encode(self, rate_hz: float) -> bytes:
+        t0 = ns_of_step(self.k0, rate_hz)
+        return cdr.encode_trajectory(t0, REFERENCE_NAMES, [
+            ((*r.q, *r.phi, *r.x), (*r.q_dot, *r.phi_dot, *r.x_dot),
+             (*r.q_ddot, *r.phi_ddot, *r.x_ddot), ns_of_step(self.k0 + i, rate_hz) - t0)
+            for i, r in enumerate(self.refs)])
+
+    @classmethod
+    def decode(cls, data: bytes, rate_hz: float) -> ReferenceHorizon:
+        try:
+            msg = cdr.decode_trajectory(data)
+        except ValueError as e:
+            raise BadMessage(f"malformed JointTrajectory ({len(data)} bytes): {e}") from None
+        k0 = step_of_ns(msg.stamp_ns, rate_hz)
+        refs = []
+        for i, p in enumerate(msg.points):
+            # each point's step from its time: a horizon must be one sample per step
+            k = step_of_ns(msg.stamp_ns + p.t_ns, rate_hz)
+            if k != k0 + i:
+                raise BadMessage(f"point {i} is at step {k}, not {k0 + i} (one per step)")
+            f = read_joints(JointStateData(0, "", msg.name, p.position, p.velocity,
+                                           p.acceleration), REFERENCE_NAMES,
+                            ("position", "velocity", "effort"))
+            pos, vel, acc = f["position"], f["velocity"], f["effort"]
+            refs.append(Reference(time_of_step(k, rate_hz), _pair(pos, 4), _pair(vel, 4),
+                                  _pair(acc, 4), _pair(pos, 0), _pair(vel, 0), _pair(acc, 0),
+                                  _pair(pos, 2), _pair(vel, 2), _pair(acc, 2)))
+        if not refs:
+            raise BadMessage("a reference horizon without points")
+        return cls(k0, tuple(refs))
 
 
 @dataclass(frozen=True)

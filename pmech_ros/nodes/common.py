@@ -39,7 +39,10 @@ from ..rt.env import tame_gc
 from ..rt.fifo_guard import DROPPED, FifoGuard
 from ..rt.proc import thread_ids
 from . import TEARDOWN_MARK
-from .qos import JOB_QOS, LOOP_SUB_QOS, LOOP_SUB_QOS_REALTIME, VIEW_QOS
+from .intra import INTRA, STEP_END, LoopPublisher
+from .qos import JOB_QOS, LOOP_QOS, LOOP_SUB_QOS, LOOP_SUB_QOS_REALTIME, VIEW_QOS
+
+__all__ = ["STEP_END"]  # the nodes' import of it
 
 
 def message_class(msgtype: str) -> Any:
@@ -214,10 +217,44 @@ class PmechNode(Node):
     def on_params(self, params: Params) -> None:
         """Apply validated run-time parameter changes (nodes override)."""
 
+    # every callback of a pmech node runs inside INTRA.callback(): what it publishes on a loop
+    # topic reaches this process's subscribers once it returns (nodes/intra.py)
+    def create_subscription(self, msg_type: Any, topic: str, callback: Callable[..., Any],
+                            *args: Any, **kw: Any) -> Any:
+        def wrapped(msg: Any) -> None:
+            with INTRA.callback():
+                callback(msg)
+        return super().create_subscription(msg_type, topic, wrapped, *args, **kw)
+
+    def create_timer(self, period: float, callback: Callable[[], Any], *args: Any,
+                     **kw: Any) -> Any:
+        def wrapped() -> None:
+            with INTRA.callback():
+                callback()
+        return super().create_timer(period, wrapped, *args, **kw)
+
+    def loop_publisher(self, msg_type: Any, topic: str) -> LoopPublisher:
+        """A loop topic's publisher (raw CDR bytes): straight to the subscribers of this
+        process, to DDS for the others (nodes/intra.py)."""
+        return LoopPublisher(self.create_publisher(msg_type, topic, LOOP_QOS))
+
+    def subscribe_loop(self, msg_type: Any, topic: str, callback: Callable[[bytes], None],
+                       qos: QoSProfile | None = None) -> Any:
+        """A loop topic taken raw, from this process's publishers directly and from DDS for
+        the others; the DDS copy of what came directly is dropped."""
+        local = INTRA.subscribe(self.resolve_topic_name(topic), callback)
+
+        def from_dds(data: bytes) -> None:
+            if not local.is_copy(data):
+                with INTRA.callback():
+                    callback(data)
+        return super().create_subscription(msg_type, topic, from_dds,
+                                           qos or self.loop_sub_qos, raw=True)
+
     def subscribe_joints(self, topic: str, callback: Callable[[JointStateData], None],
                          qos: QoSProfile | None = None) -> Any:
-        """A JointState subscription taken raw and decoded by cdr.py (half rclpy's cost); a
-        message that does not deserialise is rejected and counted, like any bad one."""
+        """A JointState loop subscription decoded by cdr.py (half rclpy's cost); a message
+        that does not deserialise is rejected and counted, like any bad one."""
         def take(data: bytes) -> None:
             try:
                 msg = take_joints(data)
@@ -225,8 +262,7 @@ class PmechNode(Node):
                 self.reject(topic, str(e))
                 return
             callback(msg)
-        return self.create_subscription(JointState, topic, take, qos or self.loop_sub_qos,
-                                        raw=True)
+        return self.subscribe_loop(JointState, topic, take, qos)
 
     def too_far_ahead(self, k: int, last_k: int, last_wall: float | None) -> bool:
         """A stamp more than MAX_AHEAD_STEPS past ``last_k`` is bogus, except in realtime for
@@ -454,42 +490,59 @@ def spin(nodes: Sequence[Node], done: Callable[[], bool] | None = None,
 TEARDOWN_DUMP_S = 5.0  # the launcher waits 10 s after SIGINT before SIGKILL
 
 
+def node_name_of(factory: Callable[..., Node]) -> str:
+    """ControllerNode -> controller_node (a factory may be a functools.partial)."""
+    cls = getattr(factory, "__name__", getattr(factory, "func", factory).__name__)
+    return re.sub(r"(?<!^)(?=[A-Z])", "_", cls).lower()
+
+
 def run_node(factory: Callable[[], Node], drain_s: float = 0.0) -> int:
     """Console-script main: start one node, spin it, report a bad config as exit code 2."""
-    cls = getattr(factory, "__name__", getattr(factory, "func", factory).__name__)
-    name = re.sub(r"(?<!^)(?=[A-Z])", "_", cls).lower()  # ControllerNode -> controller_node
-    for path in params_files(sys.argv):  # rcl would raise an RCLError with a traceback
+    return run_nodes([(factory, {})], drain_s)
+
+
+def run_nodes(factories: Sequence[tuple[Callable[..., Node], dict[str, Any]]],
+              drain_s: float = 0.0, argv: Sequence[str] | None = None) -> int:
+    """Start the nodes (factory, keyword arguments) in this process on one executor, spin
+    until one with ``done()`` is done (or a signal), report a bad config as exit code 2. The
+    exit code is the first non-zero ``exit_code`` of a node."""
+    argv = list(sys.argv if argv is None else argv)
+    names = [node_name_of(f) for f, _ in factories]
+    for path in params_files(argv):  # rcl would raise an RCLError with a traceback
         if not os.path.isfile(path):
-            print(f"{name}: bad parameter: config file {path}: No such file or directory",
+            print(f"{names[0]}: bad parameter: config file {path}: No such file or directory",
                   file=sys.stderr)
             return 2
-    rclpy.init(args=sys.argv)
-    node = None
+    rclpy.init(args=argv)
+    nodes: list[Node] = []
     try:
-        try:
-            node = factory()
-        except P.ConfigError as e:
-            print(f"{name}: bad parameter: {e}", file=sys.stderr)
-            return 2
-        except PathError as e:  # a path or job file that cannot run (names the line)
-            print(f"{name}: bad trajectory: {e}", file=sys.stderr)
-            return 2
-        done = getattr(node, "done", None)
-        spin([node], done, drain_s)
-        code = getattr(node, "exit_code", 0)
-        finish = getattr(node, "finish", None)
-        if finish is not None:
-            finish()
+        for (factory, kw), name in zip(factories, names, strict=True):
+            try:
+                nodes.append(factory(**kw))
+            except P.ConfigError as e:
+                print(f"{name}: bad parameter: {e}", file=sys.stderr)
+                return 2
+            except PathError as e:  # a path or job file that cannot run (names the line)
+                print(f"{name}: bad trajectory: {e}", file=sys.stderr)
+                return 2
+        ends = [d for d in (getattr(n, "done", None) for n in nodes) if d is not None]
+        spin(nodes, (lambda: any(d() for d in ends)) if ends else None, drain_s)
+        code = next((c for c in (getattr(n, "exit_code", 0) for n in nodes) if c), 0)
+        for n in nodes:
+            finish = getattr(n, "finish", None)
+            if finish is not None:
+                finish()
         return code
     finally:
-        if node is not None:
-            # Destroying the DDS participant hung now and then in a 5-process test run
-            # (rmw destroy_participant -> DomainParticipant::set_listener, holding the GIL): say
-            # that the work is done, so the launcher can tell such a hang from a failure, and
-            # have faulthandler's own thread (no GIL needed) put the stack in the log
-            node.get_logger().info(TEARDOWN_MARK)
-            faulthandler.dump_traceback_later(TEARDOWN_DUMP_S)
-            node.destroy_node()
+        # Destroying the DDS participant hung now and then in a 5-process test run
+        # (rmw destroy_participant -> DomainParticipant::set_listener, holding the GIL): say
+        # that the work is done, so the launcher can tell such a hang from a failure, and
+        # have faulthandler's own thread (no GIL needed) put the stack in the log
+        for n in nodes:
+            n.get_logger().info(TEARDOWN_MARK)
+        faulthandler.dump_traceback_later(TEARDOWN_DUMP_S)
+        for n in nodes:
+            n.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
         faulthandler.cancel_dump_traceback_later()

@@ -1,12 +1,16 @@
 """controller_node: the computed-torque law; reference + joint states in, torque requests out.
 
+The reference comes streamed ahead on ``reference_horizon`` (the trajectory node keeps
+50-100 ms in hand here) or per step on ``reference``; both fill one buffer keyed on step.
 Lockstep: the request of step k is computed when the reference and the joint state stamped
 with step k have both arrived (keyed on header.stamp, never on the node clock). Realtime:
-on each joint state, with the newest reference at or before it (a missing one is counted).
-A duplicate state (the plant's start-up heartbeat) gets the same request again.
+on each joint state, with step k's reference from the buffer; per step only, a late one is
+stood in for by the newest at or before it (counted). A duplicate state (the plant's
+start-up heartbeat) gets the same request again.
 
-If the reference goes stale (trajectory node gone), the controller stops in a controlled
-way: from the last reference's position and velocity it brakes along the path at
+If the reference goes stale (trajectory node gone, or, streamed, the horizon ran dry: in
+realtime, a state with no reference in hand), the controller stops in a controlled way:
+from the last reference's position and velocity it brakes along the path at
 ``supervisor.stop_deceleration_m_s2`` until at rest, then holds there (core.trajectory.
 BrakeLaw); no run-away, no extrapolation; diagnostics say so. A reference outside the
 workspace, or whose joint values do not belong to its point, is rejected. Without joint
@@ -25,6 +29,7 @@ import time
 from typing import Any
 
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
 
 from ..core import trajectory as traj
 from ..core.control import Controller, Reference, measured_from_joints
@@ -32,10 +37,10 @@ from ..core.kinematics import UnreachableError
 from ..core.monitors import FollowingErrorWindow
 from ..core.params import Params
 from ..interfaces.cdr import JointStateData
-from ..interfaces.layouts import (ERROR, OK, WARN, BadMessage, JointStates, ReferenceSample,
-                                  TorqueRequest)
+from ..interfaces.layouts import (ERROR, OK, WARN, BadMessage, JointStates, ReferenceHorizon,
+                                  ReferenceSample, TorqueRequest)
 from .common import PmechNode, peer_gone, run_node, stale_after
-from .qos import LOOP_QOS
+from .qos import LOOP_SUB_QOS
 
 MAX_PENDING = 200  # bounded buffers: a flood or a stuck peer cannot grow memory
 # a stop whose measured point is this far from its path starts again from there: 5 mm is
@@ -48,6 +53,8 @@ class ControllerNode(PmechNode):
         super().__init__("controller_node", **kw)
         self.core = Controller(self.params)
         self.refs: dict[int, Reference] = {}
+        self.unchecked: set[int] = set()  # streamed steps not yet checked (at their use)
+        self.streamed = False  # a horizon has come: a missing step means it ran dry
         self.states: dict[int, JointStates] = {}
         self.previous_x: tuple[float, float] | None = None
         self.last_k = -1
@@ -64,14 +71,62 @@ class ControllerNode(PmechNode):
         self.stand_ins: set[int] = set()  # realtime: steps run on an older step's reference
         self.window = FollowingErrorWindow(float(self.params.supervisor.following_error_m),
                                            arm_steps=int(round(0.5 * self.rate_hz)))
-        self.pub = self.create_publisher(JointState, "torque_request", LOOP_QOS)
+        self.pub = self.loop_publisher(JointState, "torque_request")
         self.ref_topic = self.subscribe_joints("reference", self.on_reference).topic_name
+        # reliable even in realtime: a horizon is sent ahead, its repair delays nobody
+        self.horizon_topic = self.subscribe_loop(JointTrajectory, "reference_horizon",
+                                                 self.on_horizon, LOOP_SUB_QOS).topic_name
         self.subscribe_joints("joint_states", self.on_state)
         self.create_timer(0.5, self.diagnose)
         self.create_timer(0.005, self.watchdog)
 
     def on_params(self, params: Params) -> None:
         self.core = type(self.core)(params)  # new gains; the controller holds no other state
+
+    def bad_reference(self, ref: Reference) -> str | None:
+        """Why a reference cannot be tracked (None: it can)."""
+        try:
+            m = self.core.model.maps(*ref.x, 0.0, 0.0)
+        except UnreachableError as e:
+            return f"outside the workspace: {e}"
+        if max(abs(m.q1 - ref.q[0]), abs(m.q2 - ref.q[1]), abs(m.phi1 - ref.phi[0]),
+               abs(m.phi2 - ref.phi[1])) > 1e-6:
+            return (f"joint values do not belong to the point ({ref.x[0]:.4g}, "
+                    f"{ref.x[1]:.4g}) in mode {self.params.control.working_mode}")
+        return None
+
+    def on_horizon(self, data: bytes) -> None:
+        """A horizon: its steps go to the buffer unchecked (checking 100 points here would
+        hold the loop's thread ~1 ms); each is checked when its step uses it."""
+        try:
+            horizon = ReferenceHorizon.decode(data, self.rate_hz)
+        except BadMessage as e:
+            self.reject("reference_horizon", str(e))
+            return
+        last = horizon.k0 + len(horizon.refs) - 1
+        if self.too_far_ahead(horizon.k0, self.last_k, self.last_step_wall):
+            self.reject("reference_horizon", f"stamp of step {horizon.k0} is far ahead of "
+                        f"step {self.last_k}")
+            return
+        if last <= self.last_k:
+            return  # all done already (a repeat after a heartbeat)
+        if self.holding is not None and self.streamed:
+            # stopped because the horizon ran dry: the stop is latched. The stream's later
+            # steps are where the path went on without us; tracking them would pull the
+            # mechanism there at once
+            self.reject("reference_horizon", "controlled stop after the horizon ran dry: "
+                        "not tracking again")
+            return
+        for i, ref in enumerate(horizon.refs):
+            k = horizon.k0 + i
+            if k > self.last_k and k not in self.refs:
+                self.refs[k] = ref
+                self.unchecked.add(k)
+        self.streamed = True
+        self._fresh_reference()
+        self._trim(self.refs)
+        for k in sorted(k for k in self.states if k in self.refs):
+            self.try_step(k)
 
     def on_reference(self, msg: JointStateData) -> None:
         try:
@@ -85,25 +140,20 @@ class ControllerNode(PmechNode):
         if self.too_far_ahead(k, self.last_k, self.last_step_wall):
             self.reject("reference", f"stamp of step {k} is far ahead of step {self.last_k}")
             return
-        try:
-            m = self.core.model.maps(*ref.x, 0.0, 0.0)
-        except UnreachableError as e:
-            self.reject("reference", f"outside the workspace: {e}")
+        why = self.bad_reference(ref)
+        if why is not None:
+            self.reject("reference", why)
             return
-        if max(abs(m.q1 - ref.q[0]), abs(m.q2 - ref.q[1]), abs(m.phi1 - ref.phi[0]),
-               abs(m.phi2 - ref.phi[1])) > 1e-6:
-            self.reject("reference", f"joint values do not belong to the point ({ref.x[0]:.4g}, "
-                        f"{ref.x[1]:.4g}) in mode {self.params.control.working_mode}")
-            return
+        self._fresh_reference()
+        self.refs[k] = ref
+        self._trim(self.refs)
+        self.try_step(k)
+
+    def _fresh_reference(self) -> None:
         self.last_ref_wall = time.monotonic()
         if self.holding is not None:
             self.get_logger().info("reference back: tracking again")
             self.holding = None
-        self.refs[k] = ref
-        if self.previous_x is None:
-            self.previous_x = ref.x
-        self._trim(self.refs)
-        self.try_step(k)
 
     def on_state(self, msg: JointStateData) -> None:
         try:
@@ -127,7 +177,17 @@ class ControllerNode(PmechNode):
         self._trim(self.states)
         if self.holding is not None and k not in self.refs:
             self.refs[k] = self.hold_at(k)
-        if self.realtime and k not in self.refs and self.refs:
+        if self.realtime and self.streamed and k not in self.refs:
+            # the horizon ran dry (the trajectory node is 50 ms or more behind, or gone)
+            self.missing_reference += 1
+            if self.holding is None:
+                self.holding = self.last_ref
+                if self.holding is not None:
+                    self.get_logger().warn("reference horizon ran dry: braking to a stop, "
+                                           "then holding")
+            if self.holding is not None:
+                self.refs[k] = self.hold_at(k)
+        elif self.realtime and k not in self.refs and self.refs:
             self.missing_reference += 1
             newest = max(r for r in self.refs if r <= k) if min(self.refs) <= k else None
             if newest is not None:
@@ -161,7 +221,8 @@ class ControllerNode(PmechNode):
         """A state waiting for its reference longer than the stale time: hold position."""
         now = time.monotonic()
         waiting = [k for k in self.states if k not in self.refs]
-        if not waiting or not peer_gone(self, self.ref_topic, self.params,
+        topic = self.horizon_topic if self.streamed else self.ref_topic
+        if not waiting or not peer_gone(self, topic, self.params,
                                         now - self.state_wait.get(min(waiting), now)):
             return
         if self.holding is None:
@@ -179,8 +240,23 @@ class ControllerNode(PmechNode):
             del buf[min(buf)]
 
     def try_step(self, k: int) -> None:
-        if k not in self.refs or k not in self.states or self.previous_x is None:
+        if k not in self.refs or k not in self.states:
             return
+        if k in self.unchecked:
+            self.unchecked.discard(k)
+            why = self.bad_reference(self.refs[k])
+            if why is not None:  # a streamed step that cannot be tracked: stop, never track it
+                self.reject("reference_horizon", f"step {k}: {why}")
+                if self.holding is None:
+                    self.holding = self.last_ref
+                    self.get_logger().warn("reference rejected: braking to a stop, then "
+                                           "holding")
+                if self.holding is None:
+                    del self.refs[k]  # nothing tracked yet: nothing to stop from
+                    return
+                self.refs[k] = self.hold_at(k)
+        if self.previous_x is None:
+            self.previous_x = self.refs[k].x
         ref, js = self.refs[k], self.states.pop(k)
         self.state_wait.pop(k, None)
         self.last_ref = ref if self.holding is None else self.last_ref
@@ -218,6 +294,7 @@ class ControllerNode(PmechNode):
         self.last_k, self.last_step_wall = k, time.monotonic()
         for old in [r for r in self.refs if r < k]:
             del self.refs[old]
+            self.unchecked.discard(old)
         self.stand_ins = {s for s in self.stand_ins if s > k}
 
     def diagnose(self) -> None:

@@ -139,3 +139,40 @@ class Manager:
         self.node.destroy_node()
         if self.context.ok():
             rclpy.shutdown(context=self.context)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``lifecycle_manager [--namespace NS] [--rate HZ]``: bring the cell's managed nodes up
+    (wherever they run: a loop_container holds several), stay until SIGINT/SIGTERM, then make
+    the controlled stop. What `pmech run` does in its own process, for a launch file (as
+    nav2's lifecycle_manager is to its nodes)."""
+    import argparse
+    import signal
+    import sys
+    parser = argparse.ArgumentParser(prog="lifecycle_manager")
+    parser.add_argument("--namespace", default="")
+    parser.add_argument("--rate", type=float, default=1000.0, help="loop rate, Hz")
+    parser.add_argument("--timeout", type=float, default=60.0, help="bring-up time-out, s")
+    args, _ = parser.parse_known_args(argv)  # launch may append --ros-args
+    manager = Manager(args.namespace, args.rate)
+
+    def on_term(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt  # the controlled stop, as on Ctrl-C
+    signal.signal(signal.SIGTERM, on_term)
+    try:
+        manager.bring_up(timeout=args.timeout)
+        print(f"lifecycle_manager: {', '.join(MANAGED)} active", file=sys.stderr, flush=True)
+        while True:
+            manager.executor.spin_once(timeout_sec=0.2)
+    except LifecycleError as e:
+        print(f"lifecycle_manager: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"lifecycle_manager: {manager.controlled_stop()}", file=sys.stderr)
+        return 0
+    finally:
+        manager.close()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -48,7 +48,7 @@ from ..interfaces.cdr import JointStateData
 from ..interfaces.layouts import ERROR, OK, BadMessage, DriveCommand, JointStates
 from ..interfaces.stamps import ns_of_step
 from ..rt.histogram import LatencyHistogram
-from .common import ManagedNode, run_node, stamp_for_step
+from .common import STEP_END, ManagedNode, run_node, stamp_for_step
 from .qos import JOB_QOS, LOOP_QOS, VIEW_QOS
 from .visual import FRAME, linkage_markers
 
@@ -83,7 +83,7 @@ class PlantNode(ManagedNode):
         # /clock is for sim-time tools; the loop keys on header stamps, so 100 Hz is plenty and
         # saves a DDS publish per step (what `ros2 bag play --clock` does by default, too)
         self.clock_every = max(1, int(round(self.rate_hz / clock_hz))) if clock_hz > 0 else 1
-        self.pub = self.create_publisher(JointState, "joint_states", LOOP_QOS)
+        self.pub = self.loop_publisher(JointState, "joint_states")
         clock_topic = "/clock" if self.get_namespace() == "/" else "clock"
         self.clock_pub = self.create_publisher(Clock, clock_topic, LOOP_QOS)
         self.point_pub = self.create_publisher(PointStamped, "output_point", LOOP_QOS)
@@ -108,6 +108,7 @@ class PlantNode(ManagedNode):
             self.create_timer(self.dt, self.tick)
         self.get_logger().info(f"{self.n_steps} steps at {self.rate_hz:g} Hz, "
                                f"{'realtime' if self.realtime else 'lockstep'}")
+        STEP_END.owner = self  # the nodes of this process publish their record after the step
         self.autostart()
 
     # -- lifecycle (common.ManagedNode) ------------------------------------------------------
@@ -143,7 +144,8 @@ class PlantNode(ManagedNode):
         t_ns = ns_of_step(self.k, self.rate_hz)
         self.pub.publish(JointStates(self.k, js.q, js.q_dot, js.phi, js.phi_dot, js.effort_main,
                                      js.effort_aux).encode(self.rate_hz))
-        self.point_pub.publish(cdr.encode_point(t_ns, FRAME, float(js.x[0]), float(js.x[1])))
+        point = cdr.encode_point(t_ns, FRAME, float(js.x[0]), float(js.x[1]))
+        STEP_END.defer(lambda: self.point_pub.publish(point))  # the record's: after the step
         if self.k % self.clock_every == 0:
             self.clock_pub.publish(Clock(clock=stamp))
         if self.k % self.marker_every == 0 and not self.realtime:
@@ -239,6 +241,7 @@ class PlantNode(ManagedNode):
                 self.late += 1  # the next tick came first: held one period (zero-order hold)
             if self.command is None or k > self.command[0]:
                 self.command = (k, command.efforts)
+            STEP_END.flush()
             if k - self.marker_k >= self.marker_every:
                 self.marker_k = k
                 # a MarkerArray costs ~0.25 ms to build and serialise: here, with step k's
@@ -249,12 +252,14 @@ class PlantNode(ManagedNode):
         if k != self.k or self.finished or not self.started:
             return  # a repeat of a step already taken
         self.latencies.append(time.monotonic() - self.sent_at)
+        STEP_END.flush()
         self.advance(command.efforts)
 
     def tick(self) -> None:
         """Realtime: one step per timer period, with whatever command is current."""
         if self.finished or not self.start_if_ready():
             return
+        STEP_END.flush()  # a command that did not come in time: the record goes out now
         if self.active and not self.guard.latch.faulted and self.quick_stop is None:
             why = self.deadline.step(self.k, self.command is not None and
                                      self.command[0] == self.k)
@@ -312,6 +317,7 @@ class PlantNode(ManagedNode):
             self.get_logger().info(f"progress {self.k}/{self.n_steps}")
 
     def finish_run(self) -> None:
+        STEP_END.flush()
         if not self.finished:
             self.finished = True
             self.loop_wall_s = time.monotonic() - self.started_at

@@ -44,7 +44,7 @@ from ..interfaces.layouts import (ERROR, OK, WARN, BadMessage, DriveCommand, Joi
                                   LaserCommand,
                                   SupervisorState, TorqueRequest)
 from ..interfaces.stamps import step_of_ns
-from .common import ManagedNode, run_node, stale_after, take_joints
+from .common import STEP_END, ManagedNode, run_node, stale_after, take_joints
 from .qos import LOOP_QOS
 
 
@@ -62,7 +62,7 @@ class SupervisorNode(ManagedNode):
         self.run_complete = False
         self.last_state_wall: float | None = None
         self.state_sub: Any = None  # joint_states, from the first FAULT on
-        self.pub = self.create_publisher(JointState, "drive_command", LOOP_QOS)
+        self.pub = self.loop_publisher(JointState, "drive_command")
         self.state_pub = self.create_publisher(DiagnosticArray, "supervisor/state", LOOP_QOS)
         self.laser_pub = self.create_publisher(JointState, "laser", LOOP_QOS)
         self.request_topic = self.subscribe_joints("torque_request", self.on_request).topic_name
@@ -121,8 +121,7 @@ class SupervisorNode(ManagedNode):
         executor is not worth the risk); before, not at all: a delivery per step costs ~60 us
         of CPU, and the request carries the measurement."""
         if self.state_sub is None:
-            self.state_sub = self.create_subscription(
-                JointState, "joint_states", self.on_state, self.loop_sub_qos, raw=True)
+            self.state_sub = self.subscribe_loop(JointState, "joint_states", self.on_state)
 
     def on_params(self, params: Params) -> None:
         self.core.configure(params)
@@ -254,7 +253,7 @@ class SupervisorNode(ManagedNode):
         state = SupervisorState(k, cmd.authority, cmd.blend, cmd.main_sigma, cmd.aux_sigma,
                                 level).encode(self.rate_hz)
         self.pub.publish(out)
-        self.state_pub.publish(state)
+        STEP_END.defer(lambda: self.state_pub.publish(state))  # off the command's path
         if self.job_law is not None:
             self.laser_pub.publish(LaserCommand(k, self.laser_power(k, cmd)).encode(
                 self.rate_hz))

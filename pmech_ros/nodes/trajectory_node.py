@@ -1,11 +1,14 @@
-"""trajectory_node: publishes the reference (q_p, q_dot_p, q_ddot_p, phi_p, ..., x_p) per step.
+"""trajectory_node: streams the reference (q_p, q_dot_p, q_ddot_p, phi_p, ..., x_p) ahead.
 
-Driven by the plant's ``joint_states``: on the state of step k it publishes the reference of
-step k (if not yet sent) and of step k + 1, so the controller normally has the reference
-before the state arrives. A job sequencer sends a new cutting contour on ``path``
-(std_msgs/String, the path syntax of ``core.trajectory``); it is checked against the
-workspace and either queued behind the current motion or rejected with the reason on
-``path_status`` (JSON), keeping the current motion.
+Driven by the plant's ``joint_states``: on the state of step k it makes sure the controller
+holds the reference up to step k + ``trajectory.horizon_s`` / dt: when less than half of that
+is left, it sends the rest in one ``reference_horizon`` message (trajectory_msgs/
+JointTrajectory, one point per step). So the reference is not a per-step hop through this
+process: a slow or busy trajectory node delays nothing until the controller's horizon runs
+dry (then the controller stops under control). A job sequencer sends a new cutting
+contour on ``path`` (std_msgs/String, the path syntax of ``core.trajectory``); it is checked
+against the workspace and either queued behind the current motion (after the steps already
+sent) or rejected with the reason on ``path_status`` (JSON), keeping the current motion.
 """
 
 from __future__ import annotations
@@ -16,15 +19,16 @@ from typing import Any
 import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
 
 from ..core import trajectory as traj
 from ..core.kinematics import Geometry
 from ..core.scalar import Model
 from ..interfaces import cdr
-from ..interfaces.layouts import ReferenceSample
+from ..interfaces.layouts import ReferenceHorizon
 from ..interfaces.stamps import step_of_ns
 from .common import PmechNode, run_node
-from .qos import JOB_QOS, LOOP_QOS
+from .qos import JOB_QOS
 
 
 class Shifted:
@@ -53,11 +57,12 @@ class TrajectoryNode(PmechNode):
                                       self.rate_hz)
         self.sent = -1
         self.last_state = -1
-        self.pub = self.create_publisher(JointState, "reference", LOOP_QOS)
+        self.horizon = max(int(round(float(self.params.trajectory.horizon_s) * self.rate_hz)),
+                           2)
+        self.pub = self.loop_publisher(JointTrajectory, "reference_horizon")
         self.status = self.create_publisher(String, "path_status", JOB_QOS)
         # raw: only the stamp is needed, read from the CDR bytes (no deserialisation)
-        self.create_subscription(JointState, "joint_states", self.on_state, self.loop_sub_qos,
-                                 raw=True)
+        self.subscribe_loop(JointState, "joint_states", self.on_state)
         self.create_subscription(String, "path", self.on_path, JOB_QOS)
         self.create_timer(0.5, self.diagnose)
         self.get_logger().info(
@@ -67,10 +72,12 @@ class TrajectoryNode(PmechNode):
     def _end(self, law: Any) -> float:
         return law.duration if law.duration else float(self.params.simulation.duration_s)
 
-    def publish_step(self, k: int) -> None:
-        ref = traj.reference(self.model, self.law, k * self.dt)
-        self.pub.publish(ReferenceSample(k, ref).encode(self.rate_hz))
-        self.sent = max(self.sent, k)
+    def publish_horizon(self, first: int, last: int) -> None:
+        """Steps first..last in one message."""
+        refs = tuple(traj.reference(self.model, self.law, k * self.dt)
+                     for k in range(first, last + 1))
+        self.pub.publish(ReferenceHorizon(first, refs).encode(self.rate_hz))
+        self.sent = max(self.sent, last)
 
     def on_state(self, data: bytes) -> None:
         stamp = cdr.stamp_ns(data)
@@ -81,14 +88,10 @@ class TrajectoryNode(PmechNode):
         if k < 0 or k > self.sent + 1_000_000:
             self.reject("joint_states", f"stamp of step {k} is not plausible")
             return
-        if k == self.last_state:  # the plant's heartbeat: something was lost, say it again
-            self.publish_step(k)
-            self.publish_step(k + 1)
-        else:
-            if k > self.sent:
-                self.publish_step(k)
-            if k + 1 > self.sent:
-                self.publish_step(k + 1)
+        if k == self.last_state:  # the plant's heartbeat: something was lost, send again
+            self.publish_horizon(k, max(self.sent, k + self.horizon))
+        elif self.sent - k < self.horizon // 2:
+            self.publish_horizon(max(self.sent + 1, k), k + self.horizon)
         self.last_state = k
 
     def on_path(self, msg: String) -> None:

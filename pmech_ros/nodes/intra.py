@@ -1,0 +1,144 @@
+"""Intra-process delivery of the loop's messages, as rclcpp's intra-process communication
+does for composed C++ nodes (rclpy has none): when the loop's nodes share a process
+(nodes/loop_container.py), a loop message goes straight to the subscriber callbacks of this
+process, in order, after the publishing callback returns, and its DDS publish (for the
+recorder and anyone else outside) waits until the step's drive command has reached the plant.
+
+Why: measured here (2 cores, Fast DDS, EventsExecutor), a publish that a subscriber in
+another process takes costs 40-60 us (SHM and UDP alike), and the DDS hop into the same
+process another ~20 us plus an executor dispatch; a composed realtime step at 1 kHz had five
+such publishes and three hops on its state-to-command path (p50 0.4 ms, p99 2.2-2.7 ms, 8-17 %
+of the commands late). What the loop's nodes compute, and in which order each one sees its
+messages, does not change: the same bytes reach the same callbacks, so lockstep stays equal to
+the offline loop bit for bit.
+
+The DDS copy of a message that was delivered here arrives later through the executor; the
+subscriber drops it (the same bytes, seen already). No rclpy import: the nodes pass their
+publishers and callbacks in.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+RECENT = 256  # delivered messages remembered per subscriber, to drop their DDS copies
+
+
+class StepEnd:
+    """Publishes held until the step's drive command has reached the plant, when the plant
+    is in this process (``owner``; it calls ``flush``), or until this process's chain of
+    deliveries has ended, whichever comes first; without a plant here they go out at once
+    (the next hop is another process: nothing here waits for it)."""
+
+    def __init__(self) -> None:
+        self.owner: object | None = None
+        self.queue: list[Callable[[], None]] = []
+
+    def defer(self, publish: Callable[[], None]) -> None:
+        if self.owner is None:
+            publish()
+        else:
+            self.queue.append(publish)
+
+    def flush(self) -> None:
+        queue, self.queue = self.queue, []
+        for publish in queue:
+            publish()
+
+
+class LocalSubscriber:
+    """One subscription of this process to a loop topic."""
+
+    def __init__(self, callback: Callable[[bytes], None]):
+        self.callback = callback
+        self.recent: deque[bytes] = deque(maxlen=RECENT)
+        self.seen: set[bytes] = set()
+
+    def mark(self, data: bytes) -> None:
+        if len(self.recent) == RECENT:
+            self.seen.discard(self.recent[0])
+        self.recent.append(data)
+        self.seen.add(data)
+
+    def is_copy(self, data: bytes) -> bool:
+        """The DDS copy of a message delivered here already (then it is dropped)."""
+        return data in self.seen
+
+
+class IntraProcess:
+    def __init__(self) -> None:
+        self.subscribers: dict[str, list[LocalSubscriber]] = {}
+        self.queue: deque[tuple[LocalSubscriber, bytes]] = deque()
+        self.depth = 0  # inside a callback: deliveries wait until it returns
+        self.step_end = StepEnd()
+
+    def subscribe(self, topic: str, callback: Callable[[bytes], None]) -> LocalSubscriber:
+        sub = LocalSubscriber(callback)
+        self.subscribers.setdefault(topic, []).append(sub)
+        return sub
+
+    def unsubscribe(self, topic: str, sub: LocalSubscriber) -> None:
+        subs = self.subscribers.get(topic, [])
+        if sub in subs:
+            subs.remove(sub)
+
+    def has_subscribers(self, topic: str) -> bool:
+        return bool(self.subscribers.get(topic))
+
+    def deliver(self, topic: str, data: bytes) -> None:
+        for sub in self.subscribers.get(topic, ()):
+            sub.mark(data)
+            self.queue.append((sub, data))
+        if self.depth == 0:
+            self._drain()
+
+    @contextmanager
+    def callback(self) -> Iterator[None]:
+        """Around a node's callback: what it publishes is delivered once it returns."""
+        self.depth += 1
+        try:
+            yield
+        finally:
+            self.depth -= 1
+        if self.depth == 0:
+            self._drain()
+
+    def _drain(self) -> None:
+        self.depth += 1
+        try:
+            while self.queue:
+                sub, data = self.queue.popleft()
+                sub.callback(data)
+        finally:
+            self.depth -= 1
+        # the chain has run as far as it can here (a lockstep controller may wait for a
+        # reference from another process, which waits for these): out with the record
+        self.step_end.flush()
+
+
+INTRA = IntraProcess()
+STEP_END = INTRA.step_end
+
+
+class LoopPublisher:
+    """A loop topic's publisher: to this process's subscribers directly, to DDS after the
+    step (``StepEnd``); with none here, to DDS at once. Anything else is the rclpy
+    publisher's (subscription counts, topic name)."""
+
+    def __init__(self, publisher: Any):
+        self.publisher = publisher
+        self.topic: str = publisher.topic_name
+
+    def publish(self, data: bytes) -> None:
+        if INTRA.has_subscribers(self.topic):
+            INTRA.deliver(self.topic, data)
+            publisher = self.publisher
+            STEP_END.defer(lambda: publisher.publish(data))
+        else:
+            self.publisher.publish(data)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.publisher, name)
