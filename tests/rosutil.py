@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 from tests.conftest import ROOT
 
@@ -88,3 +89,15 @@ def wait_for(cond, timeout: float = 20.0, period: float = 0.05) -> bool:
             return True
         time.sleep(period)
     return False
+
+
+def node_log(out, node, layout="composed"):
+    """The log file of the process that holds ``node`` in a `pmech run` cell."""
+    from pmech_ros.cli.cell_spec import process_of
+    return Path(out) / "logs" / f"{process_of(node, layout)}.log"
+
+
+def node_lines(out, node, layout="composed"):
+    """Only ``node``'s own lines of that log (a loop_container's holds three nodes)."""
+    text = node_log(out, node, layout).read_text(errors="replace")
+    return "\n".join(line for line in text.splitlines() if f"[{node}]" in line)

@@ -62,11 +62,15 @@ def test_every_node_says_when_only_its_teardown_is_left(lockstep_run, tmp_path):
     assert summary["cell"]["killed_in_teardown"] == []
     names = ("recorder_node", "controller_node", "supervisor_node", "trajectory_node",
              "plant_node")
+    # one log per process: the composed loop_container's holds three nodes
+    logs = [p.read_text() for p in (lockstep_run / "logs").glob("*.log")]
+    assert len(logs) == 3
     for name in names:
-        log = (lockstep_run / "logs" / f"{name}.log").read_text()
-        assert TEARDOWN_MARK in log, name
+        mark = f"[{name}]: {TEARDOWN_MARK}"
+        log = [text for text in logs if mark in text]
+        assert len(log) == 1, name
         if name == "recorder_node":  # its bag is closed before
-            assert log.index("bag closed") < log.index(TEARDOWN_MARK)
+            assert log[0].index("bag closed") < log[0].index(mark)
     (tmp_path / "plant_node.log").write_text("[INFO] [plant_node]: progress 10/100\n")
     (tmp_path / "controller_node.log").write_text(f"[INFO] [controller_node]: {TEARDOWN_MARK}\n")
     assert launch.killed_in_teardown(["plant_node", "controller_node"], tmp_path) == \
@@ -80,7 +84,13 @@ def test_bag_is_readable_by_rosbags_anyreader(lockstep_run):
     with AnyReader([lockstep_run / "bag"], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
         counts = {c.topic: c.msgcount for c in r.connections}
         assert counts["/joint_states"] >= steps and counts["/drive_command"] >= steps
-        assert counts["/reference"] >= steps and counts["/supervisor/state"] >= steps
+        assert counts["/supervisor/state"] >= steps
+        # the reference, streamed 100 ms ahead, refilled at half: about one per 50 steps
+        assert steps / 60 <= counts["/reference_horizon"] <= steps / 40 + 2
+        conn = [c for c in r.connections if c.topic == "/reference_horizon"]
+        horizon = r.deserialize(next(r.messages(connections=conn))[2], conn[0].msgtype)
+        assert list(horizon.joint_names) == ["q1", "q2", "phi1", "phi2", "x", "y"]
+        assert len(horizon.points) == 101 and horizon.points[1].time_from_start.nanosec == 10**6
         assert counts["/clock"] == pytest.approx(steps / 10, abs=2)  # 100 Hz of sim time
         assert "/clock" in counts and "/diagnostics" in counts and "/markers" in counts
         conn = [c for c in r.connections if c.topic == "/joint_states"]

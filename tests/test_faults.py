@@ -21,8 +21,8 @@ from pmech_ros.interfaces.contract import TOPICS
 from pmech_ros.nodes.common import joint_state, stamp_of
 from pmech_ros.nodes.qos import JOB_QOS, LOOP_QOS
 from tests.conftest import PAPER, ROOT
-from tests.rosutil import (MONITORS_OFF_ROS, MONITORS_OFF_SET, new_domain, ros_env, start_node,
-                           stop, wait_for)
+from tests.rosutil import (MONITORS_OFF_ROS, MONITORS_OFF_SET, new_domain, node_lines, node_log,
+                           ros_env, start_node, stop, wait_for)
 
 LIMIT = 60.0
 WATCHDOG_S = 0.2
@@ -218,9 +218,14 @@ def test_controller_killed_supervisor_goes_torque_free_and_needs_rearm(cell):
 def test_realtime_loop_subscriptions_take_the_newest_not_every_sample(cell):
     """In realtime a late command is held over (zero-order hold), so the loop subscribers are
     best effort: a reliable one would stall every later sample behind a lost one until its
-    repair (about 100 ms measured). The publishers stay reliable for the recorder."""
+    repair (about 100 ms measured). The publishers stay reliable for the recorder. The
+    reference horizon is sent 50-100 ms ahead: its subscription stays reliable (a repair
+    delays nobody, a lost horizon would be a stop)."""
     domain, procs, probe, args = cell
-    for topic in ("/joint_states", "/reference", "/torque_request", "/drive_command"):
+    horizon = [i for i in probe.node.get_subscriptions_info_by_topic("/reference_horizon")
+               if i.node_name == "controller_node"]
+    assert [i.qos_profile.reliability.name for i in horizon] == ["RELIABLE"], horizon
+    for topic in ("/joint_states", "/torque_request", "/drive_command"):
         want = set(TOPICS[topic[1:]].subscribers)
 
         def subs(topic=topic, want=want):
@@ -408,7 +413,7 @@ def test_launcher_ctrl_c_ends_every_node_and_finalises_the_bag(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     assert wait_for(lambda: (out / "bag").exists() and (out / "pids.json").exists(), 30)
-    log = out / "logs" / "plant_node.log"  # running: the launcher's manager activated it
+    log = node_log(out, "plant_node")  # running: the launcher's manager activated it
     assert wait_for(lambda: log.exists() and "activate: done" in log.read_text(), 60)
     time.sleep(2.5)
     pids = json.loads((out / "pids.json").read_text())
@@ -458,7 +463,7 @@ def test_lockstep_with_a_stalled_recorder_loses_nothing(tmp_path):
                             stderr=subprocess.PIPE, text=True)
     assert wait_for(lambda: (out / "pids.json").exists(), 30)
     pid = json.loads((out / "pids.json").read_text())["recorder_node"]
-    log = out / "logs" / "plant_node.log"
+    log = node_log(out, "plant_node")
     assert wait_for(lambda: log.exists() and "progress" in log.read_text(), 30)  # running
     os.kill(pid, signal.SIGSTOP)
     time.sleep(1.5)
@@ -497,7 +502,7 @@ def test_a_realtime_run_that_ends_as_planned_ends_without_a_fault(tmp_path):
                        capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    log = (out / "logs" / "supervisor_node.log").read_text()
+    log = node_lines(out, "supervisor_node")
     assert "run complete" in log and "FAULT" not in log, log
     summary = json.loads((out / "summary.json").read_text())
     assert summary["cell"]["supervisor_faults"] == []

@@ -10,7 +10,7 @@ import time
 import pytest
 
 from tests.conftest import PAPER
-from tests.rosutil import finish, new_domain, pmech, start_node, stop
+from tests.rosutil import finish, new_domain, node_lines, pmech, start_node, stop
 
 pytestmark = pytest.mark.cell
 
@@ -42,7 +42,7 @@ def test_a_following_error_stops_the_cell_and_the_run_fails(tmp_path):
     assert stop["time_s"] == figures["stop time s"]
     assert stop["distance_m"] == figures["stop distance m"]
     assert stop["peak_torque_nm"] == figures["stop peak torque N m"]
-    log = (tmp_path / "logs" / "supervisor_node.log").read_text()
+    log = node_lines(tmp_path, "supervisor_node")
     assert "at rest at step" in log
     # the stop never exceeds a limit: every applied torque in the record is within it
     import numpy as np

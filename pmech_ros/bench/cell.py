@@ -57,7 +57,8 @@ def bench_cell() -> list[str]:
         for _ in range(3):  # interleaved, best of 3 each: the machine's noise is +-10 %
             plain.append(bench_raw.run("mirror", 3000, env, priority)["steps_per_s"])
             codec.append(bench_raw.run("mirror", 3000, env, priority, codec=True)["steps_per_s"])
-            cell = run_cell(env, "--duration", "3.0", "--realtime-priority", str(priority))
+            cell = run_cell(env, "--duration", "3.0", "--processes", "separate",
+                            "--realtime-priority", str(priority))
             cells.append(cell["cell"]["plant"]["steps_per_s"])
             if cells[-1] == max(cells):
                 best = cell
@@ -84,7 +85,7 @@ def bench_cell() -> list[str]:
         for label, priority, single in (("5", 0, False), ("5, FIFO 50", 50, False),
                                         ("1", 0, True)):
             extra = ["--single-process"] if single else \
-                ["--realtime-priority", str(priority)] if priority else []
+                ["--processes", "separate", "--realtime-priority", str(priority)]
             if not single:  # the transport alone, same run, same scheduling
                 m = bench_raw.run("mirror", int(rate * 3), env, priority, codec=True,
                                   rate=rate)
@@ -185,4 +186,81 @@ def bench_soak(duration: float) -> list[str]:
                   "  - RSS MB start -> end: " + ", ".join(
                       f"{k} {v[0]:.0f} -> {v[1]:.0f}" for k, v in rss.items())
                   + (f"; largest growth {max(growth.values()):.1f} MB" if growth else "")]
+    return lines
+
+
+def _floor(env: dict[str, str], steps: int) -> dict[str, Any]:
+    """The raw four-nodes-in-one-process floor (bench_raw.floor_in_process), in a fresh
+    process."""
+    r = subprocess.run([sys.executable, "-m", "pmech_ros.bench.raw", "floor", str(steps)],
+                       env=env, capture_output=True, text=True, timeout=120)
+    if r.returncode != 0:
+        raise RuntimeError(r.stderr)
+    return dict(json.loads(r.stdout.strip().splitlines()[-1]))
+
+
+def _spread(values: list[float], unit: str = "", scale: float = 1.0, digits: int = 2) -> str:
+    v = sorted(x * scale for x in values)
+    median = v[len(v) // 2] if len(v) % 2 else 0.5 * (v[len(v) // 2 - 1] + v[len(v) // 2])
+    return f"{median:.{digits}f} ({v[0]:.{digits}f}-{v[-1]:.{digits}f}){unit}"
+
+
+def bench_layouts(runs: int = 10, duration: float = 3.0) -> list[str]:
+    """Issue 12's layout benchmark: realtime 1 kHz, ``runs`` runs of each, interleaved, on a
+    quiet machine and beside a CPU hog (one busy process): the default composed cell, the
+    single-process cell and the raw four-nodes-in-one-process floor; tracking and handovers
+    against the lockstep run of the same tree."""
+    env = ros_env()
+    env.setdefault("ROS_DOMAIN_ID", "94")
+    lock = run_cell(env, "--duration", str(duration))
+    lock_err, lock_hand = lock["max_tracking_error_m"], len(lock["handovers"])
+    lines = [f"## layouts: realtime 1 kHz, {duration:g} s runs, {runs} of each, interleaved",
+             f"- lockstep (composed) reference: max tracking error {lock_err * 1e6:.2f} um, "
+             f"{lock_hand} handovers", "",
+             "| machine | layout | p99 ms, median (min-max) | p50 ms | worst max ms | late, "
+             "median (max) | missed (max) | tracking um, median (max) | lockstep's handovers "
+             "| result ok |", "|---|---|---|---|---|---|---|---|---|---|"]
+    ratios: dict[str, list[float]] = {}
+    for machine in ("quiet", "CPU hog"):
+        hog = subprocess.Popen([sys.executable, "-c", "while True: pass"]) \
+            if machine == "CPU hog" else None
+        try:
+            got: dict[str, list[dict[str, Any]]] = {"composed": [], "single": [], "floor": []}
+            for _ in range(runs):
+                got["composed"].append(run_cell(env, "--mode", "realtime", "--duration",
+                                                str(duration)))
+                got["single"].append(run_cell(env, "--mode", "realtime", "--duration",
+                                              str(duration), "--processes", "single"))
+                got["floor"].append(_floor(env, int(duration * 1000)))
+        finally:
+            if hog is not None:
+                hog.kill()
+                hog.wait()
+        for layout, results in got.items():
+            plant = [r["cell"]["plant"] if "cell" in r else r for r in results]
+            p99 = [p["latency_ms"]["p99"] for p in plant]
+            late = [p["late_fraction"] for p in plant]
+            row = (f"| {machine} | {layout if layout != 'floor' else 'raw floor, 4 nodes 1 '}"
+                   f"{'process' if layout == 'floor' else ''} | {_spread(p99)} | "
+                   f"{_spread([p['latency_ms']['p50'] for p in plant])} | "
+                   f"{max(p['latency_ms']['max'] for p in plant):.1f} | "
+                   f"{_spread(late, digits=3)} | "
+                   f"{max(p['missed_fraction'] for p in plant):.4f} |")
+            if layout == "floor":
+                row += " - | - | - |"
+            else:
+                err = [r["max_tracking_error_m"] for r in results]
+                hand = sum(len(r["handovers"]) == lock_hand for r in results)
+                ok = sum(r["result"] == "ok" for r in results)
+                row += (f" {_spread(err, scale=1e6)} | {hand}/{len(results)} | "
+                        f"{ok}/{len(results)} |")
+            lines.append(row)
+        floor = sorted(p["latency_ms"]["p99"] for p in got["floor"])[runs // 2]
+        single = sorted(r["cell"]["plant"]["latency_ms"]["p99"] for r in got["single"])[
+            runs // 2]
+        ratios[machine] = [single / floor]
+    lines += ["", "single-process p99 / raw floor p99 (medians, same run): " + ", ".join(
+        f"{m} {v[0]:.2f}" for m, v in ratios.items()) + "; targets: composed p99 <= 1 ms "
+        "quiet and <= 2 ms beside the hog, nothing missed, tracking within 2x lockstep, the "
+        "lockstep's handovers; single-process within 1.5x the floor."]
     return lines

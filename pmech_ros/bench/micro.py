@@ -169,6 +169,9 @@ def cmd_bench(args: argparse.Namespace) -> None:
     if args.what in ("cell", "all"):
         from .cell import bench_cell
         sections.append(bench_cell())
+    if args.what in ("layouts", "all"):
+        from .cell import bench_layouts
+        sections.append(bench_layouts(args.runs))
     if args.what in ("bag", "all"):
         from .cell import bench_bag
         sections.append(bench_bag())

@@ -43,13 +43,22 @@ class NodeSpec:
         return self.nodes or (self.executable,)
 
 
+def process_of(node: str, layout: str = "composed") -> str:
+    """The process (and log file name, ``logs/<process>.log``) that holds ``node``."""
+    return CONTAINER if layout == "composed" and node in LOOP else node
+
+
 def common_ros_args(config: Path | Sequence[Path], params: Params, sets: list[str],
                     namespace: str) -> list[str]:
     """For every node: the params file(s), then the command line's overrides, the
     namespace."""
     out = [a for c in ([config] if isinstance(config, Path) else config)
            for a in ("--params-file", str(c))]
+    # what the command line may change besides --set (cli/offline.sim_params): the nodes run
+    # with the same values the launcher reads the bag with (--rate was not passed on once: the
+    # nodes ran at 1 kHz, the summary read their stamps at the rate asked for)
     overrides = [f"simulation.duration_s:={params.simulation.duration_s!r}",
+                 f"simulation.rate_hz:={params.simulation.rate_hz!r}",
                  f"simulation.timing:={params.simulation.timing}",
                  f"supervisor.strategy:={params.supervisor.strategy}"]
     for item in sets:

@@ -336,8 +336,11 @@ def cmd_run(args: argparse.Namespace) -> None:
     if dropped:
         print(f"pmech run: warning: SCHED_FIFO dropped (normal threads starved) in "
               f"{', '.join(dropped)}; see the logs", file=sys.stderr)
-    from ..bag.reader import faults_from_bag, series_from_bag, stops_from_bag
-    series, counts = series_from_bag(out / "bag", params, args.namespace)
+    from ..bag.reader import BagError, faults_from_bag, series_from_bag, stops_from_bag
+    try:
+        series, counts = series_from_bag(out / "bag", params, args.namespace)
+    except BagError as e:
+        raise UsageError(f"the run's bag cannot be summarised: {e}") from None
     if len(series) == 0:
         raise UsageError(f"the bag {out / 'bag'} holds no complete step ({counts})")
     summary = sim.summarize(params, series, path_report["singular_crossings"])
