@@ -208,3 +208,11 @@ def test_trajectory_decode_refuses_damage():
             cdr.decode_trajectory(data[:cut])
     with pytest.raises(ValueError, match="XCDR1"):
         cdr.decode_trajectory(b"\x00\x00" + data[2:])
+
+
+def test_trajectory_span_reads_the_steps_a_horizon_covers_without_its_points():
+    data = cdr.encode_trajectory(7_000_000, ["q1", "x"], [((1.0, 2.0), (), (), i) for i in
+                                                          range(13)])
+    assert cdr.trajectory_span(data) == (7_000_000, 13)
+    assert cdr.trajectory_span(data[:20]) is None  # cut in the names
+    assert cdr.trajectory_span(b"\x00\x00" + data[2:]) is None  # not little-endian XCDR1

@@ -62,9 +62,9 @@ def test_every_node_says_when_only_its_teardown_is_left(lockstep_run, tmp_path):
     assert summary["cell"]["killed_in_teardown"] == []
     names = ("recorder_node", "controller_node", "supervisor_node", "trajectory_node",
              "plant_node")
-    # one log per process: the composed loop_container's holds three nodes
+    # one log per process: the composed loop_container's holds four nodes
     logs = [p.read_text() for p in (lockstep_run / "logs").glob("*.log")]
-    assert len(logs) == 3
+    assert len(logs) == 2
     for name in names:
         mark = f"[{name}]: {TEARDOWN_MARK}"
         log = [text for text in logs if mark in text]
@@ -73,8 +73,13 @@ def test_every_node_says_when_only_its_teardown_is_left(lockstep_run, tmp_path):
             assert log[0].index("bag closed") < log[0].index(mark)
     (tmp_path / "plant_node.log").write_text("[INFO] [plant_node]: progress 10/100\n")
     (tmp_path / "controller_node.log").write_text(f"[INFO] [controller_node]: {TEARDOWN_MARK}\n")
-    assert launch.killed_in_teardown(["plant_node", "controller_node"], tmp_path) == \
-        ["controller_node"]
+    (tmp_path / "loop_container.log").write_text(
+        f"[INFO] [controller_node]: {TEARDOWN_MARK}\n[INFO] [plant_node]: progress 10/100\n")
+    assert not launch.work_done(tmp_path, "plant_node", ["plant_node"])
+    assert launch.work_done(tmp_path, "controller_node", ["controller_node"])
+    # a container: only once every node in it is done
+    assert launch.work_done(tmp_path, "loop_container", ["controller_node"])
+    assert not launch.work_done(tmp_path, "loop_container", ["controller_node", "plant_node"])
 
 
 def test_bag_is_readable_by_rosbags_anyreader(lockstep_run):
@@ -85,8 +90,8 @@ def test_bag_is_readable_by_rosbags_anyreader(lockstep_run):
         counts = {c.topic: c.msgcount for c in r.connections}
         assert counts["/joint_states"] >= steps and counts["/drive_command"] >= steps
         assert counts["/supervisor/state"] >= steps
-        # the reference, streamed 100 ms ahead, refilled at half: about one per 50 steps
-        assert steps / 60 <= counts["/reference_horizon"] <= steps / 40 + 2
+        # the reference, streamed 100 ms ahead, topped up every 10 steps
+        assert steps / 12 <= counts["/reference_horizon"] <= steps / 8 + 2
         conn = [c for c in r.connections if c.topic == "/reference_horizon"]
         horizon = r.deserialize(next(r.messages(connections=conn))[2], conn[0].msgtype)
         assert list(horizon.joint_names) == ["q1", "q2", "phi1", "phi2", "x", "y"]

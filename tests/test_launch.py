@@ -147,7 +147,7 @@ def test_the_launch_file_starts_what_pmech_run_starts(monkeypatch, tmp_path, lay
         manager = [n for n in nodes if n.kwargs["executable"] == "lifecycle_manager"][0]
         assert manager.kwargs["arguments"][:2] == ["--namespace", "cell_a"]
         container = [w for w in want if w[0] == "loop_container"][0]
-        assert container[1][0] == "controller_node" and "autostart:=false" in container[1]
+        assert container[1][0] == "trajectory_node" and "autostart:=false" in container[1]
 
 
 def test_the_launch_file_brings_the_lifecycle_nodes_up_as_pmech_run_does(monkeypatch, tmp_path):

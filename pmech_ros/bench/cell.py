@@ -22,14 +22,17 @@ def _runs(values: list[float]) -> str:
     return ", ".join(f"{v:.0f}" for v in values)
 
 
-def run_cell(env: dict[str, str], *args: str, timeout: float = 600) -> dict[str, Any]:
+def run_cell(env: dict[str, str], *args: str, timeout: float = 600, failed_ok: bool = False
+             ) -> dict[str, Any]:
+    """One `pmech run`'s summary. ``failed_ok``: a run that ended otherwise than planned
+    (exit 3: its summary says why) is a result too, not an error of the benchmark."""
     with tempfile.TemporaryDirectory() as d:
         r = subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
                             "config/paper.yaml", "--out", d, "--quiet", *args], env=env,
                            capture_output=True, text=True, timeout=timeout)
-        if r.returncode != 0:
+        if r.returncode != 0 and not (failed_ok and r.returncode == 3):
             raise RuntimeError(r.stderr)
-        return json.loads((Path(d) / "summary.json").read_text())
+        return dict(json.loads((Path(d) / "summary.json").read_text()))
 
 
 def _latency_row(rate: str, label: str, r: dict[str, Any], cpu: float) -> str:
@@ -228,9 +231,10 @@ def bench_layouts(runs: int = 10, duration: float = 3.0) -> list[str]:
             got: dict[str, list[dict[str, Any]]] = {"composed": [], "single": [], "floor": []}
             for _ in range(runs):
                 got["composed"].append(run_cell(env, "--mode", "realtime", "--duration",
-                                                str(duration)))
+                                                str(duration), failed_ok=True))
                 got["single"].append(run_cell(env, "--mode", "realtime", "--duration",
-                                              str(duration), "--processes", "single"))
+                                              str(duration), "--processes", "single",
+                                              failed_ok=True))
                 got["floor"].append(_floor(env, int(duration * 1000)))
         finally:
             if hog is not None:

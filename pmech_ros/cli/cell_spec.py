@@ -16,9 +16,11 @@ from ..interfaces.contract import MANAGED_NODES
 NODES = ("controller_node", "supervisor_node", "trajectory_node", "plant_node")
 RECORDER = "recorder_node"
 CONTAINER = "loop_container"  # nodes/loop_container.py
-# the loop's per-step hops stay in one process (the trajectory streams its reference ahead
-# and the recorder is off the loop's path): README, Timing
-LOOP = ("controller_node", "supervisor_node", "plant_node")
+# the loop's nodes in one process, the recorder in its own (README, Layouts). The trajectory
+# streams its reference ahead either way, but alone beside a CPU hog its process stalled for
+# 50-700 ms now and then, past a 100 ms horizon; composed, it tops the horizon up after each
+# step's command
+LOOP = ("trajectory_node", "controller_node", "supervisor_node", "plant_node")
 # composed (the default), every node its own process, or all of them in the launcher's
 LAYOUTS = ("composed", "separate", "single")
 # lifecycle nodes (nodes/common.py ManagedNode), in activation order: started unconfigured

@@ -245,8 +245,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--namespace", default="", help="namespace of the cell (default: root)")
     sp.add_argument("--processes", choices=("composed", "separate", "single"),
                     default="composed",
-                    help="composed (default): controller, supervisor and plant in one process "
-                    "(one executor), trajectory and recorder each in its own; separate: every "
+                    help="composed (default): trajectory, controller, supervisor and plant in "
+                    "one process (one executor), the recorder in its own; separate: every "
                     "node its own process; single: all nodes in this one")
     sp.add_argument("--single-process", action="store_true",
                     help="the same as --processes single")

@@ -1,7 +1,8 @@
 """`pmech run`: the ROS 2 cell. By default (``--processes composed``) the loop's nodes
-(controller, supervisor, plant) share one process and one executor (nodes/loop_container.py),
-the trajectory node streams its reference ahead from its own, and the recorder has its own;
-``--processes separate``: every node its own process; ``single``: all of them in this one.
+(trajectory, controller, supervisor, plant) share one process and one executor
+(nodes/loop_container.py, with in-process delivery: nodes/intra.py), and the recorder has
+its own; ``--processes separate``: every node its own process; ``single``: all of them in
+this one.
 
 Every child runs with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless the environment chose
 otherwise. Children are started as ``python -m pmech_ros.nodes.<node> --ros-args ...``, the
@@ -144,6 +145,9 @@ class Cell:
                 p.wait()
                 self.killed.append(n)
 
+    def work_done(self, name: str) -> bool:
+        return work_done(self.logs, name, self.holds[name])
+
     def tail(self, name: str, lines: int = 8) -> str:
         text = (self.logs / f"{name}.log").read_text(errors="replace").splitlines()
         return "\n".join(text[-lines:])
@@ -211,16 +215,21 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
     code = plant.returncode
     cell.stop([n for n in cell.procs if n not in ("recorder_node", cell.plant)])
     cell.stop(["recorder_node"])
-    if code != 0:
+    if code != 0 and not cell.work_done(cell.plant):
         raise RuntimeError(f"{cell.plant} failed (exit code {code}):\n{cell.tail(cell.plant)}")
-    hung = killed_in_teardown(cell.killed, cell.logs)
+    # Destroying the DDS entities at exit hung now and then (rmw destroy_participant), and a
+    # composed process once aborted there ("malloc_consolidate(): unaligned fastbin chunk",
+    # 1 in ~10 runs beside a CPU hog, in rclpy/Fast DDS teardown): after every node of it
+    # logged that its work was done, that loses nothing, and is reported, not failed
+    hung = [n for n, p in cell.procs.items()
+            if (n in cell.killed or p.returncode not in (0, -2)) and cell.work_done(n)]
     failed = [(n, p.returncode) for n, p in cell.procs.items()
               if p.returncode not in (0, -2) and n not in hung]
     if failed:
         raise RuntimeError(f"{failed[0][0]} exited with {failed[0][1]}:\n{cell.tail(failed[0][0])}")
     if hung:
-        print(f"pmech run: warning: {', '.join(hung)} hung in the ROS teardown after its work "
-              "was done (killed after 10 s; nothing lost, the stack is in its log)",
+        print(f"pmech run: warning: {', '.join(hung)} hung or crashed in the ROS teardown after "
+              "its work was done (nothing lost; the log has the stack or the error)",
               file=sys.stderr)
     cpu = {n: cell.cpu.get(n, 0.0) for n in cell.procs}  # every process, even one not sampled
     return cpu, cell.rss, guard.demoted if guard else None, hung
@@ -246,10 +255,11 @@ def logged(names: Sequence[str], logs: Path, mark: str) -> list[str]:
     return [n for n in names if mark in (logs / f"{n}.log").read_text(errors="replace")]
 
 
-def killed_in_teardown(killed: list[str], logs: Path) -> list[str]:
-    """Of the nodes killed after SIGINT, those whose log says their work was done: they hung
-    destroying their DDS participant, which loses nothing (the recorder closes its bag first)."""
-    return logged(killed, logs, TEARDOWN_MARK)
+def work_done(logs: Path, process: str, nodes: Sequence[str]) -> bool:
+    """Did every node of ``process`` log that only its ROS teardown was left? Then a hang or
+    a crash destroying its DDS entities loses nothing (the recorder closes its bag first)."""
+    text = (logs / f"{process}.log").read_text(errors="replace")
+    return all(f"[{node}]: {TEARDOWN_MARK}" in text for node in nodes)
 
 
 def run_single(args: argparse.Namespace, params: Params, out: Path) -> None:

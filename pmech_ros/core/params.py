@@ -290,11 +290,15 @@ class TrajectoryParams:
     retime: bool = _spec(
         "bool", False, "", "retime so the main drives pass type-II crossings with bounded torque"
     )
-    # 100 ms: the controller has 50-100 ms of reference in hand (refilled at half), so the
-    # reference is no per-step hop, and a lost trajectory node is seen within that time
+    # 100 ms: the controller has 90-100 ms of reference in hand, so the reference is no
+    # per-step hop, and a lost trajectory node is seen within that time
     horizon_s: float = _spec(
         "float", 0.1, "s", "the trajectory node streams the reference this far ahead of the "
-        "plant on reference_horizon, refilled when half is left (at least 2 steps)",
+        "plant on reference_horizon (at least 2 steps)", positive=True, high=10.0)
+    # 10 ms: 10 points (~0.3 ms to compute) per message, which fits beside a 1 kHz step in
+    # the loop's process; 50 points held that thread 1.5 ms
+    chunk_s: float = _spec(
+        "float", 0.01, "s", "the horizon is topped up once this much of it has been used",
         positive=True, high=10.0)
     fourier_x: tuple[float, ...] = _spec(
         "float_array", (0.0,) * 6, "m", "fourier: x = center + sum_k a_k sin(k w t) + b_k "

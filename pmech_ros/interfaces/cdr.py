@@ -267,6 +267,21 @@ def decode_trajectory(data: bytes) -> TrajectoryData:
     return TrajectoryData(stamp, frame_id, names, points)
 
 
+def trajectory_span(data: bytes) -> tuple[int, int] | None:
+    """(header stamp ns, number of points) of a JointTrajectory, reading no point: what the
+    recorder needs to know which steps a reference horizon covers. None if malformed."""
+    if not _little_endian_xcdr1(data):
+        return None
+    try:
+        r = _Reader(data)
+        stamp, _ = r.header()
+        for _ in range(r.count("joint names")):
+            r.string()
+        return stamp, r.u32()
+    except ValueError:
+        return None
+
+
 class PointData(NamedTuple):
     """A geometry_msgs/PointStamped's fields, the stamp in ns."""
     stamp_ns: int

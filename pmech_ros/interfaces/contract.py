@@ -29,6 +29,7 @@ class Topic:
     root_name: str | None = None  # its name in a cell at the root namespace, if not /<name>
     recorded: bool = True
     per_step: bool = False  # published once per loop step, stamped with the step
+    covers_steps: bool = False  # each message holds steps k0.. (stamp k0, one point a step)
 
     def as_yaml(self) -> dict[str, Any]:
         out: dict[str, Any] = {"type": self.type, "qos": self.qos,
@@ -48,7 +49,7 @@ TOPICS: dict[str, Topic] = {
     # the reference streamed ahead (one point per step); ``reference`` takes one step per
     # message from a generator that sends per step (the project's trajectory node does not)
     "reference_horizon": Topic("trajectory_msgs/msg/JointTrajectory", "loop",
-                               ("trajectory_node",), ("controller_node",)),
+                               ("trajectory_node",), ("controller_node",), covers_steps=True),
     "reference": Topic("sensor_msgs/msg/JointState", "loop", (), ("controller_node",)),
     "torque_request": Topic("sensor_msgs/msg/JointState", "loop", ("controller_node",),
                             ("supervisor_node",), per_step=True),
@@ -93,6 +94,9 @@ MANAGED_NODES = ("supervisor_node", "plant_node")
 # published once per loop step, stamped with the step: the recorder's progress is the newest
 # step up to which it has every step of every one of these
 PER_STEP = tuple(name for name, t in TOPICS.items() if t.per_step)
+# the steps these cover count too, while they have a publisher (the reference horizon: a
+# run's last steps are in its last messages, which the record must not end without)
+COVERING = tuple(name for name, t in TOPICS.items() if t.covers_steps)
 
 
 def as_yaml() -> dict[str, dict[str, Any]]:

@@ -55,6 +55,9 @@ class ControllerNode(PmechNode):
         self.refs: dict[int, Reference] = {}
         self.unchecked: set[int] = set()  # streamed steps not yet checked (at their use)
         self.streamed = False  # a horizon has come: a missing step means it ran dry
+        # room for two horizons (trajectory.horizon_s): a longer one would be cut short
+        self.max_refs = max(MAX_PENDING, 2 * int(self.params.trajectory.horizon_s
+                                                 * self.rate_hz) + 10)
         self.states: dict[int, JointStates] = {}
         self.previous_x: tuple[float, float] | None = None
         self.last_k = -1
@@ -122,9 +125,15 @@ class ControllerNode(PmechNode):
             if k > self.last_k and k not in self.refs:
                 self.refs[k] = ref
                 self.unchecked.add(k)
+        if self.realtime and not self.streamed:
+            # the first horizon starts where the plant is now: the states before it wait for
+            # a reference that never comes (realtime moves on)
+            for old in [k for k in self.states if k < horizon.k0]:
+                del self.states[old]
+                self.state_wait.pop(old, None)
         self.streamed = True
         self._fresh_reference()
-        self._trim(self.refs)
+        self._trim(self.refs, self.max_refs)
         for k in sorted(k for k in self.states if k in self.refs):
             self.try_step(k)
 
@@ -146,7 +155,7 @@ class ControllerNode(PmechNode):
             return
         self._fresh_reference()
         self.refs[k] = ref
-        self._trim(self.refs)
+        self._trim(self.refs, self.max_refs)
         self.try_step(k)
 
     def _fresh_reference(self) -> None:
@@ -235,8 +244,8 @@ class ControllerNode(PmechNode):
             self.refs[k] = self.hold_at(k)
             self.try_step(k)
 
-    def _trim(self, buf: dict[int, Any]) -> None:
-        while len(buf) > MAX_PENDING:
+    def _trim(self, buf: dict[int, Any], most: int = MAX_PENDING) -> None:
+        while len(buf) > most:
             del buf[min(buf)]
 
     def try_step(self, k: int) -> None:

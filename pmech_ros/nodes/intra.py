@@ -109,14 +109,18 @@ class IntraProcess:
     def _drain(self) -> None:
         self.depth += 1
         try:
-            while self.queue:
-                sub, data = self.queue.popleft()
-                sub.callback(data)
+            while True:
+                while self.queue:
+                    sub, data = self.queue.popleft()
+                    sub.callback(data)
+                # the chain has run as far as it can here (a lockstep controller may wait
+                # for a reference from another process, which waits for these): out with
+                # what was held; that may deliver more here (a composed trajectory's points)
+                self.step_end.flush()
+                if not self.queue:
+                    break
         finally:
             self.depth -= 1
-        # the chain has run as far as it can here (a lockstep controller may wait for a
-        # reference from another process, which waits for these): out with the record
-        self.step_end.flush()
 
 
 INTRA = IntraProcess()

@@ -21,7 +21,7 @@ from std_srvs.srv import Trigger
 from ..bag.writer import BagWriter, qos_dicts
 from ..core.params import RecorderNodeParams
 from ..interfaces import cdr
-from ..interfaces.contract import PER_STEP, full_name, resolved
+from ..interfaces.contract import COVERING, PER_STEP, full_name, resolved
 from ..interfaces.stamps import step_of_ns
 from .common import PmechNode, message_class, run_node
 from .qos import JOB_QOS, LOOP_QOS, PUBLISHER_QOS, VIEW_QOS
@@ -92,6 +92,8 @@ class RecorderNode(PmechNode):
                        if i.recorded}
         per_step = {full_name(self.get_namespace(), t) for t in PER_STEP}
         self.frontier = {name: Frontier() for name in per_step}
+        covering = {full_name(self.get_namespace(), t) for t in COVERING}
+        self.covered = {name: -1 for name in covering}  # the newest step covered
         for name, info in self.topics.items():
             msgtype = message_class(info.type)
             self.create_subscription(msgtype, name, self._callback(name, info.type,
@@ -121,6 +123,9 @@ class RecorderNode(PmechNode):
         """The newest loop step k such that every per-step topic has been recorded for every
         step up to k (-1: none)."""
         k = min((f.k for f in self.frontier.values()), default=-1)
+        for name, newest in self.covered.items():
+            if self.count_publishers(name):  # a generator that left cannot hold the record
+                k = min(k, newest)
         self.progress_pub.publish(Int64(data=k))
         now = time.monotonic()
         k0, since, reported, received = self.last_progress
@@ -141,6 +146,11 @@ class RecorderNode(PmechNode):
                 stamp = cdr.stamp_ns(data)
                 if stamp is not None:
                     self.frontier[name].add(step_of_ns(stamp, self.rate_hz))
+            elif name in self.covered:
+                span = cdr.trajectory_span(data)
+                if span is not None and span[1]:
+                    self.covered[name] = max(self.covered[name],
+                                             step_of_ns(span[0], self.rate_hz) + span[1] - 1)
             if self.paused:
                 self.dropped_paused += 1
                 return

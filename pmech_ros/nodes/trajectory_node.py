@@ -1,8 +1,8 @@
 """trajectory_node: streams the reference (q_p, q_dot_p, q_ddot_p, phi_p, ..., x_p) ahead.
 
 Driven by the plant's ``joint_states``: on the state of step k it makes sure the controller
-holds the reference up to step k + ``trajectory.horizon_s`` / dt: when less than half of that
-is left, it sends the rest in one ``reference_horizon`` message (trajectory_msgs/
+holds the reference up to step k + ``trajectory.horizon_s`` / dt: once ``trajectory.chunk_s``
+of it has been used, it sends the rest in one ``reference_horizon`` message (trajectory_msgs/
 JointTrajectory, one point per step). So the reference is not a per-step hop through this
 process: a slow or busy trajectory node delays nothing until the controller's horizon runs
 dry (then the controller stops under control). A job sequencer sends a new cutting
@@ -17,6 +17,7 @@ import json
 from typing import Any
 
 import numpy as np
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
@@ -27,7 +28,7 @@ from ..core.scalar import Model
 from ..interfaces import cdr
 from ..interfaces.layouts import ReferenceHorizon
 from ..interfaces.stamps import step_of_ns
-from .common import PmechNode, run_node
+from .common import STEP_END, PmechNode, run_node
 from .qos import JOB_QOS
 
 
@@ -59,10 +60,17 @@ class TrajectoryNode(PmechNode):
         self.last_state = -1
         self.horizon = max(int(round(float(self.params.trajectory.horizon_s) * self.rate_hz)),
                            2)
+        self.chunk = min(max(int(round(float(self.params.trajectory.chunk_s) * self.rate_hz)),
+                             1), self.horizon)
         self.pub = self.loop_publisher(JointTrajectory, "reference_horizon")
         self.status = self.create_publisher(String, "path_status", JOB_QOS)
-        # raw: only the stamp is needed, read from the CDR bytes (no deserialisation)
-        self.subscribe_loop(JointState, "joint_states", self.on_state)
+        # raw: only the stamp is needed, read from the CDR bytes (no deserialisation). Keep
+        # the newest one only: the horizon is paced on where the plant is now, and a node
+        # busy for a while must not work through a backlog of old states meanwhile (beside
+        # a CPU hog, with 100 kept, it paced on states 50 ms old and the horizon ran dry)
+        newest = QoSProfile(depth=1, reliability=self.loop_sub_qos.reliability,
+                            durability=self.loop_sub_qos.durability)
+        self.subscribe_loop(JointState, "joint_states", self.on_state, newest)
         self.create_subscription(String, "path", self.on_path, JOB_QOS)
         self.create_timer(0.5, self.diagnose)
         self.get_logger().info(
@@ -88,10 +96,15 @@ class TrajectoryNode(PmechNode):
         if k < 0 or k > self.sent + 1_000_000:
             self.reject("joint_states", f"stamp of step {k} is not plausible")
             return
+        # composed with the plant, after the step's command (nodes/intra.py): the points are
+        # not on the loop's path; a chunk of 10 costs ~0.3 ms, which fits beside a 1 kHz step
         if k == self.last_state:  # the plant's heartbeat: something was lost, send again
-            self.publish_horizon(k, max(self.sent, k + self.horizon))
-        elif self.sent - k < self.horizon // 2:
-            self.publish_horizon(max(self.sent + 1, k), k + self.horizon)
+            first, last = k, max(self.sent, k + self.horizon)
+            STEP_END.defer(lambda: self.publish_horizon(first, last))
+        elif self.sent - k <= self.horizon - self.chunk:
+            first, last = max(self.sent + 1, k), k + self.horizon
+            self.sent = max(self.sent, last)  # (a deferred publish: this state decided it)
+            STEP_END.defer(lambda: self.publish_horizon(first, last))
         self.last_state = k
 
     def on_path(self, msg: String) -> None:
