@@ -2,9 +2,8 @@
 across two network namespaces this test creates, joined by a veth pair with addresses only
 inside them: the controller side (trajectory, controller and supervisor composed in one
 loop_container, and the recorder) and the drive side (the plant, as the drive driver).
-Fast DDS over UDP only (SHM would bypass the link: both namespaces share /dev/shm), static
-peers, discovery range LOCALHOST (no multicast; a static peer is still reached, as the
-ROS 2 discovery table has it). Needs root (CI has it); otherwise skipped, saying so.
+Fast DDS over UDP with static peers and no multicast (the link's multicast is off, and
+not one multicast packet may cross it). Needs root (CI has it); otherwise skipped, saying so.
 
 - lockstep: the record equals the offline loop's, bit for bit;
 - realtime: the latency over the link (printed);
@@ -55,7 +54,13 @@ def hosts():
             "netns", ns[1])
         for n, v, a in zip(ns, veth, ADDRESSES, strict=True):
             _ip("-n", n, "addr", "add", f"{a}/30", "dev", v)
+            _ip("-n", n, "link", "set", v, "multicast", "off")  # static peers only
             _ip("-n", n, "link", "set", v, "up")
+        # a cell started at once on a fresh link did not discover itself now and then (1 in
+        # 2 here): wait until both ends report UP, then a moment more
+        assert wait_for(lambda: all(_operstate(n, v) == "UP" for n, v in zip(ns, veth,
+                                                                             strict=True)), 10)
+        time.sleep(2.0)
         yield ns, veth
     except subprocess.CalledProcessError as e:
         pytest.skip(f"network namespaces not available here: {e.stderr.strip()}")
@@ -64,11 +69,30 @@ def hosts():
             subprocess.run(["ip", "netns", "del", n], capture_output=True, timeout=10)
 
 
+def _operstate(ns, veth):
+    out = subprocess.run(["ip", "-n", ns, "-j", "link", "show", veth], check=True,
+                         capture_output=True, text=True, timeout=10).stdout
+    return json.loads(out)[0].get("operstate")
+
+
 def side_env(domain, peer):
+    """The one case where LOCALHOST cannot apply: with it on both sides the drive side saw
+    the controller side but not back, so the plant never started. SUBNET with the other
+    host as a static peer, over a veth pair whose multicast is off (the fixture): discovery
+    and data go by unicast UDP to the peer only, and the test checks that not one multicast
+    packet crossed the link. UDP only: both namespaces share /dev/shm, and with Fast DDS's
+    shared-memory transport on, the controller side took the drive side for a local peer
+    and never matched it when the drive side started last."""
     env = ros_env(domain)
-    env.update(ROS_STATIC_PEERS=peer, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+    env.update(ROS_STATIC_PEERS=peer, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET",
                FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
     return env
+
+
+def multicast_packets(ns, veth):
+    out = subprocess.run(["ip", "-n", ns, "-s", "-j", "link", "show", veth], check=True,
+                         capture_output=True, text=True, timeout=10).stdout
+    return int(json.loads(out)[0]["stats64"]["rx"]["multicast"])
 
 
 def start(ns, env, log, *argv):
@@ -78,14 +102,15 @@ def start(ns, env, log, *argv):
                             start_new_session=True)
 
 
-def run_split(hosts, out, timing, duration, during=None):
+def run_split(hosts, out, timing, duration, during=None, rate_hz=1000.0):
     """The cell split over the two hosts; ``during(procs)`` runs while it does. Returns the
     plant's statistics and the processes' logs."""
     (ns_ctl, ns_drv), _ = hosts
     domain = new_domain()
     out.mkdir()
     common = ["--ros-args", "--params-file", str(PAPER), "-p", f"simulation.timing:={timing}",
-              "-p", f"simulation.duration_s:={duration}"]
+              "-p", f"simulation.duration_s:={duration}", "-p",
+              f"simulation.rate_hz:={rate_hz!r}"]
     ctl, drv = side_env(domain, ADDRESSES[1]), side_env(domain, ADDRESSES[0])
     procs = {
         "recorder": start(ns_ctl, ctl, out / "recorder.log", "-m",
@@ -114,6 +139,7 @@ def run_split(hosts, out, timing, duration, during=None):
         stop(procs["drive PC"])
     text = {n: p.read_text(errors="replace") for n, p in logs.items()}
     assert procs["drive PC"].returncode == 0, text["drive PC"][-3000:]
+    assert [multicast_packets(n, v) for n, v in zip(*hosts, strict=True)] == [0, 0]
     return json.loads((out / "plant_stats.json").read_text()), text
 
 
@@ -133,9 +159,12 @@ def test_realtime_across_two_hosts_and_the_link_cut(hosts, tmp_path):
     """Realtime over the veth link: its latency; then the link cut for 200 ms, and a second
     run with it cut for good. Each time the drive side stops by itself (its deadline
     monitor: every drive damps its own joint, then holds) and never exceeds a limit; the
-    controller side's recorder keeps every message it got."""
+    controller side's recorder keeps every message it got. At 250 Hz: at 1 kHz the link's
+    round trip (three Python processes' worth of hops, p50 0.7-6 ms here) made the monitor
+    stop the drives before the cut, which is right, but not the case under test."""
     (ns_ctl, ns_drv), veth = hosts
     figures = {}
+    rate = 250.0
     for cut_s in (0.2, None):
         out = tmp_path / ("cut_200ms" if cut_s else "cut_for_good")
 
@@ -147,7 +176,7 @@ def test_realtime_across_two_hosts_and_the_link_cut(hosts, tmp_path):
             if cut_s is not None:
                 time.sleep(cut_s)
                 _ip("-n", ns_drv, "link", "set", veth[1], "up")
-        stats, logs = run_split(hosts, out, "realtime", 5.0, cut)
+        stats, logs = run_split(hosts, out, "realtime", 5.0, cut, rate)
         stop = stats["stop"]
         assert stop is not None and "deadline" in stop["reason"], (stats, logs["drive PC"][-2000:])
         assert stop["at_rest_step"] is not None, stop  # at rest, then holding
@@ -158,12 +187,13 @@ def test_realtime_across_two_hosts_and_the_link_cut(hosts, tmp_path):
         from pmech_ros.bag.reader import iter_raw
         from pmech_ros.interfaces import cdr
         from pmech_ros.interfaces.stamps import step_of_ns
-        sent = sorted({step_of_ns(cdr.stamp_ns(d), 1000.0) for _, _, _, d in
+        sent = sorted({step_of_ns(cdr.stamp_ns(d), rate) for _, _, _, d in
                        iter_raw(out / "bag", {"/drive_command"})})
         before_cut = [k for k in sent if k <= stop["step"]]
         p = P.load_file(PAPER)
-        budget = (p.supervisor.watchdog_s + p.supervisor.deadline_window_s) * 1000 + 50
-        assert stop["step"] - before_cut[-1] <= budget, (stop, before_cut[-5:])
+        budget = (p.supervisor.watchdog_s + p.supervisor.deadline_window_s) * rate + 10
+        # commands had stopped coming (the cut), and the stop came within that budget
+        assert 0 < stop["step"] - before_cut[-1] <= budget, (stop, before_cut[-5:])
         # the controller side's bag holds every message its recorder received
         closed = [line for line in logs["recorder"].splitlines() if "bag closed" in line]
         assert closed, logs["recorder"][-2000:]
