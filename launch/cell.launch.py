@@ -4,8 +4,8 @@
 
 The same cell as `pmech run`: the same processes, executables, parameters, namespace and
 remaps (both read pmech_ros/cli/cell_spec.py; tests/test_launch.py checks it). By default
-(``composed``) controller, supervisor and plant share one loop_container process, the
-trajectory node and the recorder have one each; ``separate``: every node its own process.
+(``composed``) trajectory, controller, supervisor and plant share one loop_container
+process and the recorder has its own; ``separate``: every node its own process.
 `pmech run` also turns the bag into summary.json; here the bag is written to ``out``/bag and
 `pmech plot` / `pmech bag info` read it.
 
