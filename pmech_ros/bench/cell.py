@@ -221,8 +221,8 @@ def bench_layouts(runs: int = 10, duration: float = 3.0) -> list[str]:
              f"- lockstep (composed) reference: max tracking error {lock_err * 1e6:.2f} um, "
              f"{lock_hand} handovers", "",
              "| machine | layout | p99 ms, median (min-max) | p50 ms | worst max ms | late, "
-             "median (max) | missed (max) | tracking um, median (max) | lockstep's handovers "
-             "| result ok |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "median (min-max) | missed (max) | tracking um, median (min-max) | lockstep's "
+             "handovers | result ok |", "|---|---|---|---|---|---|---|---|---|---|"]
     ratios: dict[str, list[float]] = {}
     for machine in ("quiet", "CPU hog"):
         hog = subprocess.Popen([sys.executable, "-c", "while True: pass"]) \
