@@ -19,12 +19,18 @@ publishers and callbacks in.
 
 from __future__ import annotations
 
+import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
 RECENT = 256  # delivered messages remembered per subscriber, to drop their DDS copies
+# a lockstep chain with its reference in hand never waits: one delivery loop would run the
+# whole job and starve the executor (timers, services, diagnostics, a deactivate). After
+# this long it hands back; the next callback of this process (the plant's and controller's
+# 5 ms timers at the latest) goes on where it stopped
+YIELD_S = 0.01
 
 
 class StepEnd:
@@ -108,16 +114,17 @@ class IntraProcess:
 
     def _drain(self) -> None:
         self.depth += 1
+        until = time.monotonic() + YIELD_S
         try:
             while True:
-                while self.queue:
+                while self.queue and time.monotonic() < until:
                     sub, data = self.queue.popleft()
                     sub.callback(data)
                 # the chain has run as far as it can here (a lockstep controller may wait
                 # for a reference from another process, which waits for these): out with
                 # what was held; that may deliver more here (a composed trajectory's points)
                 self.step_end.flush()
-                if not self.queue:
+                if not self.queue or time.monotonic() >= until:
                     break
         finally:
             self.depth -= 1

@@ -75,7 +75,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         factories.append((functools.partial(classes[name], cli_args=cli,
                                             use_global_arguments=False), {}))
     # rclpy.init gets the shared arguments (a params file that is missing is named)
-    return run_nodes(factories, argv=[sys.argv[0], "--ros-args", *shared])
+    # 0.3 s more once done, as the recorder: the last reports (a stop's "at rest") reach it
+    return run_nodes(factories, drain_s=0.3, argv=[sys.argv[0], "--ros-args", *shared])
 
 
 if __name__ == "__main__":
