@@ -217,27 +217,45 @@ def _start_when_matched(node: Any, pub: Any, want: int, back_topic: str) -> Any:
     return check
 
 
+class RoundTrips:
+    """A wall-timed head's state-to-command latency, late and missed commands, counted as
+    the cell's plant_node counts them."""
+
+    def __init__(self) -> None:
+        from ..rt.histogram import LatencyHistogram
+        self.lat = LatencyHistogram()
+        self.sent: dict[int, float] = {}
+        self.late = self.received = 0
+
+    def sending(self, k: int) -> None:
+        self.sent[k] = time.monotonic()
+        self.sent.pop(k - 1000, None)
+
+    def back(self, k: int, next_k: int) -> None:
+        """The command of step k came, the head's next step being ``next_k``."""
+        t = self.sent.pop(k, None)
+        if t is None:
+            return
+        self.lat.append(time.monotonic() - t)
+        self.received += 1
+        if k != next_k - 1:
+            self.late += 1  # the next tick came first, as plant_node counts it
+
+    def figures(self, steps: int) -> dict[str, Any]:
+        q = self.lat.quantile_ms
+        return {"latency_ms": {"p50": q(0.5), "p99": q(0.99), "max": self.lat.max_ms()},
+                "late_fraction": self.late / steps,
+                "missed_fraction": (steps - self.received) / steps}
+
+
 def _realtime_head(node: Any, st: dict[str, Any], pub: Any, send: Any, subscribe: Any,
                    k_of: Any, steps: int, rate: float) -> None:
     """The mirror's plant on a wall timer, measured as the cell's plant_node measures."""
     import rclpy
 
     from ..nodes.common import spin
-    from ..rt.histogram import LatencyHistogram
-    lat = LatencyHistogram()
-    sent: dict[int, float] = {}
-    counts = {"late": 0, "received": 0}
-
-    def back(msg: Any) -> None:
-        k = k_of(msg)
-        t = sent.pop(k, None)
-        if t is None:
-            return
-        lat.append(time.monotonic() - t)
-        counts["received"] += 1
-        if k != st["k"] - 1:
-            counts["late"] += 1  # the next tick came first, as plant_node counts it
-    subscribe("drive_command", back)
+    trips = RoundTrips()
+    subscribe("drive_command", lambda msg: trips.back(k_of(msg), st["k"]))
     when_matched = _start_when_matched(node, pub, 3, "drive_command")
     clock: dict[str, float] = {}
 
@@ -250,19 +268,15 @@ def _realtime_head(node: Any, st: dict[str, Any], pub: Any, send: Any, subscribe
         if st["k"] >= steps:
             clock.setdefault("end", time.monotonic())
             return
-        sent[st["k"]] = time.monotonic()
+        trips.sending(st["k"])
         send()
-        sent.pop(st["k"] - 1000, None)
         st["k"] += 1
     node.create_timer(1.0 / rate, tick)
     # the last commands arrive within the 0.1 s drain
     spin([node], lambda: st["k"] >= steps, drain_s=0.1)
-    q = lat.quantile_ms
     print(json.dumps({"steps": steps, "wall_s": clock.get("end", time.monotonic()) - clock["t0"],
                       "head_cpu_s": time.process_time() - clock["cpu0"],
-                      "latency_ms": {"p50": q(0.5), "p99": q(0.99), "max": lat.max_ms()},
-                      "late_fraction": counts["late"] / steps,
-                      "missed_fraction": (steps - counts["received"]) / steps}))
+                      **trips.figures(steps)}))
     rclpy.shutdown()
 
 
@@ -331,7 +345,6 @@ def floor_in_process(steps: int, rate: float = RATE) -> dict[str, Any]:
     from ..interfaces.stamps import ns_of_step, step_of_ns
     from ..nodes.common import make_executor, tame_gc
     from ..nodes.qos import LOOP_QOS, LOOP_SUB_QOS_REALTIME as SUB
-    from ..rt.histogram import LatencyHistogram
     rclpy.init()
     nodes = [rclpy.create_node(f"floor_{n}") for n in ("plant", "trajectory", "controller",
                                                        "supervisor")]
@@ -379,28 +392,14 @@ def floor_in_process(steps: int, rate: float = RATE) -> dict[str, Any]:
         read_joints(cdr.decode(data), REQUEST_NAMES, ("position", "velocity", "effort"))
         cmd_pub.publish(js(JOINTS, k_of(data), "e"))
     supervisor.create_subscription(JointState, "torque_request", on_request, SUB, raw=True)
-    lat = LatencyHistogram()
-    sent: dict[int, float] = {}
-    st = {"k": 0, "late": 0, "received": 0}
-
-    def back(data: bytes) -> None:
-        k = k_of(data)
-        t = sent.pop(k, None)
-        if t is None:
-            return
-        lat.append(time.monotonic() - t)
-        st["received"] += 1
-        if k != st["k"] - 1:
-            st["late"] += 1
-    plant.create_subscription(JointState, "drive_command", back, SUB, raw=True)
-    clock: dict[str, float] = {}
-
+    trips = RoundTrips()
+    st = {"k": 0}
+    plant.create_subscription(JointState, "drive_command",
+                              lambda data: trips.back(k_of(data), st["k"]), SUB, raw=True)
     def tick() -> None:
-        if "t0" not in clock:
-            clock["t0"] = time.monotonic()
         if st["k"] >= steps:
             return
-        sent[st["k"]] = time.monotonic()
+        trips.sending(st["k"])
         state_pub.publish(js(JOINTS, st["k"]))
         st["k"] += 1
     executor = make_executor()
@@ -417,10 +416,7 @@ def floor_in_process(steps: int, rate: float = RATE) -> dict[str, Any]:
     end = time.monotonic() + 0.1
     while time.monotonic() < end:
         executor.spin_once(timeout_sec=0.01)
-    q = lat.quantile_ms
-    out = {"steps": steps, "latency_ms": {"p50": q(0.5), "p99": q(0.99), "max": lat.max_ms()},
-           "late_fraction": st["late"] / steps,
-           "missed_fraction": (steps - st["received"]) / steps}
+    out = {"steps": steps, **trips.figures(steps)}
     executor.shutdown()
     for n in nodes:
         n.destroy_node()
