@@ -31,6 +31,17 @@ MIRROR_ROLES = ("trajectory", "controller", "supervisor", "recorder")  # plant: 
 RATE = 1000.0
 
 
+def _both_in(have: dict[str, set[int]], kind: str, k: int) -> bool:
+    """The mirror's controller: step k's ``kind`` ("ref" or "state") came; True once both
+    are in (then it answers, as the cell's controller computes)."""
+    have[kind].add(k)
+    if k in have["ref"] and k in have["state"]:
+        have["ref"].discard(k)
+        have["state"].discard(k)
+        return True
+    return False
+
+
 def _fill(names: tuple[str, ...], value: float) -> list[float]:
     return [value] * len(names)
 
@@ -118,10 +129,7 @@ def _main(role: str, steps: int, priority: int, codec: bool, rate: float = 0.0) 
                     ) -> None:
             read_joints(msg, names, fields)
             k = k_of(msg)
-            have[kind].add(k)
-            if k in have["ref"] and k in have["state"]:
-                have["ref"].discard(k)
-                have["state"].discard(k)
+            if _both_in(have, kind, k):
                 req.publish(js(REQUEST_NAMES, k))
         subscribe("reference", lambda m: arrived("ref", m, REFERENCE_NAMES,
                                                  ("position", "velocity", "effort")))
@@ -365,13 +373,9 @@ def floor_in_process(steps: int, rate: float = RATE) -> dict[str, Any]:
 
     def arrived(kind: str, data: bytes, names: tuple[str, ...], fields: tuple[str, ...]
                 ) -> None:
-        msg = cdr.decode(data)
-        read_joints(msg, names, fields)
+        read_joints(cdr.decode(data), names, fields)
         k = k_of(data)
-        have[kind].add(k)
-        if k in have["ref"] and k in have["state"]:
-            have["ref"].discard(k)
-            have["state"].discard(k)
+        if _both_in(have, kind, k):
             req_pub.publish(js(REQUEST_NAMES, k))
     sent_ref = [-1]
 
