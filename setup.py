@@ -38,6 +38,7 @@ setup(
             "markers_node = pmech_ros.nodes.markers_node:main",
             "loop_container = pmech_ros.nodes.loop_container:main",
             "lifecycle_manager = pmech_ros.nodes.manager:main",
+            "drive_driver = pmech_ros.drivers.driver_node:main",
         ],
     },
 )

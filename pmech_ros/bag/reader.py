@@ -140,6 +140,19 @@ def stops_from_bag(bag: str | Path, namespace: str = "") -> list[dict[str, Any]]
     return sorted(stops.values(), key=lambda e: e["t_s"])
 
 
+def node_values_from_bag(bag: str | Path, node: str, namespace: str = "",
+                         prefix: str = "") -> dict[str, str]:
+    """The values (keys starting ``prefix``) of the last /diagnostics report of ``node``."""
+    name = f"pmech: {namespace_prefix(namespace)}/{node}"
+    out: dict[str, str] = {}
+    for _, st in statuses_from_bag(bag):
+        if st.name == name:
+            values = {k: v for k, v in st.values if k.startswith(prefix)}
+            if values:
+                out = values
+    return out
+
+
 def joint_states_from_bag(bag: str | Path, namespace: str = "") -> dict[str, np.ndarray]:
     """Every distinct ``joint_states`` sample of a bag (repeats dropped), in stamp order, as
     arrays: ``t`` (s, from the stamps), and (n, 2) ``q``, ``q_dot``, ``phi``, ``phi_dot``,
@@ -198,9 +211,12 @@ def references_from_bag(bag: str | Path, rate_hz: float, namespace: str = ""
     return out
 
 
-def series_from_bag(bag: str | Path, params: Params, namespace: str = ""
-                    ) -> tuple[np.ndarray, dict[str, int]]:
-    """The run's rows (``simulation.COLUMNS``) and per-topic counts of distinct steps."""
+def series_from_bag(bag: str | Path, params: Params, namespace: str = "",
+                    until_step: int | None = None) -> tuple[np.ndarray, dict[str, int]]:
+    """The run's rows (``simulation.COLUMNS``) up to ``until_step`` (a drive driver goes on
+    after the job) and per-topic counts of distinct steps. The output point is the true one
+    (``output_point``, a simulated plant's) where the bag has it, else the controller's
+    estimate from the encoders."""
     rate = float(params.simulation.rate_hz)
     dt = params.dt  # t = k * dt exactly as the loop computes it
     ns = namespace_prefix(namespace)
@@ -215,7 +231,13 @@ def series_from_bag(bag: str | Path, params: Params, namespace: str = ""
         raw[want[topic]].setdefault(step_of_ns(stamp, rate), data)
     # per step; bags recorded before (bags/paper_sample) have it on change only: newest <= k
     states = raw.pop("supervisor/state")
-    steps = sorted(set(refs).intersection(*(set(v) for v in raw.values()))) \
+    # a drive driver's cell has no true point (contract: sim_only): the point is the one the
+    # controller estimated from the encoders for that step (torque_request's x, y)
+    points = raw.pop("output_point")
+    if until_step is not None:
+        raw = {t: {k: d for k, d in v.items() if k <= until_step} for t, v in raw.items()}
+    steps = sorted(set(refs).intersection(*(set(v) for v in raw.values()),
+                                          *([set(points)] if points else []))) \
         if all(raw.values()) and states and refs else []
     state_steps = sorted(states)
     model = Model(params)
@@ -227,11 +249,15 @@ def series_from_bag(bag: str | Path, params: Params, namespace: str = ""
                 continue  # no authority known yet for this step
             ref = refs[k]
             js = JointStates.decode(_joints(raw["joint_states"][k]), rate)
-            pt = cdr.decode_point(raw["output_point"][k])
-            req = TorqueRequest.decode(_joints(raw["torque_request"][k]), rate).requests
+            request = TorqueRequest.decode(_joints(raw["torque_request"][k]), rate)
+            req = request.requests
             cmd = DriveCommand.decode(_joints(raw["drive_command"][k]), rate)
             st = SupervisorState.decode(states[state_steps[i]], rate)
-            x, y = pt.x, pt.y
+            if points:
+                pt = cdr.decode_point(points[k])
+                x, y = pt.x, pt.y
+            else:
+                x, y = request.measured.x
             rows.append([k * dt, *ref.x, x, y, *ref.q, *js.q, *ref.phi, *js.phi, *req.main,
                          *req.aux, *cmd.main, *cmd.aux, AUTHORITY_CODE[st.authority], st.blend,
                          model.det_a(x, y), model.det_a_aux(x, y),
@@ -239,6 +265,7 @@ def series_from_bag(bag: str | Path, params: Params, namespace: str = ""
     except (BadMessage, ValueError, KeyError) as e:
         raise BagError(f"{bag}: a loop message does not follow msg_docs/ ({e})") from None
     counts = {t: len(v) for t, v in raw.items()}
+    counts["output_point"] = len(points)
     counts["reference"] = len(refs)
     counts["supervisor/state"] = len(states)
     return np.array(rows), counts

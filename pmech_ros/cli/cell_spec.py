@@ -21,6 +21,12 @@ CONTAINER = "loop_container"  # nodes/loop_container.py
 # 50-700 ms now and then, past a 100 ms horizon; composed, it tops the horizon up after each
 # step's command
 LOOP = ("trajectory_node", "controller_node", "supervisor_node", "plant_node")
+# a drive vendor's driver in place of the plant (pmech_ros/drivers/): the cell's side of the
+# loop in one process, the driver the only other process on the per-step path. The
+# controller first: on a joint state from another process the subscriptions of this one are
+# served in the order they were made, and the trajectory's top-up is not on the loop's path
+EXTERNAL_LOOP = ("controller_node", "supervisor_node", "trajectory_node")
+DRIVERS = ("sim", "external")  # plant_node, or a drive driver the cell waits for
 # composed (the default), every node its own process, or all of them in the launcher's
 LAYOUTS = ("composed", "separate", "single")
 # lifecycle nodes (nodes/common.py ManagedNode), in activation order: started unconfigured
@@ -100,24 +106,33 @@ def node_specific(name: str, out: Path, lockstep: bool, priority: int = 0) -> li
 
 
 def cell(config: Path | Sequence[Path], params: Params, out: Path, sets: list[str] | None = None,
-         namespace: str = "", priority: int = 0, layout: str = "composed") -> list[NodeSpec]:
+         namespace: str = "", priority: int = 0, layout: str = "composed", driver: str = "sim"
+         ) -> list[NodeSpec]:
     """The processes of a cell, the recorder first (it must miss nothing). ``composed``: the
     loop's nodes (LOOP) in one loop_container; ``separate``: every node its own process.
-    The managed nodes start unconfigured either way (a lifecycle manager brings them up)."""
+    ``driver="external"``: no plant (a drive driver stands in for it, started by someone
+    else), the supervisor watches the drives' effort echo. The managed nodes start
+    unconfigured either way (a lifecycle manager brings them up)."""
     if layout not in ("composed", "separate"):
         raise ValueError(f"layout {layout!r}: not one of composed, separate")
-    common = common_ros_args(config, params, sets or [], namespace)
+    if driver not in DRIVERS:
+        raise ValueError(f"driver {driver!r}: not one of {', '.join(DRIVERS)}")
+    external = driver == "external"
+    common = common_ros_args(config, params, [*(sets or []), *(
+        ["supervisor.watch_drive_echo=true"] if external else [])], namespace)
     lockstep = params.simulation.timing == "lockstep"
-    alone = (RECORDER, *NODES) if layout == "separate" else \
-        (RECORDER, *(n for n in NODES if n not in LOOP))
+    nodes = tuple(n for n in NODES if not (external and n == "plant_node"))
+    loop = EXTERNAL_LOOP if external else LOOP
+    alone = (RECORDER, *nodes) if layout == "separate" else \
+        (RECORDER, *(n for n in nodes if n not in loop))
     specs = [NodeSpec(name, (*common, *node_specific(name, out, lockstep, priority)))
              for name in alone]
     if layout == "composed":
         arguments: list[str] = []
-        for name in LOOP:
+        for name in loop:
             own = node_specific(name, out, lockstep, priority)
             arguments += [name, *(a for a in own if a != "-p")]
-        specs.append(NodeSpec(CONTAINER, tuple(common), tuple(arguments), LOOP))
+        specs.append(NodeSpec(CONTAINER, tuple(common), tuple(arguments), loop))
     return specs
 
 

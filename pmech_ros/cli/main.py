@@ -250,6 +250,14 @@ def build_parser() -> argparse.ArgumentParser:
                     "node its own process; single: all nodes in this one")
     sp.add_argument("--single-process", action="store_true",
                     help="the same as --processes single")
+    sp.add_argument("--driver", choices=("sim", "external"), default="sim",
+                    help="sim (default): the simulated plant_node; external: no plant, wait "
+                    "for a drive driver (realtime; README, Drive drivers)")
+    sp.add_argument("--driver-node", default="drive_driver", metavar="NAME",
+                    help="--driver external: the driver's node name (a lifecycle node, "
+                    "started unconfigured; default drive_driver)")
+    sp.add_argument("--driver-timeout", type=POSITIVE, default=30.0, metavar="S",
+                    help="--driver external: how long to wait for it (default 30 s)")
     sp.add_argument("--realtime-priority", type=PRIORITY, metavar="N",
                     help="SCHED_FIFO priority of the loop nodes, 0 to 98 (trajectory N-5); 0 "
                     "= normal scheduling (the default; see README, Scheduling)")

@@ -59,7 +59,16 @@ def cell_spec_of(args: argparse.Namespace, params: Params, out: Path, priority: 
                  ) -> list[NodeSpec]:
     """The cell's processes for these command-line arguments (cell_spec.cell)."""
     return cell(config_paths(args.config), params, out, getattr(args, "set", []) or [],
-                args.namespace or "", priority, layout_of(args))
+                args.namespace or "", priority, layout_of(args), driver_of(args))
+
+
+def driver_of(args: argparse.Namespace) -> str:
+    return getattr(args, "driver", None) or "sim"
+
+
+# a drive driver's cell: no step of the record for this long means the driver has stopped
+# (or never ran its loop); the run ends, said as its result
+DRIVER_STALL_S = 2.0
 
 
 def layout_of(args: argparse.Namespace) -> str:
@@ -112,8 +121,9 @@ class Cell:
                  "--ros-args", *spec.ros_args], stdout=log, stderr=subprocess.STDOUT, env=env,
                 stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
             self.holds[spec.executable] = spec.holds
-        # the process of the plant: the run ends when it does
-        self.plant = next(n for n, h in self.holds.items() if "plant_node" in h)
+        # the process of the plant: the run ends when it does (a drive driver's cell: when
+        # the record has the job's last step)
+        self.plant = next((n for n, h in self.holds.items() if "plant_node" in h), None)
         (out / "pids.json").write_text(json.dumps({n: p.pid for n, p in self.procs.items()}))
 
     def sample_cpu(self) -> None:
@@ -168,10 +178,12 @@ def progress_of(log: Path) -> int:
 
 
 def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
-              ) -> tuple[dict[str, float], dict[str, tuple[float, float]], str | None, list[str]]:
+              ) -> tuple[dict[str, float], dict[str, tuple[float, float]], str | None, list[str],
+                         str | None]:
     """Run the cell as separate processes; return CPU s and RSS MB (first, last) per node,
-    why the launcher's FifoGuard dropped SCHED_FIFO (None: it did not), and the nodes killed
-    in their ROS teardown after their work was done."""
+    why the launcher's FifoGuard dropped SCHED_FIFO (None: it did not), the nodes killed
+    in their ROS teardown after their work was done, and why a drive driver's run ended
+    before its last step (None: it did not)."""
     cell = Cell(args, params, out)
     guard = None
     if loop_priority(args, params.simulation.timing == "lockstep"):
@@ -184,25 +196,36 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
         guard.start()
     started = time.monotonic()
     bar = Progress("run", args.quiet)
-    plant = cell.procs[cell.plant]
+    plant = cell.procs[cell.plant] if cell.plant else None
     manager = None
+    driver = args.driver_node if cell.plant is None else None
     try:
-        manager = bring_up(cell, params, args.namespace or "")
-        while plant.poll() is None:
+        manager = bring_up(cell, params, args.namespace or "", driver,
+                           getattr(args, "driver_timeout", 30.0))
+        while plant.poll() is None if plant else not driver_done(manager, cell, n_steps):
             dead = cell.dead()
             if dead:
                 name, code = dead[0]
                 cell.stop(list(cell.procs))
                 raise RuntimeError(f"{name} died (exit code {code}):\n{cell.tail(name)}")
-            bar(progress_of(cell.logs / f"{cell.plant}.log"), n_steps)
+            if plant:
+                bar(progress_of(cell.logs / f"{cell.plant}.log"), n_steps)
+                time.sleep(0.1)
+            else:
+                bar(max(manager.progress, 0), n_steps)
+                manager.executor.spin_once(timeout_sec=0.1)
             cell.sample_cpu()
             if time.monotonic() - started < 1.5:  # the first RSS is taken once started up
                 cell.rss.clear()
-            time.sleep(0.1)
+        if driver is not None:  # the job is done; the driver is not the cell's to end
+            print(f"pmech run: {manager.controlled_stop()}; "
+                  f"{manager.release_driver(driver)}", file=sys.stderr, flush=True)
     except KeyboardInterrupt:
         print("pmech run: interrupted: stopping the cell", file=sys.stderr, flush=True)
         if manager is not None:  # the drives stop under control before the cell ends
             print(f"pmech run: {manager.controlled_stop()}", file=sys.stderr, flush=True)
+            if driver is not None:
+                print(f"pmech run: {manager.release_driver(driver)}", file=sys.stderr)
         cell.stop([n for n in cell.procs if n != "recorder_node"])
         cell.stop(["recorder_node"])
         raise
@@ -212,10 +235,10 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
         if guard is not None:
             guard.stop()
     bar(n_steps, n_steps)
-    code = plant.returncode
+    code = plant.returncode if plant else 0
     cell.stop([n for n in cell.procs if n not in ("recorder_node", cell.plant)])
     cell.stop(["recorder_node"])
-    if code != 0 and not cell.work_done(cell.plant):
+    if code != 0 and cell.plant and not cell.work_done(cell.plant):
         raise RuntimeError(f"{cell.plant} failed (exit code {code}):\n{cell.tail(cell.plant)}")
     # Destroying the DDS entities at exit hung now and then (rmw destroy_participant), and a
     # composed process once aborted there ("malloc_consolidate(): unaligned fastbin chunk",
@@ -232,15 +255,45 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
               "its work was done (nothing lost; the log has the stack or the error)",
               file=sys.stderr)
     cpu = {n: cell.cpu.get(n, 0.0) for n in cell.procs}  # every process, even one not sampled
-    return cpu, cell.rss, guard.demoted if guard else None, hung
+    return cpu, cell.rss, guard.demoted if guard else None, hung, \
+        getattr(cell, "driver_stalled", None)
 
 
-def bring_up(cell: Cell, params: Params, namespace: str) -> Any:
-    """Configure and activate the cell's lifecycle nodes (they start unconfigured)."""
+def driver_done(manager: Any, cell: Cell, n_steps: int) -> bool:
+    """A drive driver's cell: the record has the job's last step, or has stood still for
+    DRIVER_STALL_S (the driver stopped: the run ends, and says so)."""
+    now = time.monotonic()
+    if manager.progress != getattr(cell, "seen_progress", None):
+        cell.seen_progress, cell.progress_at = manager.progress, now
+    if manager.progress >= n_steps:
+        return True
+    if now - cell.progress_at > DRIVER_STALL_S:
+        cell.driver_stalled = (f"the drive driver's joint_states stopped: the record stood at "
+                               f"step {manager.progress} for {DRIVER_STALL_S:g} s")
+        print(f"pmech run: {cell.driver_stalled}", file=sys.stderr, flush=True)
+        return True
+    return False
+
+
+def bring_up(cell: Cell, params: Params, namespace: str, driver: str | None = None,
+             driver_timeout: float = 30.0) -> Any:
+    """Configure and activate the cell's lifecycle nodes (they start unconfigured); a drive
+    driver's cell also brings up the driver (Manager.bring_up_driver)."""
     from ..nodes.manager import LifecycleError, Manager
-    manager = Manager(namespace, float(params.simulation.rate_hz))
+    names = tuple(n for n in MANAGED if driver is None or n != "plant_node")
+    manager = Manager(namespace, float(params.simulation.rate_hz), names)
     try:
-        manager.bring_up(timeout=60.0, alive=lambda: not cell.dead())
+        if driver is None:
+            manager.bring_up(timeout=60.0, alive=lambda: not cell.dead())
+        else:
+            # trajectory, controller, supervisor (the echo) and recorder listen to it: one DDS
+            # subscription a process (realtime: a process's nodes share one, nodes/intra.py)
+            listeners = sum(1 for nodes in cell.holds.values()
+                            if {"trajectory_node", "controller_node", "supervisor_node",
+                                "recorder_node"} & set(nodes))
+            manager.bring_up_with_driver(driver, listeners, driver_timeout,
+                                         alive=lambda: not cell.dead())
+            cell.seen_progress, cell.progress_at = None, time.monotonic() + 1.0
     except LifecycleError as e:
         manager.close()
         cell.stop(list(cell.procs))
@@ -310,6 +363,13 @@ def cmd_run(args: argparse.Namespace) -> None:
     # 37 s to end; beside a CPU hog past a test's 60 s). The cell must stop on it anyway
     signal.signal(signal.SIGINT, signal.default_int_handler)
     params = run_params(args)
+    if driver_of(args) == "external":
+        if params.simulation.timing != "realtime":
+            raise UsageError("--driver external: a drive driver runs on its own clock; add "
+                             "--mode realtime")
+        if layout_of(args) == "single":
+            raise UsageError("--driver external: the driver is another process; use "
+                             "--processes composed or separate")
     out = prepare_out(args.out, args.force, ("summary.json", "bag"))
     if (out / "bag").exists():
         shutil.rmtree(out / "bag")  # --force was given
@@ -327,8 +387,9 @@ def cmd_run(args: argparse.Namespace) -> None:
             import resource
             peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
             rss = {"all nodes (peak)": (peak, peak)}
+            ended = None
         else:
-            cpu, rss, launcher_dropped, hung = run_multi(args, params, out, n_steps)
+            cpu, rss, launcher_dropped, hung, ended = run_multi(args, params, out, n_steps)
     except RuntimeError as e:
         raise UsageError(f"the cell failed: {e}") from None
     except KeyboardInterrupt:
@@ -346,9 +407,11 @@ def cmd_run(args: argparse.Namespace) -> None:
     if dropped:
         print(f"pmech run: warning: SCHED_FIFO dropped (normal threads starved) in "
               f"{', '.join(dropped)}; see the logs", file=sys.stderr)
-    from ..bag.reader import BagError, faults_from_bag, series_from_bag, stops_from_bag
+    from ..bag.reader import (BagError, faults_from_bag, node_values_from_bag, series_from_bag,
+                              stops_from_bag)
     try:
-        series, counts = series_from_bag(out / "bag", params, args.namespace)
+        series, counts = series_from_bag(out / "bag", params, args.namespace,
+                                         until_step=n_steps)
     except BagError as e:
         raise UsageError(f"the run's bag cannot be summarised: {e}") from None
     if len(series) == 0:
@@ -360,6 +423,14 @@ def cmd_run(args: argparse.Namespace) -> None:
                        "namespace": args.namespace or "/", "timing": params.simulation.timing,
                        "cpu_s": cpu, "fifo_dropped": dropped, "killed_in_teardown": hung,
                        "supervisor_faults": faults_from_bag(out / "bag", args.namespace)}
+    if driver_of(args) == "external":
+        # what the drives' effort echo said of each step's command (the supervisor's count);
+        # the output point is the controller's estimate from the encoders (no true point)
+        echo = node_values_from_bag(out / "bag", "supervisor_node", args.namespace, "echo ")
+        summary["cell"]["driver"] = {
+            "node": args.driver_node, "output_point": "estimated from the encoders"
+            if counts.get("output_point", 0) == 0 else "published by the driver",
+            "echo": {k[5:]: int(float(v)) for k, v in echo.items()}}
     faults = summary["cell"]["supervisor_faults"]
     if faults:
         print(f"pmech run: warning: the supervisor went to FAULT {len(faults)} time(s) (drives "
@@ -395,6 +466,8 @@ def cmd_run(args: argparse.Namespace) -> None:
         summary["result"] = f"stopped: {lost[0]['node']}: {lost[0]['reason']}"
     elif faults:
         summary["result"] = faults[0]["reason"]  # "FAULT: why"
+    elif ended:
+        summary["result"] = f"stopped: {ended}"
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     sim.write_csv(str(out / "timeseries.csv"), series)
     if args.plot:

@@ -92,3 +92,76 @@ class DeadlineMonitor:
                        f"{self.max_fraction:.0%}) at step {k}"
                        + ("" if self.armed else f", never within it in {self.steps} steps"))
         return self.reason
+
+
+ON_TIME, LATE, TORQUE_FREE, UNMATCHED, MISSING = (
+    "on time", "late", "torque-free", "unmatched", "missing")
+
+
+def same_torques(a: tuple[float, ...], b: tuple[float, ...], tol_nm: float) -> bool:
+    return len(a) == len(b) and all(abs(x - y) <= tol_nm for x, y in zip(a, b, strict=True))
+
+
+class EchoMonitor:
+    """The cell's side of the deadline: was each command applied in its own step? A drive
+    driver reports in ``joint_states`` the torque it applied during the step that led to that
+    state (msg_docs/README.md), so state k says what was applied during step k - 1:
+
+    * ``on time``: the command sent for step k - 1;
+    * ``late``: an older command, held (zero-order hold: ours came after the drive's period);
+    * ``torque-free``: zero while we sent torque (its watchdog, its FAULT);
+    * ``unmatched``: none of ours (a driver that reports the measured torque, or another
+      unit): counted, and not judged (the deadline monitor cannot tell);
+    * ``missing``: we sent nothing for step k - 1 (its state never reached us, or we were
+      too slow): a step without its command, as surely as a late one.
+
+    A step whose command equals the one before (within ``tol_nm``) cannot tell on time from
+    late: it counts as on time (the own command is matched first). Pure; the supervisor and
+    ``pmech check-driver`` feed it.
+    """
+
+    def __init__(self, tol_nm: float = 1e-6, keep: int = 64):
+        self.tol_nm = tol_nm
+        self.keep = keep
+        self.commands: dict[int, tuple[float, ...]] = {}
+        self.counts = {c: 0 for c in (ON_TIME, LATE, TORQUE_FREE, UNMATCHED, MISSING)}
+        self.last_state = -1
+
+    def sent(self, k: int, efforts: tuple[float, ...]) -> None:
+        self.commands[k] = tuple(efforts)
+        self.commands.pop(k - self.keep, None)
+
+    def classify(self, k: int, applied: tuple[float, ...]) -> str:
+        """What state k's effort says of step k - 1's command."""
+        own = self.commands.get(k - 1)
+        if own is None:
+            return MISSING
+        if same_torques(applied, own, self.tol_nm):
+            return ON_TIME
+        for j in range(k - 2, k - 1 - self.keep, -1):
+            old = self.commands.get(j)
+            if old is not None and same_torques(applied, old, self.tol_nm):
+                return LATE
+        if same_torques(applied, (0.0,) * len(applied), self.tol_nm):
+            return TORQUE_FREE
+        return UNMATCHED
+
+    def states(self, k: int, applied: tuple[float, ...]) -> list[tuple[int, str]]:
+        """State k with its effort: (step, class) for step k - 1 and for every step before it
+        whose state never came (each a step without its command); [] for a state that is
+        not newer than the last."""
+        if k <= self.last_state:
+            return []
+        # states lost between: their steps' commands were never sent (nothing to answer)
+        gap = range(self.last_state + 1, k - 1) if self.last_state >= 0 else range(0)
+        self.last_state = k
+        out = [(j, MISSING) for j in gap]
+        if k >= 1:
+            out.append((k - 1, self.classify(k, applied)))
+        for _, c in out:
+            self.counts[c] += 1
+        return out
+
+    def fraction(self, what: str) -> float:
+        n = sum(self.counts.values())
+        return self.counts[what] / n if n else 0.0

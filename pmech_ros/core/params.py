@@ -254,6 +254,12 @@ class SupervisorParams:
     deadline_window_s: float = _spec(
         "float", 0.2, "s", "realtime: the sliding window of the deadline monitor",
         positive=True, high=100.0)
+    # the plant has its own deadline monitor (it sees when commands arrive); a drive vendor's
+    # driver may have none, and a link too slow for it is seen only from here
+    watch_drive_echo: bool = _spec(
+        "bool", False, "", "realtime: the supervisor checks each joint_states effort against "
+        "the command it sent for that step (msg_docs: the effort echo); late, torque-free "
+        "and missing ones feed the deadline monitor (pmech run --driver external: on)")
     # joint damping on all four drives (core/stop.py): a stop from the paper's speed at its
     # out-out type-II crossing (0.5 m/s) is at rest in 0.54 s within 41 mm, peak 10 N m
     stop_damping_nms: float = _spec(
@@ -498,6 +504,13 @@ class PlantNodeParams(ManagedNodeParams):
 
 
 @dataclass(frozen=True)
+class DriverNodeParams(ManagedNodeParams):
+    """The drive driver template (pmech_ros/drivers/driver_node.py)."""
+
+    stats_file: str = _spec("str", "", "", "write timing statistics (JSON) here at exit")
+
+
+@dataclass(frozen=True)
 class RecorderNodeParams(NodeCommon):
     output: str = _spec("str", "bag", "", "bag directory to create")
     flush_period_s: float = _spec(
@@ -535,6 +548,7 @@ class MarkersNodeParams(NodeCommon):
 NODE_PARAMS: dict[str, type[NodeCommon]] = {
     "plant_node": PlantNodeParams,
     "supervisor_node": ManagedNodeParams,
+    "drive_driver": DriverNodeParams,
     "recorder_node": RecorderNodeParams,
     "markers_node": MarkersNodeParams,
 }

@@ -30,6 +30,9 @@ class Topic:
     recorded: bool = True
     per_step: bool = False  # published once per loop step, stamped with the step
     covers_steps: bool = False  # each message holds steps k0.. (stamp k0, one point a step)
+    # the simulated plant's only: a drive driver that stands in for plant_node need not
+    # publish it (the recorder waits for it only while it has a publisher)
+    sim_only: bool = False
 
     def as_yaml(self) -> dict[str, Any]:
         out: dict[str, Any] = {"type": self.type, "qos": self.qos,
@@ -57,14 +60,16 @@ TOPICS: dict[str, Topic] = {
                            ("plant_node",), per_step=True),
     "supervisor/state": Topic("diagnostic_msgs/msg/DiagnosticArray", "loop",
                               ("supervisor_node",), (), per_step=True),
+    # the true point: only a simulation knows it (a drive driver's cell is summarised from
+    # the point the controller estimates from the encoders, in torque_request)
     "output_point": Topic("geometry_msgs/msg/PointStamped", "loop", ("plant_node",), (),
-                          per_step=True),
+                          per_step=True, sim_only=True),
     # a job's beam (trajectory.kind job): one per step, with the drive command; the laser
     # source's driver subscribes (msg_docs/README.md)
     "laser": Topic("sensor_msgs/msg/JointState", "loop", ("supervisor_node",), ()),
     "markers": Topic("visualization_msgs/msg/MarkerArray", "view", ("plant_node",), ()),
     "clock": Topic("rosgraph_msgs/msg/Clock", "loop", ("plant_node",), (),
-                   root_name="/clock"),
+                   root_name="/clock", sim_only=True),
     "path": Topic("std_msgs/msg/String", "job", (), ("trajectory_node",)),
     "path_status": Topic("std_msgs/msg/String", "job", ("trajectory_node",), ()),
     "rearm": Topic("std_msgs/msg/Empty", "job", (), ("supervisor_node", "plant_node")),
@@ -89,6 +94,9 @@ TOPICS: dict[str, Topic] = {
 # lifecycle (managed) nodes, in activation order (the supervisor arms before the plant starts):
 # they offer the standard ~/change_state, ~/get_state services and ~/transition_event
 MANAGED_NODES = ("supervisor_node", "plant_node")
+# what stands in for plant_node in a real cell (pmech_ros/drivers/): publishes joint_states,
+# applies drive_command, takes rearm, as plant_node does; the template's node name
+DRIVE_DRIVER = "drive_driver"
 
 
 # published once per loop step, stamped with the step: the recorder's progress is the newest
@@ -97,6 +105,7 @@ PER_STEP = tuple(name for name, t in TOPICS.items() if t.per_step)
 # the steps these cover count too, while they have a publisher (the reference horizon: a
 # run's last steps are in its last messages, which the record must not end without)
 COVERING = tuple(name for name, t in TOPICS.items() if t.covers_steps)
+SIM_ONLY = tuple(name for name, t in TOPICS.items() if t.sim_only)
 
 
 def as_yaml() -> dict[str, dict[str, Any]]:

@@ -242,14 +242,26 @@ class PmechNode(Node):
                        qos: QoSProfile | None = None) -> Any:
         """A loop topic taken raw, from this process's publishers directly and from DDS for
         the others; the DDS copy of what came directly is dropped."""
-        local = INTRA.subscribe(self.resolve_topic_name(topic), callback)
+        name = self.resolve_topic_name(topic)
+        local = INTRA.subscribe(name, callback)
+        qos = qos or self.loop_sub_qos
+        if self.realtime:  # (lockstep keeps one each: a reliable reader per node, as before)
+            group = INTRA.share(name, qos, local)
+            if group is not None:
+                return group.subscription
+            group = INTRA.new_shared(name, qos, local)
+            group.subscription = super().create_subscription(
+                msg_type, topic, lambda data: INTRA.from_dds(group, data), qos, raw=True)
+            INTRA.dds.setdefault(name, []).append(group.subscription)
+            return group.subscription
 
         def from_dds(data: bytes) -> None:
             if not local.is_copy(data):
                 with INTRA.callback():
                     callback(data)
-        return super().create_subscription(msg_type, topic, from_dds,
-                                           qos or self.loop_sub_qos, raw=True)
+        sub = super().create_subscription(msg_type, topic, from_dds, qos, raw=True)
+        INTRA.dds.setdefault(name, []).append(sub)
+        return sub
 
     def subscribe_joints(self, topic: str, callback: Callable[[JointStateData], None],
                          qos: QoSProfile | None = None) -> Any:
@@ -298,6 +310,11 @@ class PmechNode(Node):
         self.diag_pub.publish(msg)
 
 
+class TransitionRefused(Exception):
+    """A transition that cannot happen now (FAILURE: the node stays where it was, no FAULT);
+    the message says why."""
+
+
 class ManagedNode(LifecycleNodeMixin, PmechNode):  # type: ignore[misc]
     """A drive-facing node as a ROS 2 lifecycle (managed) node (``~/change_state`` etc., so
     `ros2 lifecycle set`, launch_ros and nav2-style managers drive it).
@@ -336,6 +353,9 @@ class ManagedNode(LifecycleNodeMixin, PmechNode):  # type: ignore[misc]
         except P.ConfigError as e:
             self.get_logger().error(f"{what} failed: bad parameter: {e}")
             return TransitionCallbackReturn.FAILURE
+        except TransitionRefused as e:
+            self.get_logger().error(f"{what} refused: {e}")
+            return TransitionCallbackReturn.FAILURE
         except Exception as e:  # rclpy swallows it silently: say what went wrong
             self.get_logger().error(f"{what} raised {type(e).__name__}: {e}")
             self.error_reason = f"{what} raised {type(e).__name__}: {e}"
@@ -364,6 +384,7 @@ class ManagedNode(LifecycleNodeMixin, PmechNode):  # type: ignore[misc]
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.was_active = False
+        self.cleanup_node()
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -384,6 +405,9 @@ class ManagedNode(LifecycleNodeMixin, PmechNode):  # type: ignore[misc]
 
     def error_node(self, reason: str) -> None:
         """Enter FAULT: torque-free (subclasses)."""
+
+    def cleanup_node(self) -> None:
+        """Back to unconfigured (subclasses)."""
 
 
 MAX_AHEAD_STEPS = 1000  # a stamp further ahead of the loop than this is rejected
@@ -491,8 +515,12 @@ TEARDOWN_DUMP_S = 5.0  # the launcher waits 10 s after SIGINT before SIGKILL
 
 
 def node_name_of(factory: Callable[..., Node]) -> str:
-    """ControllerNode -> controller_node (a factory may be a functools.partial)."""
-    cls = getattr(factory, "__name__", getattr(factory, "func", factory).__name__)
+    """ControllerNode -> controller_node (a factory may be a functools.partial); a class
+    may say its name (``NODE_NAME``)."""
+    func = getattr(factory, "func", factory)
+    if isinstance(getattr(func, "NODE_NAME", None), str):
+        return str(func.NODE_NAME)
+    cls = getattr(factory, "__name__", func.__name__)
     return re.sub(r"(?<!^)(?=[A-Z])", "_", cls).lower()
 
 

@@ -31,6 +31,7 @@ from typing import Any
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
+from ..core import simulation as sim
 from ..core import trajectory as traj
 from ..core.control import Controller, Reference, measured_from_joints
 from ..core.kinematics import UnreachableError
@@ -40,7 +41,7 @@ from ..interfaces.cdr import JointStateData
 from ..interfaces.layouts import (ERROR, OK, WARN, BadMessage, JointStates, ReferenceHorizon,
                                   ReferenceSample, TorqueRequest)
 from .common import PmechNode, peer_gone, run_node, stale_after
-from .qos import LOOP_SUB_QOS
+from .qos import LOOP_SUB_QOS, LOOP_SUB_QOS_NEWEST
 
 MAX_PENDING = 200  # bounded buffers: a flood or a stuck peer cannot grow memory
 # a stop whose measured point is this far from its path starts again from there: 5 mm is
@@ -72,6 +73,9 @@ class ControllerNode(PmechNode):
         self.last_ref_wall = self.last_state_wall = None
         self.state_wait: dict[int, float] = {}
         self.stand_ins: set[int] = set()  # realtime: steps run on an older step's reference
+        # the job's last step: past it (a drive driver goes on; the supervisor then stops and
+        # holds) the reference is no job's, and no following error is judged
+        self.final_step, _ = sim.steps_for(self.params, traj.from_params(self.params))
         self.window = FollowingErrorWindow(float(self.params.supervisor.following_error_m),
                                            arm_steps=int(round(0.5 * self.rate_hz)))
         self.pub = self.loop_publisher(JointState, "torque_request")
@@ -79,7 +83,9 @@ class ControllerNode(PmechNode):
         # reliable even in realtime: a horizon is sent ahead, its repair delays nobody
         self.horizon_topic = self.subscribe_loop(JointTrajectory, "reference_horizon",
                                                  self.on_horizon, LOOP_SUB_QOS).topic_name
-        self.subscribe_joints("joint_states", self.on_state)
+        # realtime: the newest state only (a node that fell behind answers the present step)
+        self.subscribe_joints("joint_states", self.on_state,
+                              LOOP_SUB_QOS_NEWEST if self.realtime else None)
         self.create_timer(0.5, self.diagnose)
         self.create_timer(0.005, self.watchdog)
 
@@ -288,7 +294,7 @@ class ControllerNode(PmechNode):
         # the speed times its age (0.7 mm a period at the paper's peak), which is no tracking
         # error; the controller's own stop is judged by its re-anchoring
         req = self.core.step(ref, meas)
-        if self.holding is None and not stand_in:
+        if self.holding is None and not stand_in and k <= self.final_step:
             # a reading control.measurement_delay_steps old is judged against the reference
             # of its own step (the controller's delay match), not against step k's
             why = self.window.check(k, math.dist(meas.x, self.core.reading_reference.x))

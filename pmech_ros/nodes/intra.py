@@ -42,6 +42,12 @@ class StepEnd:
     def __init__(self) -> None:
         self.owner: object | None = None
         self.queue: list[Callable[[], None]] = []
+        # flushed when a chain of deliveries ends, too (a lockstep controller may wait for a
+        # reference from another process, which waits for these). A drive driver's cell
+        # (realtime, the supervisor the owner) waits for the owner only: a joint state from
+        # the driver reaches this process's nodes one callback each, and the first one's
+        # chain (the trajectory's top-up, ~0.3 ms) must not go before the controller's
+        self.at_chain_end = True
 
     def defer(self, publish: Callable[[], None]) -> None:
         if self.owner is None:
@@ -74,12 +80,29 @@ class LocalSubscriber:
         return data in self.seen
 
 
+class SharedSubscription:
+    """One DDS subscription that serves several subscribers of this process with the same
+    QoS (realtime): a sample from another process is taken once and handed to each, in the
+    order they subscribed, as a local delivery. Each DDS take costs ~20 us and an executor
+    dispatch, and with one subscription each a drive driver's joint state reached the loop's
+    nodes in whatever order Fast DDS served them (the trajectory first in 7 of 10 steps)."""
+
+    def __init__(self, qos: Any, first: LocalSubscriber):
+        self.qos = qos
+        self.members = [first]
+        self.subscription: Any = None
+
+
 class IntraProcess:
     def __init__(self) -> None:
         self.subscribers: dict[str, list[LocalSubscriber]] = {}
+        self.shared: dict[str, list[SharedSubscription]] = {}
         self.queue: deque[tuple[LocalSubscriber, bytes]] = deque()
         self.depth = 0  # inside a callback: deliveries wait until it returns
         self.step_end = StepEnd()
+        # the DDS subscriptions of this process per loop topic (the rclpy objects): has each
+        # matched a publisher in another process yet? (a drive driver's: nodes/supervisor)
+        self.dds: dict[str, list[Any]] = {}
 
     def subscribe(self, topic: str, callback: Callable[[bytes], None]) -> LocalSubscriber:
         sub = LocalSubscriber(callback)
@@ -90,6 +113,34 @@ class IntraProcess:
         subs = self.subscribers.get(topic, [])
         if sub in subs:
             subs.remove(sub)
+
+    def share(self, topic: str, qos: Any, sub: LocalSubscriber) -> SharedSubscription | None:
+        """Join this process's DDS subscription to ``topic`` with ``qos`` (None: there is
+        none yet; the caller makes it, ``new_shared``)."""
+        for group in self.shared.get(topic, []):
+            if group.qos == qos:
+                group.members.append(sub)
+                return group
+        return None
+
+    def new_shared(self, topic: str, qos: Any, sub: LocalSubscriber) -> SharedSubscription:
+        group = SharedSubscription(qos, sub)
+        self.shared.setdefault(topic, []).append(group)
+        return group
+
+    def from_dds(self, group: SharedSubscription, data: bytes) -> None:
+        """A sample taken by a shared subscription: to each member that has not had it
+        directly (then it is this process's own message's copy)."""
+        for sub in group.members:
+            if not sub.is_copy(data):
+                self.queue.append((sub, data))
+        if self.depth == 0:
+            self._drain()
+
+    def matched(self, topic: str) -> bool:
+        """Has every DDS subscription of this process to ``topic`` matched a publisher?"""
+        subs = self.dds.get(topic, [])
+        return bool(subs) and all(s.get_publisher_count() >= 1 for s in subs)
 
     def has_subscribers(self, topic: str) -> bool:
         return bool(self.subscribers.get(topic))
@@ -123,7 +174,8 @@ class IntraProcess:
                 # the chain has run as far as it can here (a lockstep controller may wait
                 # for a reference from another process, which waits for these): out with
                 # what was held; that may deliver more here (a composed trajectory's points)
-                self.step_end.flush()
+                if self.step_end.at_chain_end:
+                    self.step_end.flush()
                 if not self.queue or time.monotonic() >= until:
                     break
         finally:

@@ -18,12 +18,13 @@ from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
+from std_msgs.msg import Bool, Int64
 
 from ..core.supervisor import FAULT, HOLD
 from ..interfaces.contract import MANAGED_NODES
 from ..interfaces.layouts import BadMessage, SupervisorState
 from ..rt.env import localhost_here
-from .qos import LOOP_SUB_QOS
+from .qos import JOB_QOS, LOOP_SUB_QOS, VIEW_QOS
 
 MANAGED = MANAGED_NODES  # activation order: the supervisor arms first
 
@@ -55,8 +56,21 @@ class Manager:
                        for n in self.names}
         self.get = {n: self.node.create_client(GetState, f"{n}/get_state") for n in self.names}
         self.authority: str | None = None
-        self.node.create_subscription(DiagnosticArray, "supervisor/state", self._on_state,
-                                      LOOP_SUB_QOS, raw=True)
+        # supervisor/state comes every step: taken only for a controlled stop (a manager that
+        # spins meanwhile, as a drive driver's cell's does, would take 1000 a second)
+        self.state_sub: Any = None
+        # a drive driver's cell ends when the record has the job's last step (the driver
+        # goes on: it is not the cell's to end)
+        self.recorder_ready = False
+        self.progress = -1
+        self.node.create_subscription(Bool, "recorder/ready", self._on_ready, JOB_QOS)
+        self.node.create_subscription(Int64, "recorder/progress", self._on_progress, VIEW_QOS)
+
+    def _on_ready(self, msg: Bool) -> None:
+        self.recorder_ready = self.recorder_ready or bool(msg.data)
+
+    def _on_progress(self, msg: Int64) -> None:
+        self.progress = max(self.progress, int(msg.data))
 
     def _on_state(self, data: bytes) -> None:
         try:
@@ -116,10 +130,79 @@ class Manager:
         for n in self.names:
             self.transition(n, Transition.TRANSITION_ACTIVATE, "activate")
 
+    def bring_up_with_driver(self, driver: str, subscribers: int, timeout: float = 30.0,
+                             alive: Callable[[], bool] = lambda: True) -> None:
+        """A drive driver in place of the plant: found by its lifecycle services and
+        configured; then the cell's nodes (the supervisor's activation waits until the loop
+        has matched the driver's joint_states); then the driver activated once the recorder
+        is ready and ``subscribers`` nodes listen to ``joint_states``: its step 0 is the
+        job's."""
+        self.wait_for(timeout, alive)
+        for n in self.names:
+            self.transition(n, Transition.TRANSITION_CONFIGURE, "configure")
+        self.prepare_driver(driver, timeout, alive)
+        for n in self.names:
+            self.transition(n, Transition.TRANSITION_ACTIVATE, "activate")
+        self.start_driver(driver, subscribers, timeout, alive)
+
+    def prepare_driver(self, driver: str, timeout: float, alive: Callable[[], bool]) -> None:
+        """Find the driver, bring it to inactive with no run begun (step 0 comes next)."""
+        change = self.node.create_client(ChangeState, f"{driver}/change_state")
+        self.change[driver] = change
+        self.get[driver] = self.node.create_client(GetState, f"{driver}/get_state")
+        end = time.monotonic() + timeout
+        while not change.service_is_ready():
+            if not alive():
+                raise LifecycleError("a process of the cell died while waiting for the driver")
+            if time.monotonic() > end:
+                raise LifecycleError(
+                    f"no drive driver '{driver}' within {timeout:g} s (no {driver}/change_state "
+                    "service): start it first, unconfigured (e.g. `drive_driver --ros-args "
+                    "--params-file CONFIG -p autostart:=false`), or name yours with --driver-node")
+            self.executor.spin_once(timeout_sec=0.05)
+        state = self.state(driver)
+        if state == "active":
+            raise LifecycleError(
+                f"{driver} is active already: a driver's steps count from its activation, so "
+                f"the cell must activate it (`ros2 lifecycle set {driver} deactivate`, then "
+                "`cleanup`; or start it with -p autostart:=false)")
+        if state == "inactive":  # configured (maybe after a run): start over at step 0
+            self.transition(driver, Transition.TRANSITION_CLEANUP, "cleanup")
+        self.transition(driver, Transition.TRANSITION_CONFIGURE, "configure")
+
+    def start_driver(self, driver: str, subscribers: int, timeout: float,
+                     alive: Callable[[], bool]) -> None:
+        """Activate it once the cell listens (its step 0 is the job's)."""
+        end = time.monotonic() + timeout
+        topic = self.node.resolve_topic_name("joint_states")
+        while not (self.recorder_ready and self.node.count_subscribers(topic) >= subscribers):
+            if not alive():
+                raise LifecycleError("a process of the cell died while it came up")
+            if time.monotonic() > end:
+                raise LifecycleError(
+                    f"the cell was not ready for the driver within {timeout:g} s (recorder "
+                    f"ready: {self.recorder_ready}, joint_states subscribers: "
+                    f"{self.node.count_subscribers(topic)} of {subscribers})")
+            self.executor.spin_once(timeout_sec=0.02)
+        self.transition(driver, Transition.TRANSITION_ACTIVATE, "activate")
+
+    def release_driver(self, driver: str) -> str:
+        """After the job and the controlled stop: the drives disabled and the driver back to
+        unconfigured (silent, ready for the next job's step 0)."""
+        try:
+            self.transition(driver, Transition.TRANSITION_DEACTIVATE, "deactivate")
+            self.transition(driver, Transition.TRANSITION_CLEANUP, "cleanup")
+        except LifecycleError as e:
+            return f"{driver} not released ({e})"
+        return f"{driver} deactivated (drives torque-free) and cleaned up"
+
     def controlled_stop(self, timeout: float = 3.0) -> str:
         """Deactivate the supervisor (its controlled stop) and wait until it holds at rest.
         Returns what happened, in words."""
         self.authority = None
+        if self.state_sub is None:
+            self.state_sub = self.node.create_subscription(
+                DiagnosticArray, "supervisor/state", self._on_state, LOOP_SUB_QOS, raw=True)
         try:
             self.transition("supervisor_node", Transition.TRANSITION_DEACTIVATE, "deactivate",
                             timeout=5.0)

@@ -109,6 +109,7 @@ class PlantNode(ManagedNode):
         self.get_logger().info(f"{self.n_steps} steps at {self.rate_hz:g} Hz, "
                                f"{'realtime' if self.realtime else 'lockstep'}")
         STEP_END.owner = self  # the nodes of this process publish their record after the step
+        STEP_END.at_chain_end = True  # (and when a chain ends: lockstep)
         self.autostart()
 
     # -- lifecycle (common.ManagedNode) ------------------------------------------------------

@@ -25,6 +25,13 @@ LOOP_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 LOOP_SUB_QOS_REALTIME = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                                    reliability=ReliabilityPolicy.BEST_EFFORT,
                                    durability=DurabilityPolicy.VOLATILE)
+# ... and where a backlog is worse than a loss, the newest only: a realtime loop node that
+# takes the drive driver's joint_states (or a driver its drive_command) and falls behind, a
+# CPU stall, must answer the present step, not work through 100 old ones at full cost (with
+# 100 kept, a drive driver's cell trailed its driver by up to 100 ms and never caught up)
+LOOP_SUB_QOS_NEWEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                                 reliability=ReliabilityPolicy.BEST_EFFORT,
+                                 durability=DurabilityPolicy.VOLATILE)
 # Visualisation and diagnostics: a slow viewer must not slow the loop.
 VIEW_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                       reliability=ReliabilityPolicy.RELIABLE,

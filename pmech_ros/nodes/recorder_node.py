@@ -21,7 +21,7 @@ from std_srvs.srv import Trigger
 from ..bag.writer import BagWriter, qos_dicts
 from ..core.params import RecorderNodeParams
 from ..interfaces import cdr
-from ..interfaces.contract import COVERING, PER_STEP, full_name, resolved
+from ..interfaces.contract import COVERING, PER_STEP, SIM_ONLY, full_name, resolved
 from ..interfaces.stamps import step_of_ns
 from .common import PmechNode, message_class, run_node
 from .qos import JOB_QOS, LOOP_QOS, PUBLISHER_QOS, VIEW_QOS
@@ -91,6 +91,8 @@ class RecorderNode(PmechNode):
         self.topics = {n: i for n, i in resolved(self.get_namespace()).items()
                        if i.recorded}
         per_step = {full_name(self.get_namespace(), t) for t in PER_STEP}
+        # a drive driver's cell has no output_point: it holds the record only if published
+        self.sim_only = {full_name(self.get_namespace(), t) for t in SIM_ONLY}
         self.frontier = {name: Frontier() for name in per_step}
         covering = {full_name(self.get_namespace(), t) for t in COVERING}
         self.covered = {name: -1 for name in covering}  # the newest step covered
@@ -103,7 +105,7 @@ class RecorderNode(PmechNode):
         # tell the plant when every loop topic has a publisher in the graph (with the
         # publishers' transient-local history, nothing of step 0 on is then missed)
         self.loop_topics = [n for n, i in self.topics.items()
-                            if i.qos == "loop" and i.publishers]
+                            if i.qos == "loop" and i.publishers and n not in self.sim_only]
         self.ready_pub = self.create_publisher(Bool, "recorder/ready", JOB_QOS)
         self.ready_timer = self.create_timer(0.02, self.check_ready)
         # lockstep back-pressure: the plant does not run further ahead of this than half the
@@ -122,7 +124,8 @@ class RecorderNode(PmechNode):
     def publish_progress(self) -> None:
         """The newest loop step k such that every per-step topic has been recorded for every
         step up to k (-1: none)."""
-        k = min((f.k for f in self.frontier.values()), default=-1)
+        k = min((f.k for n, f in self.frontier.items()
+                 if n not in self.sim_only or self.count_publishers(n)), default=-1)
         for name, newest in self.covered.items():
             if self.count_publishers(name):  # a generator that left cannot hold the record
                 k = min(k, newest)

@@ -33,6 +33,8 @@ from sensor_msgs.msg import JointState
 
 from ..core import simulation as sim
 from ..core import trajectory as traj
+from ..core.monitors import (LATE, MISSING, ON_TIME, TORQUE_FREE, UNMATCHED, DeadlineMonitor,
+                             EchoMonitor)
 from ..core.params import Params
 from ..core.safety import GraphView
 from ..core.control import Vec2
@@ -44,8 +46,12 @@ from ..interfaces.layouts import (ERROR, OK, WARN, BadMessage, DriveCommand, Joi
                                   LaserCommand,
                                   SupervisorState, TorqueRequest)
 from ..interfaces.stamps import step_of_ns
-from .common import STEP_END, ManagedNode, run_node, stale_after, take_joints
-from .qos import LOOP_QOS
+from .common import STEP_END, ManagedNode, TransitionRefused, run_node, stale_after, take_joints
+from .intra import INTRA
+from .qos import LOOP_QOS, LOOP_SUB_QOS_NEWEST
+
+
+DRIVES_MATCH_S = 5.0  # activation waits this long for the drive driver's joint_states
 
 
 class SupervisorNode(ManagedNode):
@@ -72,6 +78,15 @@ class SupervisorNode(ManagedNode):
         self.create_timer(0.005, self.watchdog)
         self.create_timer(0.5, self.diagnose)
         self.get_logger().info(f"strategy {self.core.strategy}, main limit {self.core.limit} N m")
+        if self.echo is not None:
+            self.listen_to_states()
+            self.get_logger().info("watching the drives' effort echo (deadline monitor)")
+            if STEP_END.owner is None:
+                # no plant here: a drive driver's cell. What waits for the step's end (the
+                # record's copies, the trajectory's top-up) goes out after the drive command
+                STEP_END.owner = self
+                STEP_END.at_chain_end = False
+        self.flushes = STEP_END.owner is self  # (a plant composed after takes it over)
         self.autostart()
 
     # -- lifecycle (common.ManagedNode) ------------------------------------------------------
@@ -80,6 +95,7 @@ class SupervisorNode(ManagedNode):
         # they are not stale (the plant drains 0.2 s before it exits, beyond the watchdog)
         law = traj.from_params(self.params)
         final_step, _ = sim.steps_for(self.params, law)
+        self.final_step = final_step
         # a job's laser, commanded here with each drive command: so the interlock (off
         # unless the authority follows the path) acts within the very step
         self.job_law = law if self.params.trajectory.kind == "job" else None
@@ -87,12 +103,38 @@ class SupervisorNode(ManagedNode):
         self.model = self.core.model
         self.brake = JointBrake.from_params(self.params)
         self.stop: StopTrack | None = None
+        s = self.params.supervisor
+        # the drives' deadline as their effort echo shows it (realtime, when asked for): armed
+        # as the plant's is, once a window is within the limit or after 2 s
+        self.echo = EchoMonitor() if self.realtime and s.watch_drive_echo else None
+        self.echo_deadline = DeadlineMonitor(int(round(s.deadline_window_s * self.rate_hz)),
+                                             float(s.max_late_fraction),
+                                             arm_steps=int(round(2.0 * self.rate_hz)))
 
     def activate_node(self) -> None:
+        if self.echo is not None:
+            self.wait_for_drives()
         self.brake.reset()
         self.stop = None
 
+    def wait_for_drives(self) -> None:
+        """A drive driver's cell: armed only once every joint_states subscription of this
+        process (controller, trajectory, this one's) has matched the driver's publisher, so
+        the driver, activated next, is heard from its step 0. The recorder's history hides
+        a late match, the loop's volatile readers do not: once in three runs here the loop
+        process matched 2 s after the driver started, and took up the job 2 s in."""
+        end = time.monotonic() + DRIVES_MATCH_S
+        while not INTRA.matched(self.state_topic):
+            if time.monotonic() > end:
+                raise TransitionRefused(f"no drive driver's joint_states matched within "
+                                        f"{DRIVES_MATCH_S:g} s (is one running?)")
+            time.sleep(0.01)
+
     def deactivate_node(self) -> None:
+        if self.stop is not None:
+            self.get_logger().info(f"deactivated in the controlled stop ({self.stop.reason}): "
+                                   "it goes on")
+            return
         self.begin_stop("deactivated (lifecycle)", lost_control=False)
 
     def begin_stop(self, reason: str, lost_control: bool) -> None:
@@ -121,7 +163,8 @@ class SupervisorNode(ManagedNode):
         executor is not worth the risk); before, not at all: a delivery per step costs ~60 us
         of CPU, and the request carries the measurement."""
         if self.state_sub is None:
-            self.state_sub = self.subscribe_loop(JointState, "joint_states", self.on_state)
+            self.state_sub = self.subscribe_loop(JointState, "joint_states", self.on_state,
+                                                 LOOP_SUB_QOS_NEWEST if self.realtime else None)
 
     def on_params(self, params: Params) -> None:
         self.core.configure(params)
@@ -138,6 +181,8 @@ class SupervisorNode(ManagedNode):
         return time.monotonic() - self.last_request_wall
 
     def watchdog(self) -> None:
+        if self.flushes and STEP_END.owner is self:
+            STEP_END.flush()  # no command for 5 ms (inactive, FAULT): nothing waits longer
         if self.stop is None and not self.active:
             return  # before activation nothing is expected
         if self.stop is not None and self.realtime:
@@ -164,13 +209,42 @@ class SupervisorNode(ManagedNode):
         k = step_of_ns(stamp, self.rate_hz)
         if self.core.fault is not None:
             self.publish(k, self.core.fault_command(k * self.dt))
-        elif self.stop is not None:
-            try:
-                js = JointStates.decode(take_joints(data), self.rate_hz)
-            except BadMessage as e:
-                self.reject("joint_states", str(e))
-                return
+            return
+        if self.stop is None and self.echo is None:
+            return
+        if self.stop is None:  # the echo only: judged once this step's command is out
+            STEP_END.defer(lambda: self.judge_echo(data))
+            return
+        js = self.decode_state(data)
+        if js is not None:
             self.publish(k, self.stop_command(k, js.q, js.q_dot, js.phi, js.phi_dot))
+
+    def decode_state(self, data: bytes) -> JointStates | None:
+        try:
+            return JointStates.decode(take_joints(data), self.rate_hz)
+        except BadMessage as e:
+            self.reject("joint_states", str(e))
+            return None
+
+    def judge_echo(self, data: bytes) -> None:
+        if self.echo is None or not self.active or self.stop is not None:
+            return
+        js = self.decode_state(data)
+        if js is not None:
+            self.watch_echo(js)
+
+    def watch_echo(self, js: JointStates) -> None:
+        """The torque state k says was applied, against what was sent: a step whose command
+        was late, missing or dropped counts against the deadline; its trip is a stop."""
+        assert self.echo is not None
+        if js.effort_main is None or js.effort_aux is None:
+            return  # no echo: nothing to judge (counted by check-driver, not here)
+        why = None
+        for j, c in self.echo.states(js.k, (*js.effort_main, *js.effort_aux)):
+            if c != UNMATCHED:
+                why = why or self.echo_deadline.step(j, c == ON_TIME)
+        if why is not None:
+            self.begin_stop(f"{why} (the drives' effort echo)", lost_control=True)
 
     def stop_command(self, k: int, q: Vec2, q_dot: Vec2, phi: Vec2, phi_dot: Vec2) -> Command:
         stop = self.stop
@@ -224,6 +298,10 @@ class SupervisorNode(ManagedNode):
             self.last_msgs = self.publish(k, self.stop_command(k, m.q, m.q_dot, m.phi,
                                                                m.phi_dot))
             return
+        if self.echo is not None and k > self.final_step and self.active and self.stop is None:
+            # a drive driver's cell: the driver goes on after the job, the mechanism must not
+            # (the plant ends with its last step): stop and hold, as a deactivate does
+            self.begin_stop("job done", lost_control=False)
         if not self.active or self.stop is not None:
             self.last_k = k  # unconfigured, inactive, realtime stop: the states are answered
             return
@@ -248,12 +326,16 @@ class SupervisorNode(ManagedNode):
         of each step as surely as its torques (on change only, a state lost in transport came
         back only at the writer's next reliability heartbeat, 3 s, after a short run ended)."""
         out = DriveCommand(k, cmd.main, cmd.aux).encode(self.rate_hz)
+        if self.echo is not None:
+            self.echo.sent(k, (*cmd.main, *cmd.aux))
         level = ERROR if cmd.authority == FAULT else (
             WARN if cmd.authority in (AUX, STOP, HOLD) else OK)
         state = SupervisorState(k, cmd.authority, cmd.blend, cmd.main_sigma, cmd.aux_sigma,
                                 level).encode(self.rate_hz)
         self.pub.publish(out)
         STEP_END.defer(lambda: self.state_pub.publish(state))  # off the command's path
+        if self.flushes and STEP_END.owner is self:
+            STEP_END.flush()  # the command is out: now what waited for it
         if self.job_law is not None:
             self.laser_pub.publish(LaserCommand(k, self.laser_power(k, cmd)).encode(
                 self.rate_hz))
@@ -290,6 +372,9 @@ class SupervisorNode(ManagedNode):
             ts = sorted(self.step_times)
             values["step time p99 us"] = ts[int(0.99 * (len(ts) - 1))] * 1e6
             self.step_times.clear()
+        if self.echo is not None:
+            values.update({f"echo {c}": self.echo.counts[c]
+                           for c in (ON_TIME, LATE, TORQUE_FREE, MISSING, UNMATCHED)})
         level = ERROR if fault else (WARN if "plant" in values else OK)
         message = f"FAULT: {fault}" if fault else (cmd.authority if cmd else "waiting")
         stop = self.stop

@@ -1,0 +1,199 @@
+"""drive_driver: the drive driver template, a complete node around a ``DriveHardware``.
+
+What a drive vendor's node must do (msg_docs/README.md), done once here:
+
+* every period (``simulation.rate_hz``, a wall timer: a driver runs on its own clock) it
+  applies the newest command and publishes ``joint_states`` stamped k / rate, k counted from
+  activation (step 0 is the first state after activate), names ``q1 q2 phi1 phi2``, SI units,
+  ``effort`` = the torque applied during the period that led to this state (the echo by which
+  the cell, and ``pmech check-driver``, see whether its commands arrived in time);
+* ``drive_command`` best effort, newest only (a lost sample must not hold back later ones),
+  fields by name; a bad message is rejected and counted, the node keeps running;
+* a command older than ``supervisor.watchdog_s`` is dropped: torque-free, never an old torque
+  held; a second publisher on ``drive_command`` is FAULT (torque-free) until re-armed
+  (``rearm`` topic or ``~/rearm`` service, which answers why not); the hardware's own fault
+  latches FAULT the same way;
+* a lifecycle node: configure builds the hardware, activate enables it and starts step 0,
+  deactivate disables it (torque-free) while the encoders keep reporting;
+* ``/diagnostics`` at 2 Hz: step, latency (state out to its command in), late and missed
+  fractions, rejections, FAULT.
+
+A vendor subclasses nothing here: they write a ``DriveHardware`` (hardware.py) and start
+``DriverNode(hardware=MyDrives)``; ``main`` below does that with the simulated mechanism.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from typing import Any
+
+from sensor_msgs.msg import JointState
+
+from ..core.params import DriverNodeParams, Params
+from ..core.safety import DriveGuard
+from ..interfaces.cdr import JointStateData
+from ..interfaces.layouts import ERROR, OK, BadMessage, DriveCommand, JointStates
+from ..nodes.common import ManagedNode, run_node
+from ..nodes.qos import LOOP_SUB_QOS_NEWEST
+from ..rt.histogram import LatencyHistogram
+from .hardware import DriveHardware
+from .simulated import SimulatedDrives
+
+NAME = "drive_driver"
+ZERO = (0.0, 0.0, 0.0, 0.0)
+
+
+class DriverNode(ManagedNode):
+    """``hardware``: builds the drives from the cell's parameters (limits, rate; a simulation
+    also its mechanism), at configure."""
+
+    NODE_NAME = NAME
+
+    def __init__(self, hardware: Callable[[Params], DriveHardware] = SimulatedDrives,
+                 name: str = NAME, **kw: Any):
+        self.make_hardware = hardware
+        self.hw: DriveHardware | None = None
+        super().__init__(name, **kw)
+        assert isinstance(self.node_params, DriverNodeParams)
+        self.own: DriverNodeParams = self.node_params
+        self.k = -1  # the step of the newest state published; -1: not started
+        self.command: tuple[int, tuple[float, ...]] | None = None  # (step, efforts)
+        self.applied = ZERO
+        self.sent_times: dict[int, float] = {}
+        self.latencies = LatencyHistogram()
+        self.received = self.late = self.steps = 0  # over the node's life (all runs)
+        self.guard = DriveGuard(1)
+        self.limits = (0.0,) * 4
+        self.pub = self.loop_publisher(JointState, "joint_states")
+        # best effort, the newest only, in any timing: a driver runs on its clock, and a
+        # held-back or queued command is a late one
+        self.subscribe_joints("drive_command", self.on_command, LOOP_SUB_QOS_NEWEST)
+        self.offer_rearm(lambda: self.guard.rearm(self.count_publishers("drive_command")),
+                         lambda: self.guard.latch.faulted)
+        self.create_timer(self.dt, self.tick)
+        self.create_timer(0.005, self.check_publishers)
+        self.create_timer(0.5, self.diagnose)
+        if not self.realtime:
+            self.get_logger().warn("simulation.timing is lockstep: a drive driver runs on its "
+                                   "own clock anyway (realtime)")
+        self.autostart()
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def configure_node(self) -> None:
+        if self.hw is None:  # a re-configure keeps the mechanism (and its encoders) as is
+            self.hw = self.make_hardware(self.params)
+        s = self.params.supervisor
+        self.limits = (float(s.torque_limit_nm),) * 2 + (float(s.aux_torque_limit_nm),) * 2
+        self.guard = DriveGuard(int(round(float(s.watchdog_s) * self.rate_hz)))
+
+    def activate_node(self) -> None:
+        assert self.hw is not None
+        self.hw.enable()
+        if self.k < 0:
+            self.k = 0
+            self.publish_state()  # step 0: the run starts
+        self.get_logger().info(f"drives enabled at step {self.k}")
+
+    def cleanup_node(self) -> None:
+        """Unconfigured again: silent, and the next activate starts a new run at step 0 (so a
+        cell's manager can take over a driver that ran before)."""
+        self.k = -1
+        self.command = None
+        self.sent_times.clear()
+
+    def deactivate_node(self) -> None:
+        if self.hw is not None:
+            self.hw.disable()
+        self.get_logger().warn(f"drives disabled at step {self.k} (torque-free); the encoders "
+                               "keep reporting")
+
+    def error_node(self, reason: str) -> None:
+        self.guard.latch.trip(reason, self.k, time.time())
+        if self.hw is not None:
+            self.hw.disable()
+
+    # -- the loop --------------------------------------------------------------------------
+    def tick(self) -> None:
+        """One period: apply the current command, read, publish the next step."""
+        if self.hw is None or self.k < 0:
+            return  # not started (configure, activate)
+        why = self.hw.fault()
+        if why is not None and self.guard.latch.trip(f"drive fault: {why}", self.k, time.time()):
+            self.get_logger().error(f"FAULT: drive fault: {why}: torque-free until re-armed")
+        torques = self.guard.command(self.k, self.command) if self.active else ZERO
+        # the cell sends torques within the limits; a driver clips anyway (never NaN)
+        self.applied = tuple(min(max(t, -lim), lim) if t == t else 0.0
+                             for t, lim in zip(torques, self.limits, strict=True))
+        self.hw.write(self.applied)  # type: ignore[arg-type]
+        self.k += 1
+        self.steps += 1
+        self.publish_state()
+
+    def publish_state(self) -> None:
+        assert self.hw is not None
+        e = self.hw.read()
+        a = self.applied
+        self.pub.publish(JointStates(self.k, e.q, e.q_dot, e.phi, e.phi_dot, (a[0], a[1]),
+                                     (a[2], a[3])).encode(self.rate_hz))
+        self.sent_times[self.k] = time.monotonic()
+        self.sent_times.pop(self.k - 1000, None)
+
+    def on_command(self, msg: JointStateData) -> None:
+        try:
+            command = DriveCommand.decode(msg, self.rate_hz)
+        except BadMessage as e:
+            self.reject("drive_command", str(e))
+            return
+        sent = self.sent_times.pop(command.k, None)
+        if sent is None:
+            return  # a repeat, a step long gone, or not a step of ours
+        self.latencies.append(time.monotonic() - sent)
+        self.received += 1
+        if command.k != self.k:
+            self.late += 1  # the next period began first: applied one period late (held)
+        if self.command is None or command.k > self.command[0]:
+            self.command = (command.k, command.efforts)
+
+    def check_publishers(self) -> None:
+        """Two publishers on drive_command would mix commands: FAULT, torque-free."""
+        why = self.guard.check(self.count_publishers("drive_command"), self.k, time.time())
+        if why is not None:
+            self.get_logger().error(f"FAULT: {why}: drives torque-free until re-armed")
+
+    # -- reporting -------------------------------------------------------------------------
+    def stats(self) -> dict[str, Any]:
+        q = self.latencies.quantile_ms
+        n = max(self.steps, 1)
+        return {"steps": self.steps,
+                "latency_ms": {"p50": q(0.5), "p99": q(0.99), "max": self.latencies.max_ms()},
+                "late_fraction": self.late / n,
+                "missed_fraction": max(0, self.steps - self.received) / n,
+                "rejected": dict(self.rejected), "fault": self.guard.latch.reason}
+
+    def diagnose(self) -> None:
+        s = self.stats()
+        fault = self.guard.latch.reason
+        self.publish_diagnostics(ERROR if fault else OK,
+                                 f"FAULT: {fault}" if fault else
+                                 ("running" if self.active else "drives disabled"),
+                                 {"step": self.k, "latency p99 ms": s["latency_ms"]["p99"],
+                                  "late fraction": s["late_fraction"],
+                                  "missed fraction": s["missed_fraction"]})
+
+    def finish(self) -> None:
+        """At exit (run_nodes): torque-free, and the statistics file if asked for."""
+        if self.hw is not None:
+            self.hw.disable()
+        if self.own.stats_file:
+            with open(self.own.stats_file, "w") as fh:
+                json.dump(self.stats(), fh, indent=2)
+
+
+def main() -> int:
+    return run_node(DriverNode)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
