@@ -50,7 +50,8 @@ def random_points(geom, mode, n, seed=0):
 
 # Tests that start real ROS processes (or a DDS participant): `pytest -m "not cell"` is the
 # fast loop; the whole suite (make test, CI) runs them all.
-CELL_MODULES = {"test_bag", "test_cell", "test_faults", "test_stall", "test_fifo_guard"}
+CELL_MODULES = {"test_bag", "test_cell", "test_faults", "test_stall", "test_fifo_guard",
+                "test_drivers"}
 # (test_lifecycle and test_loss_of_control mark themselves; test_job marks its ROS tests)
 
 

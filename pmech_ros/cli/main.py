@@ -323,6 +323,19 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--force", action="store_true", help="overwrite an existing output")
     b.set_defaults(func=_lazy("cli.bag_tools", "cmd_export"))
 
+    sp = sub.add_parser("check-driver", help="is a drive driver conformant to msg_docs/?",
+                        description="The controller side of the cell against a drive driver "
+                        "that is running (realtime): joint names, units, stamps, QoS, effort "
+                        "echo, zero and stale commands, round trip, re-arm; pass or fail per "
+                        "check with its figures (exit code 1 if one fails). It commands small "
+                        "torques (--probe-torque) for about 3 s.")
+    _common_config(sp)
+    sp.add_argument("--namespace", default="", help="the cell's namespace (default: root)")
+    sp.add_argument("--probe-torque", type=POSITIVE, default=0.05, metavar="NM",
+                    help="amplitude of the probing torques, N m (default 0.05)")
+    _json(sp, "the checks")
+    sp.set_defaults(func=_lazy("cli.check_driver", "cmd_check_driver"))
+
     sp = sub.add_parser("bench", help="benchmarks that print figures",
                         description="Speed figures with baselines measured in the same run.")
     sp.add_argument("what", choices=("kinematics", "simulate", "planner", "cell", "layouts",

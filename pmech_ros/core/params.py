@@ -331,6 +331,11 @@ class SimulationParams:
         low=-1.0,
         high=1.0,
     )
+    # the paper's sine starts at 0.7 m/s; a real mechanism at power-up stands still (a drive
+    # driver that nobody commands yet would otherwise coast into its end stops)
+    start_at_rest: bool = _spec(
+        "bool", False, "", "the simulated mechanism (plant_node, drive_driver) starts at rest "
+        "on the reference's first point, not with its velocity")
     timing: str = _spec("str", "lockstep", "", "cell timing mode", choices=("lockstep", "realtime"))
 
 

@@ -106,11 +106,13 @@ class Plant:
 
 def initial_state(params: Params, x_ref: ArrayLike, x_dot_ref: ArrayLike
                   ) -> tuple[Array, Array]:
-    """Start on the reference, displaced by ``simulation.initial_offset`` in q."""
+    """Start on the reference, displaced by ``simulation.initial_offset`` in q, with the
+    reference's velocity (``simulation.start_at_rest``: none)."""
     geom = Geometry.from_params(params)
     mode = str(params.control.working_mode)
     offset = np.asarray(params.simulation.initial_offset, dtype=float)
+    v0 = np.zeros(2) if params.simulation.start_at_rest else np.asarray(x_dot_ref, float)
     if not np.any(offset):
-        return np.asarray(x_ref, float), np.asarray(x_dot_ref, float)
+        return np.asarray(x_ref, float), v0
     q0 = kin.ik(geom, x_ref, mode) + offset
-    return kin.fk_track(geom, q0, x_ref), np.asarray(x_dot_ref, float)
+    return kin.fk_track(geom, q0, x_ref), v0

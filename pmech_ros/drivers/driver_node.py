@@ -38,7 +38,7 @@ from ..interfaces.layouts import ERROR, OK, BadMessage, DriveCommand, JointState
 from ..nodes.common import ManagedNode, run_node
 from ..nodes.qos import LOOP_SUB_QOS_NEWEST
 from ..rt.histogram import LatencyHistogram
-from .hardware import DriveHardware
+from .hardware import DriveHardware, Encoders
 from .simulated import SimulatedDrives
 
 NAME = "drive_driver"
@@ -50,6 +50,7 @@ class DriverNode(ManagedNode):
     also its mechanism), at configure."""
 
     NODE_NAME = NAME
+    COMMAND_QOS = LOOP_SUB_QOS_NEWEST
 
     def __init__(self, hardware: Callable[[Params], DriveHardware] = SimulatedDrives,
                  name: str = NAME, **kw: Any):
@@ -69,7 +70,7 @@ class DriverNode(ManagedNode):
         self.pub = self.loop_publisher(JointState, "joint_states")
         # best effort, the newest only, in any timing: a driver runs on its clock, and a
         # held-back or queued command is a late one
-        self.subscribe_joints("drive_command", self.on_command, LOOP_SUB_QOS_NEWEST)
+        self.subscribe_joints("drive_command", self.on_command, self.COMMAND_QOS)
         self.offer_rearm(lambda: self.guard.rearm(self.count_publishers("drive_command")),
                          lambda: self.guard.latch.faulted)
         self.create_timer(self.dt, self.tick)
@@ -126,19 +127,28 @@ class DriverNode(ManagedNode):
         # the cell sends torques within the limits; a driver clips anyway (never NaN)
         self.applied = tuple(min(max(t, -lim), lim) if t == t else 0.0
                              for t, lim in zip(torques, self.limits, strict=True))
-        self.hw.write(self.applied)  # type: ignore[arg-type]
-        self.k += 1
-        self.steps += 1
-        self.publish_state()
+        try:
+            self.hw.write(self.applied)  # type: ignore[arg-type]
+            self.k += 1
+            self.steps += 1
+            self.publish_state()
+        except Exception as e:  # the hardware's error: FAULT, torque-free; the node lives on
+            self.hardware_error(f"{type(e).__name__}: {e}")
+
+    def hardware_error(self, why: str) -> None:
+        if self.guard.latch.trip(f"hardware: {why}", self.k, time.time()):
+            self.get_logger().error(f"FAULT: hardware: {why}: torque-free until re-armed")
 
     def publish_state(self) -> None:
         assert self.hw is not None
-        e = self.hw.read()
-        a = self.applied
-        self.pub.publish(JointStates(self.k, e.q, e.q_dot, e.phi, e.phi_dot, (a[0], a[1]),
-                                     (a[2], a[3])).encode(self.rate_hz))
+        self.pub.publish(self.state_message(self.k, self.hw.read(), self.applied))
         self.sent_times[self.k] = time.monotonic()
         self.sent_times.pop(self.k - 1000, None)
+
+    def state_message(self, k: int, e: Encoders, applied: tuple[float, ...]) -> bytes:
+        """joint_states of step k (msg_docs/): the one typed layout, interfaces/layouts.py."""
+        return JointStates(k, e.q, e.q_dot, e.phi, e.phi_dot, (applied[0], applied[1]),
+                           (applied[2], applied[3])).encode(self.rate_hz)
 
     def on_command(self, msg: JointStateData) -> None:
         try:

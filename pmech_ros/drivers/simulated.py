@@ -21,10 +21,19 @@ class SimulatedDrives(DriveHardware):
         x0, v0 = initial_state(params, ref0.x, ref0.x_dot)
         self.plant = Plant(params, x0, v0)
         self.dt = params.dt
+        self.last: Encoders | None = None
 
     def read(self) -> Encoders:
-        js = self.plant.measure()
-        return Encoders(js.q, js.q_dot, js.phi, js.phi_dot)
+        try:
+            js = self.plant.measure()
+        except (ZeroDivisionError, ValueError):
+            # the model's joint rates are undefined exactly at a singular pose (a mechanism
+            # left to coast can stop on one); real encoders read on: the last reading
+            if self.last is None:
+                raise
+            return self.last
+        self.last = Encoders(js.q, js.q_dot, js.phi, js.phi_dot)
+        return self.last
 
     def write(self, torques: tuple[float, float, float, float]) -> None:
         self.plant.step(torques[:2], torques[2:], self.dt)

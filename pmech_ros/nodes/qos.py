@@ -42,3 +42,16 @@ JOB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 PUBLISHER_QOS: dict[QosName, QoSProfile] = {"loop": LOOP_QOS, "view": VIEW_QOS, "job": JOB_QOS}
+
+
+def _keep_all(profile: QoSProfile) -> QoSProfile:
+    """The topic's reliability and durability (loop: transient local, for the publishers'
+    history), but keep all: a keep-last reader that falls behind drops the oldest samples
+    itself, reliable or not (a recorder on a loaded machine lost 129 of 601 output points of a
+    replay at 2x with a depth of 1000, and 7 of 19 markers with 10). Keep all holds them."""
+    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=profile.reliability,
+                      durability=profile.durability)
+
+
+# what the recorder asks for, per class (a drive driver's joint_states must match 'loop')
+RECORDER_QOS: dict[QosName, QoSProfile] = {name: _keep_all(p) for name, p in PUBLISHER_QOS.items()}

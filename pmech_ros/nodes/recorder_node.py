@@ -24,19 +24,10 @@ from ..interfaces import cdr
 from ..interfaces.contract import COVERING, PER_STEP, SIM_ONLY, full_name, resolved
 from ..interfaces.stamps import step_of_ns
 from .common import PmechNode, message_class, run_node
-from .qos import JOB_QOS, LOOP_QOS, PUBLISHER_QOS, VIEW_QOS
+from .qos import JOB_QOS, LOOP_QOS, RECORDER_QOS, VIEW_QOS
 
 
-def _keep_all(profile: QoSProfile) -> QoSProfile:
-    """The topic's reliability and durability (loop: transient local, for the publishers'
-    history), but keep all: a keep-last reader that falls behind drops the oldest samples
-    itself, reliable or not (a recorder on a loaded machine lost 129 of 601 output points of a
-    replay at 2x with a depth of 1000, and 7 of 19 markers with 10). Keep all holds them."""
-    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=profile.reliability,
-                      durability=profile.durability)
-
-
-QOS = {name: _keep_all(p) for name, p in PUBLISHER_QOS.items()}
+QOS = RECORDER_QOS
 
 
 class Frontier:

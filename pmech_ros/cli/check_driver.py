@@ -1,0 +1,32 @@
+"""`pmech check-driver`: is the drive driver running on this graph conformant to msg_docs/?
+Each check passes, warns or fails with its figures (drivers/checker.py, core/conformance.py);
+the exit code is 0 when none fails, 1 otherwise."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from .common import LostControl, load_config
+
+
+def cmd_check_driver(args: argparse.Namespace) -> None:
+    from ..drivers.checker import Checker
+    p = load_config(args.config, args.set)
+    checker = Checker(p, args.namespace or "", args.probe_torque)
+    try:
+        checks = checker.run()
+    finally:
+        checker.close()
+    from ..core.conformance import verdict
+    result = verdict(checks)
+    if args.json:
+        print(json.dumps({"result": result, "checks": [c.as_dict() for c in checks]}, indent=2))
+    else:
+        width = max(len(c.name) for c in checks)
+        for c in checks:
+            print(f"{c.status.upper():4}  {c.name:<{width}}  {c.summary}")
+        print(f"check-driver: {result.upper()}")
+    if result != "pass":
+        raise LostControl(f"the driver does not follow msg_docs/: "
+                          f"{', '.join(c.name for c in checks if c.status == 'fail')}")

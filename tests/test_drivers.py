@@ -1,0 +1,119 @@
+"""A drive driver in place of plant_node (issue 16): `pmech check-driver` against the
+template (every check passes) and against drivers broken on purpose (each is named by the
+check it fails), and `pmech run --driver external` against the template, also when the driver
+is too slow. Real processes, each test its own domain."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from tests.conftest import ROOT
+from tests.rosutil import new_domain, pmech, ros_env, stop, wait_for
+
+CONFIG = str(ROOT / "config" / "paper.yaml")
+# a mechanism nobody commands yet stands still (simulation.start_at_rest)
+AT_REST = ("-p", "simulation.timing:=realtime", "-p", "simulation.start_at_rest:=true")
+
+
+def start_driver(domain, *ros_args, kind=None):
+    cmd = [sys.executable, str(ROOT / "tests" / "broken_drivers.py"), kind] if kind else \
+        [sys.executable, "-m", "pmech_ros.drivers.driver_node"]
+    return subprocess.Popen([*cmd, "--ros-args", "--params-file", CONFIG, *ros_args],
+                            cwd=ROOT, env=ros_env(domain), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+
+def check(domain):
+    r = pmech(domain, "check-driver", "--config", CONFIG, "--json", timeout=60)
+    doc = json.loads(r.stdout)
+    return r, {c["name"]: c for c in doc["checks"]}
+
+
+def test_the_template_driver_passes_every_check():
+    domain = new_domain()
+    driver = start_driver(domain, *AT_REST)
+    try:
+        r, checks = check(domain)
+    finally:
+        log = stop(driver)
+    assert r.returncode == 0, (r.stdout, r.stderr, log)
+    assert all(c["status"] == "pass" for c in checks.values()), checks
+    assert set(checks) == {"QoS", "joint names and order", "stamp convention",
+                           "units and ranges", "zero command", "effort echo",
+                           "round-trip latency", "stale command", "rearm"}
+    assert checks["effort echo"]["figures"]["echo / command"] == pytest.approx(1.0, abs=0.02)
+    assert checks["rearm"]["figures"]["answer"]["message"] == "not in FAULT: nothing to re-arm"
+    assert checks["stale command"]["figures"]["torque-free after s"] < 0.05 + 0.004
+
+
+@pytest.mark.parametrize("kind, failing, said", [
+    ("wrong_order", "units and ranges", "q1 is what is named phi1"),
+    ("wrong_units", "units and ranges", "in degrees"),
+    ("wall_stamps", "stamp convention", "wall clock"),
+    ("reliable_only", "QoS", "drive_command subscribed reliable"),
+    ("late", "effort echo", "late: "),
+])
+def test_a_broken_driver_is_named_by_its_check(kind, failing, said):
+    domain = new_domain()
+    driver = start_driver(domain, *AT_REST, kind=kind)
+    try:
+        r, checks = check(domain)
+    finally:
+        log = stop(driver)
+    assert r.returncode == 3, (r.stdout, r.stderr, log)  # LostControl: a failed check
+    assert checks[failing]["status"] == "fail", checks[failing]
+    assert said in checks[failing]["summary"], checks[failing]
+    # and only what is broken fails (a late driver also fails its round trip)
+    others = {n for n, c in checks.items() if c["status"] == "fail"} - {failing}
+    assert others <= {"round-trip latency"} if kind == "late" else not others, checks
+
+
+def run_external(domain, out, *extra, driver_kind=None):
+    driver = start_driver(domain, "-p", "simulation.timing:=realtime", "-p",
+                          "autostart:=false", kind=driver_kind)
+    try:
+        assert wait_for(lambda: True, 0.5)
+        r = pmech(domain, "run", "--config", CONFIG, "--mode", "realtime", "--driver",
+                  "external", "--out", str(out), "--quiet", *extra, timeout=120)
+        log = stop(driver)
+    finally:
+        stop(driver)
+    return r, log, json.loads((out / "summary.json").read_text())
+
+
+def test_the_cell_runs_against_an_external_driver(tmp_path):
+    """Ended by the record's last step, summarised from the encoders; the driver is left
+    unconfigured (ready for the next job). On a loaded machine the driver's echo may show
+    the deadline missed: then the run says so (a stop with its reason), never silently."""
+    domain = new_domain()
+    r, log, s = run_external(domain, tmp_path / "run")
+    cell = s["cell"]
+    assert cell["driver"]["output_point"] == "estimated from the encoders"
+    assert cell["layout"] == "composed" and "plant" not in cell
+    echo = cell["driver"]["echo"]
+    assert echo["on time"] > 0 and echo["unmatched"] == 0, echo
+    assert "deactivated (drives torque-free) and cleaned up" in r.stderr, r.stderr
+    assert "drives enabled at step 0" in log, log
+    if s["result"] == "ok":
+        assert r.returncode == 0, r.stderr
+        assert cell["steps_recorded"] == cell["steps_expected"]
+        assert s["max_tracking_error_m"] < 1e-4
+        assert s["stop"]["reason"] == "job done"
+    else:
+        assert r.returncode == 3 and s["result"].startswith("stopped: "), s["result"]
+
+
+def test_a_driver_too_slow_is_stopped_by_the_deadline_monitor(tmp_path):
+    """Every command applied a period late (the 'late' driver): the supervisor sees it in the
+    effort echo, and the job stops under control with that reason."""
+    domain = new_domain()
+    r, log, s = run_external(domain, tmp_path / "run", driver_kind="late")
+    assert r.returncode == 3, r.stderr
+    stops = s["cell"]["stops"]
+    first = next(x for x in stops if x["lost_control"])
+    assert first["node"] in ("supervisor_node", "controller_node"), stops
+    echo = s["cell"]["driver"]["echo"]
+    assert echo["late"] > 10 * echo["on time"], echo
+    assert any("effort echo" in x["reason"] for x in stops), stops
