@@ -139,9 +139,10 @@ def units_and_ranges(geom: Geometry, positions: Sequence[Sequence[float]],
         return Check("units and ranges", FAIL, "no states")
     p = np.asarray(positions, dtype=float)  # (n, 4) in q1 q2 phi1 phi2 order
     v = np.asarray(velocities, dtype=float)
-    figures = {"q range rad": [float(p[:, :2].min()), float(p[:, :2].max())],
-               "phi range rad": [float(p[:, 2:].min()), float(p[:, 2:].max())],
-               "max |rate| rad/s": float(np.max(np.abs(v))) if v.size else 0.0}
+    max_rate = float(np.max(np.abs(v))) if v.size else 0.0
+    figures: dict[str, Any] = {"q range rad": [float(p[:, :2].min()), float(p[:, :2].max())],
+                               "phi range rad": [float(p[:, 2:].min()), float(p[:, 2:].max())],
+                               "max |rate| rad/s": max_rate}
     if not np.all(np.isfinite(p)) or not np.all(np.isfinite(v)):
         return Check("units and ranges", FAIL, "NaN or Inf in positions or velocities", figures)
     residual = max(closure_m(geom, row[:2], row[2:]) for row in p[:: max(1, len(p) // 50)])
@@ -155,7 +156,7 @@ def units_and_ranges(geom: Geometry, positions: Sequence[Sequence[float]],
             np.any(p[:, 2:] >= math.pi):
         return Check("units and ranges", FAIL, "angles out of range: q within a turn, phi in "
                      "(0, pi) rad", figures)
-    if figures["max |rate| rad/s"] > 100.0:
+    if max_rate > 100.0:
         return Check("units and ranges", FAIL, "rates above 100 rad/s: not rad/s?", figures)
     return Check("units and ranges", PASS, f"rad, rad/s; the loop closes within "
                  f"{residual:.2g} m", figures)

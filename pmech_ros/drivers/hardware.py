@@ -44,7 +44,7 @@ class DriveHardware(ABC):
     def write(self, torques: tuple[float, float, float, float]) -> None:
         """Apply these torques (N m) until the next call."""
 
-    def enable(self) -> None:
+    def enable(self) -> None:  # noqa: B027 (an optional hook: most drives need nothing)
         """Power the drives (lifecycle activate). Default: nothing to do."""
 
     def disable(self) -> None:

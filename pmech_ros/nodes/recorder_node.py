@@ -14,7 +14,6 @@ import os
 import time
 from typing import Any
 
-from rclpy.qos import HistoryPolicy, QoSProfile
 from std_msgs.msg import Bool, Int64
 from std_srvs.srv import Trigger
 

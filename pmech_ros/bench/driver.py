@@ -1,0 +1,159 @@
+"""`pmech bench driver`: the cell against a drive driver in its own process (issue 16): the
+template driver (drivers/driver_node.py, a Python node that answers in ~0.1 ms) and
+`pmech run --driver external`, N runs each way, against the floor of the same two processes
+with nothing to compute (a trivial answerer that sends zero torque for each state) measured
+in the same run. The driver measures the round trip (state out to its command in)."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from ..rt.env import ros_env
+from ..rt.fifo_guard import fifo_allowed
+from .cell import _spread, run_cell
+
+CONFIG = "config/paper.yaml"
+
+
+def start_driver(env: dict[str, str], stats: Path, *extra: str) -> subprocess.Popen[bytes]:
+    return subprocess.Popen([sys.executable, "-m", "pmech_ros.drivers.driver_node",
+                             "--ros-args", "--params-file", CONFIG, "-p",
+                             "simulation.timing:=realtime", "-p", f"stats_file:={stats}",
+                             *extra], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+
+
+def end(proc: subprocess.Popen[bytes]) -> None:
+    """By PID: SIGINT (the driver writes its statistics), SIGKILL if it hangs."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(15)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def one_run(env: dict[str, str], fifo: int, duration: float) -> dict[str, Any]:
+    """The template driver (unconfigured) and the external cell; the summary with the
+    driver's statistics in it."""
+    with tempfile.TemporaryDirectory() as d:
+        stats = Path(d) / "driver.json"
+        driver = start_driver(env, stats, "-p", "autostart:=false",
+                              *(["-p", f"realtime_priority:={fifo}"] if fifo else []))
+        try:
+            time.sleep(0.5)
+            summary = run_cell(env, "--mode", "realtime", "--driver", "external",
+                               "--duration", str(duration),
+                               *(["--realtime-priority", str(fifo)] if fifo else []),
+                               failed_ok=True)
+        finally:
+            end(driver)
+        summary["driver_stats"] = json.loads(stats.read_text())
+        return summary
+
+
+def floor_run(env: dict[str, str], duration: float) -> dict[str, Any]:
+    """The template driver against a trivial answerer (two processes, nothing computed)."""
+    with tempfile.TemporaryDirectory() as d:
+        stats = Path(d) / "driver.json"
+        echo = subprocess.Popen([sys.executable, "-m", "pmech_ros.bench.driver", "answer",
+                                 str(duration + 2.0)], env=env)
+        time.sleep(0.5)
+        driver = start_driver(env, stats, "-p", "simulation.start_at_rest:=true")
+        time.sleep(duration)
+        end(driver)
+        end(echo)
+        return dict(json.loads(stats.read_text()))
+
+
+def answer(seconds: float) -> None:
+    """The trivial answerer: zero torque for each joint state, at once (raw CDR, EventsExecutor,
+    as the cell's nodes)."""
+    import rclpy
+    from sensor_msgs.msg import JointState
+
+    from ..interfaces import cdr
+    from ..interfaces.layouts import DriveCommand
+    from ..interfaces.stamps import step_of_ns
+    from ..nodes.common import make_executor
+    from ..nodes.qos import LOOP_QOS, LOOP_SUB_QOS_NEWEST
+    rclpy.init()
+    node = rclpy.create_node("pmech_answerer")
+    pub = node.create_publisher(JointState, "drive_command", LOOP_QOS)
+
+    def on_state(data: bytes) -> None:
+        stamp = cdr.stamp_ns(data)
+        if stamp is not None:
+            k = step_of_ns(stamp, 1000.0)
+            pub.publish(DriveCommand(k, (0.0, 0.0), (0.0, 0.0)).encode(1000.0))
+    node.create_subscription(JointState, "joint_states", on_state, LOOP_SUB_QOS_NEWEST,
+                             raw=True)
+    executor = make_executor()
+    executor.add_node(node)
+    end_at = time.monotonic() + seconds
+    try:
+        while time.monotonic() < end_at:
+            executor.spin_once(timeout_sec=0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown()
+
+
+def bench_driver(runs: int = 10, duration: float = 3.0) -> list[str]:
+    env = ros_env()
+    env.setdefault("ROS_DOMAIN_ID", "93")
+    lock = run_cell(env, "--duration", str(duration))
+    lock_err, lock_hand = lock["max_tracking_error_m"], len(lock["handovers"])
+    ways = [("normal scheduling", 0)] + ([("SCHED_FIFO 50 (cell and driver)", 50)]
+                                         if fifo_allowed() else [])
+    got: dict[str, list[dict[str, Any]]] = {w: [] for w, _ in ways}
+    floors = []
+    for _ in range(runs):  # interleaved: a drift of the machine touches every way alike
+        for way, fifo in ways:
+            got[way].append(one_run(env, fifo, duration))
+        floors.append(floor_run(env, duration))
+    lines = [f"## drive driver: the cell against the template driver in its own process, "
+             f"realtime 1 kHz, {duration:g} s runs, {runs} of each, interleaved",
+             f"- lockstep (composed, plant_node) reference: max tracking error "
+             f"{lock_err * 1e6:.2f} um, {lock_hand} handovers",
+             "- round trip = the driver's: its state out to that step's command in", "",
+             "| way | round trip p99 ms, median (min-max) | p50 ms | late, median (min-max) | "
+             "missed, median (max) | tracking um, median (min-max) | lockstep's handovers | "
+             "result ok |", "|---|---|---|---|---|---|---|---|"]
+    for way, results in [*got.items(), ("floor: template driver + trivial answerer", [])]:
+        stats = [r["driver_stats"] for r in results] if results else floors
+        missed = [s["missed_fraction"] for s in stats]
+        row = (f"| {way} | {_spread([s['latency_ms']['p99'] for s in stats])} | "
+               f"{_spread([s['latency_ms']['p50'] for s in stats])} | "
+               f"{_spread([s['late_fraction'] for s in stats], digits=3)} | "
+               f"{_spread(missed, digits=3).split(' (')[0]} ({max(missed):.3f}) |")
+        if results:
+            err = [r["max_tracking_error_m"] for r in results]
+            hand = sum(len(r["handovers"]) == lock_hand for r in results)
+            ok = sum(r["result"] == "ok" for r in results)
+            row += f" {_spread(err, scale=1e6)} | {hand}/{len(results)} | {ok}/{len(results)} |"
+            stopped = sorted({r["result"] for r in results if r["result"] != "ok"})
+            if stopped:
+                row += "<br>" + "; ".join(s[:90] for s in stopped[:2])
+        else:
+            row += " - | - | - |"
+        lines.append(row)
+    lines += ["", "Target (issue 16): p99 <= 1 ms, nothing missed, tracking within 2x "
+              "lockstep; a driver or link too slow is stopped by the deadline monitor (tests)."]
+    return lines
+
+
+if __name__ == "__main__":
+    if sys.argv[1:2] == ["answer"]:
+        answer(float(sys.argv[2]))
