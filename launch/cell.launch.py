@@ -1,6 +1,6 @@
 """`ros2 launch pmech_ros cell.launch.py [config:=paper.yaml] [namespace:=cell_a]
 [timing:=lockstep|realtime] [out:=out/launch] [set:="dynamics.mass=5 ..."]
-[processes:=composed|separate]`
+[processes:=composed|separate] [driver:=sim|external] [driver_node:=drive_driver]`
 
 The same cell as `pmech run`: the same processes, executables, parameters, namespace and
 remaps (both read pmech_ros/cli/cell_spec.py; tests/test_launch.py checks it). By default
@@ -15,6 +15,10 @@ them). Composed, the lifecycle_manager process brings them up through their serv
 process); separate, launch_ros's lifecycle events do the same: configure the supervisor,
 activate it, then configure and activate the plant (which starts the run).
 `ros2 lifecycle set /supervisor_node deactivate` is then the controlled stop.
+
+``driver:=external`` (realtime): no plant; a drive driver (``driver_node``, a lifecycle node
+started unconfigured by its vendor's launch) stands in for it, and the lifecycle_manager
+brings it up after the cell, in either layout (as `pmech run --driver external`).
 """
 
 from launch import LaunchDescription
@@ -33,6 +37,8 @@ ARGUMENTS = {
     "out": ("out/launch", "folder for the bag and the plant's statistics"),
     "set": ("", "parameter overrides KEY=VALUE, space separated (as pmech --set)"),
     "processes": ("composed", "composed (the loop's nodes in one process) or separate"),
+    "driver": ("sim", "sim (plant_node) or external (a drive driver stands in for it)"),
+    "driver_node": ("drive_driver", "driver:=external: the driver's node name"),
 }
 
 
@@ -51,7 +57,10 @@ def nodes(context, *args, **kwargs):
     out.mkdir(parents=True, exist_ok=True)
     actions, managed = [], {}
     layout = arg("processes")
-    for spec in cell(config, params, out, sets, arg("namespace"), layout=layout):
+    external = arg("driver") == "external"
+    specs = cell(config, params, out, sets, arg("namespace"), layout=layout,
+                 driver=arg("driver"))
+    for spec in specs:
         if spec.nodes:  # a container of several nodes (nodes/loop_container.py)
             node = Node(package="pmech_ros", executable=spec.executable, output="screen",
                         arguments=list(spec.arguments), ros_arguments=list(spec.ros_args))
@@ -64,11 +73,14 @@ def nodes(context, *args, **kwargs):
             node = Node(package="pmech_ros", executable=spec.executable, output="screen",
                         ros_arguments=list(spec.ros_args))
         actions.append(node)
-    if layout == "composed":
+    if layout == "composed" or external:
+        listeners = sum(1 for spec in specs if set(spec.holds) - {"plant_node"})
+        driver = ["--driver", arg("driver_node"), "--listeners", str(listeners)] \
+            if external else []
         return actions + [Node(package="pmech_ros", executable="lifecycle_manager",
                                output="screen", arguments=[
                                    "--namespace", arg("namespace"),
-                                   "--rate", repr(float(params.simulation.rate_hz))])]
+                                   "--rate", repr(float(params.simulation.rate_hz)), *driver])]
     return actions + bring_up([managed[name] for name in MANAGED])
 
 

@@ -65,6 +65,7 @@ topics:
     publishers:
     - plant_node
     subscribers: []
+    sim_only: true
   laser:
     type: sensor_msgs/msg/JointState
     qos: loop
@@ -84,6 +85,7 @@ topics:
     - plant_node
     subscribers: []
     root_name: /clock
+    sim_only: true
   path:
     type: std_msgs/msg/String
     qos: job

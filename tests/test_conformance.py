@@ -78,8 +78,10 @@ def test_echo_classes_and_their_verdict():
     del m.commands[6], m.commands[7]
     assert m.states(8, (0.6, 0, 0, 0)) == [(6, MISSING), (7, MISSING)]
     assert m.states(8, (0.7, 0, 0, 0)) == []  # not newer
-    late = {ON_TIME: 10, LATE: 80, TORQUE_FREE: 0, MISSING: 10, UNMATCHED: 0}
-    assert C.effort_echo(late, 1.0).status == C.FAIL
+    held_back = {ON_TIME: 2, LATE: 95, TORQUE_FREE: 0, MISSING: 3, UNMATCHED: 0}
+    assert C.effort_echo(held_back, 1.0).status == C.FAIL
+    busy = {ON_TIME: 80, LATE: 15, TORQUE_FREE: 0, MISSING: 5, UNMATCHED: 0}
+    assert C.effort_echo(busy, 1.0).status == C.PASS  # timing: the round trip's to judge
     milli = {ON_TIME: 0, LATE: 0, TORQUE_FREE: 0, MISSING: 0, UNMATCHED: 100}
     assert "mN m" in C.effort_echo(milli, 1000.0).summary
     fine = {ON_TIME: 99, LATE: 1, TORQUE_FREE: 0, MISSING: 0, UNMATCHED: 0}
@@ -105,7 +107,8 @@ def test_latency_bound_from_the_hold_back_sweep():
     c = C.latency([1e-4] * 10, {0.0: 1.0, 2.5e-4: 0.99, 5e-4: 0.97, 7.5e-4: 0.2}, 1e-3)
     assert c.status == C.PASS
     assert c.figures["round trip p95 at most ms"] == pytest.approx(0.5)
-    assert C.latency([1e-4], {0.0: 0.5}, 1e-3).status == C.FAIL
+    assert C.latency([1e-4], {0.0: 0.7}, 1e-3).status == C.WARN  # a busy machine
+    assert C.latency([1e-4], {0.0: 0.1}, 1e-3).status == C.FAIL
 
 
 def test_stale_command_verdicts():

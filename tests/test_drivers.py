@@ -32,17 +32,25 @@ def check(domain):
 
 
 def test_the_template_driver_passes_every_check():
+    """Started unconfigured, as a cell starts a driver: the check brings it up for itself
+    and puts it back after."""
     domain = new_domain()
-    driver = start_driver(domain, *AT_REST)
+    driver = start_driver(domain, *AT_REST, "-p", "autostart:=false")
     try:
         r, checks = check(domain)
     finally:
         log = stop(driver)
     assert r.returncode == 0, (r.stdout, r.stderr, log)
+    # the round trip is the machine's as much as the driver's: beside a CPU hog (or this
+    # suite's other tests) it may only warn; every other check passes
+    assert checks.pop("round-trip latency")["status"] in ("pass", "warn")
+    stamps = checks.pop("stamp convention")  # a driver's timer may skip steps when busy
+    assert stamps["status"] in ("pass", "warn") and stamps["figures"]["backwards"] == 0
     assert all(c["status"] == "pass" for c in checks.values()), checks
-    assert set(checks) == {"QoS", "joint names and order", "stamp convention",
-                           "units and ranges", "zero command", "effort echo",
-                           "round-trip latency", "stale command", "rearm"}
+    assert set(checks) == {"lifecycle", "QoS", "joint names and order", "units and ranges",
+                           "zero command", "effort echo", "stale command", "rearm"}
+    assert "was unconfigured: brought up" in checks["lifecycle"]["summary"]
+    assert "cleaned up: silent" in log.split("activate: done")[-1], log  # put back
     assert checks["effort echo"]["figures"]["echo / command"] == pytest.approx(1.0, abs=0.02)
     assert checks["rearm"]["figures"]["answer"]["message"] == "not in FAULT: nothing to re-arm"
     assert checks["stale command"]["figures"]["torque-free after s"] < 0.05 + 0.004

@@ -119,9 +119,10 @@ def transitions(events, start):
 def test_the_launch_file_starts_what_pmech_run_starts(monkeypatch, tmp_path, layout):
     values = {"config": str(PAPER), "namespace": "cell_a", "timing": "realtime",
               "out": str(tmp_path), "set": "dynamics.mass=5.0 control.zeta=0.8",
-              "processes": layout}
+              "processes": layout, "driver": "sim", "driver_node": "drive_driver"}
     declared, nodes, _ = launched(monkeypatch, values)
     assert set(declared) == set(values) and declared["processes"] == "composed"
+    assert declared["driver"] == "sim"
     args = argparse.Namespace(config=str(PAPER), namespace="cell_a",
                               set=["dynamics.mass=5.0", "control.zeta=0.8"], processes=layout)
     params = P.override(P.load_file(PAPER), **{"simulation.timing": "realtime"})
@@ -150,12 +151,39 @@ def test_the_launch_file_starts_what_pmech_run_starts(monkeypatch, tmp_path, lay
         assert container[1][0] == "trajectory_node" and "autostart:=false" in container[1]
 
 
+@pytest.mark.parametrize("layout", ["composed", "separate"])
+def test_the_launch_file_with_an_external_driver_starts_what_pmech_run_does(monkeypatch,
+                                                                             tmp_path, layout):
+    """driver:=external: no plant; the lifecycle_manager brings the driver up after the cell,
+    in either layout, waiting for every process that listens to joint_states."""
+    values = {"config": str(PAPER), "namespace": "", "timing": "realtime",
+              "out": str(tmp_path), "set": "", "processes": layout, "driver": "external",
+              "driver_node": "vendor_drives"}
+    _, nodes, events = launched(monkeypatch, values)
+    args = argparse.Namespace(config=str(PAPER), namespace="", set=[], processes=layout,
+                              driver="external")
+    params = P.override(P.load_file(PAPER), **{"simulation.timing": "realtime"})
+    specs = run.cell_spec_of(args, params, tmp_path, 0)
+    want = [(s.executable, list(s.arguments), list(s.ros_args)) for s in specs]
+    got = [(n.kwargs["executable"], n.kwargs.get("arguments", []), n.kwargs["ros_arguments"])
+           for n in nodes if n.kwargs["executable"] != "lifecycle_manager"]
+    assert got == want
+    assert not any("plant_node" in s.holds for s in specs)
+    assert all("supervisor.watch_drive_echo:=true" in s.ros_args for s in specs)
+    manager = [n for n in nodes if n.kwargs["executable"] == "lifecycle_manager"]
+    assert len(manager) == 1 and not events  # no launch_ros lifecycle events: the manager's
+    listeners = {"composed": "2", "separate": "4"}[layout]
+    assert manager[0].kwargs["arguments"][-4:] == ["--driver", "vendor_drives", "--listeners",
+                                                  listeners]
+
+
 def test_the_launch_file_brings_the_lifecycle_nodes_up_as_pmech_run_does(monkeypatch, tmp_path):
     from lifecycle_msgs.msg import Transition
 
     from pmech_ros.nodes.manager import MANAGED
     values = {"config": str(PAPER), "namespace": "", "timing": "lockstep",
-              "out": str(tmp_path), "set": "", "processes": "separate"}
+              "out": str(tmp_path), "set": "", "processes": "separate", "driver": "sim",
+              "driver_node": "drive_driver"}
     _, nodes, events = launched(monkeypatch, values)
     start = [e for e in events if isinstance(e, EmitEvent)]
     configure, activate = Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE

@@ -120,7 +120,11 @@ def run_split(hosts, out, timing, duration, during=None, rate_hz=1000.0):
                                "pmech_ros.nodes.loop_container", "trajectory_node",
                                "controller_node", "supervisor_node", *common),
         "drive PC": start(ns_drv, drv, out / "drive_pc.log", "-m", "pmech_ros.nodes.plant_node",
-                          *common, "-p", "start_subscribers:=3", "-p", "wait_for_recorder:=true",
+                          # joint_states' DDS readers: the recorder's, and the controller
+                          # PC's trajectory and controller (in realtime one between them: a
+                          # process without the plant takes its input once, nodes/intra.py)
+                          *common, "-p", f"start_subscribers:={2 if timing == 'realtime' else 3}",
+                          "-p", "wait_for_recorder:=true",
                           "-p", f"stats_file:={out / 'plant_stats.json'}"),
     }
     logs = {n: out / f"{f}.log" for n, f in (("recorder", "recorder"), ("controller PC",

@@ -15,7 +15,7 @@ def cmd_check_driver(args: argparse.Namespace) -> None:
     p = load_config(args.config, args.set)
     checker = Checker(p, args.namespace or "", args.probe_torque)
     try:
-        checks = checker.run()
+        checks = checker.run(args.driver_node)
     finally:
         checker.close()
     from ..core.conformance import verdict

@@ -331,6 +331,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "torques (--probe-torque) for about 3 s.")
     _common_config(sp)
     sp.add_argument("--namespace", default="", help="the cell's namespace (default: root)")
+    sp.add_argument("--driver-node", default="drive_driver", metavar="NAME",
+                    help="a lifecycle driver that is not active is brought up for the check "
+                    "and put back after it (default drive_driver)")
     sp.add_argument("--probe-torque", type=POSITIVE, default=0.05, metavar="NM",
                     help="amplitude of the probing torques, N m (default 0.05)")
     _json(sp, "the checks")

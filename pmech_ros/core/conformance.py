@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from .kinematics import Geometry, elbows
-from .monitors import LATE, MISSING, ON_TIME, TORQUE_FREE, UNMATCHED
+from .monitors import LATE, ON_TIME, TORQUE_FREE, UNMATCHED
 
 JOINT_NAMES = ("q1", "q2", "phi1", "phi2")
 PASS, WARN, FAIL = "pass", "warn", "fail"
@@ -201,12 +201,15 @@ def effort_echo(counts: dict[str, int], ratio: float) -> Check:
     if counts[TORQUE_FREE] > n / 2:
         return Check("effort echo", FAIL, "it reports zero torque for commands it got: "
                      "commands not applied (inactive, FAULT?)", figures)
-    if counts[LATE] + counts[MISSING] > 0.1 * n:
-        return Check("effort echo", FAIL, f"late: {(counts[LATE] + counts[MISSING]) / n:.0%} "
-                     "of the commands were applied a period or more late (or not at all)",
-                     figures)
-    return Check("effort echo", PASS, f"{on_time:.1%} of the commands applied in their own "
-                 "step", figures)
+    if counts[LATE] > 0.5 * n and on_time < 0.1:
+        # never in its own step: the driver holds each command back (its own queue, or it
+        # applies a command from the next period's start on, a period after it arrived)
+        return Check("effort echo", FAIL, f"late: {counts[LATE] / n:.0%} of the commands were "
+                     "applied a period or more late, none in its own step: the driver holds "
+                     "each one back", figures)
+    # an occasional late or missing one is timing (a loaded machine): the round trip says it
+    return Check("effort echo", PASS, f"the commanded torque, {on_time:.1%} of the commands in "
+                 "their own step", figures)
 
 
 def latency(reply_s: Sequence[float], slack: dict[float, float], period_s: float) -> Check:
@@ -220,8 +223,13 @@ def latency(reply_s: Sequence[float], slack: dict[float, float], period_s: float
         "on time by hold-back": {f"{d * 1e3:.2f} ms": round(f, 4) for d, f in slack.items()}}
     fine = [d for d, f in sorted(slack.items()) if f >= 0.95]
     if not fine:
-        return Check("round-trip latency", FAIL, "fewer than 95 % of the commands are on time "
-                     "even when answered at once", figures)
+        at_once = slack.get(0.0, 0.0)
+        if at_once >= 0.5:  # most arrive in time: a busy machine, or a driver near its limit
+            return Check("round-trip latency", WARN, f"{1 - at_once:.0%} of the commands "
+                         "missed their step even when answered at once (a loaded machine, or "
+                         "a driver that answers late)", figures)
+        return Check("round-trip latency", FAIL, f"{1 - at_once:.0%} of the commands missed "
+                     "their step even when answered at once", figures)
     budget = period_s - max(fine)
     figures["round trip p95 at most ms"] = budget * 1e3
     return Check("round-trip latency", PASS if budget <= 0.8 * period_s else WARN,

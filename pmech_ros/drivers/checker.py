@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import rclpy
+from lifecycle_msgs.msg import Transition
 from rclpy.context import Context
 from rclpy.qos import QoSProfile, qos_check_compatible
 from sensor_msgs.msg import JointState
@@ -207,11 +208,47 @@ class Checker:
         res = future.result()
         return bool(res.success), str(res.message)
 
-    def run(self) -> list[C.Check]:
+    def bring_up(self, driver: str) -> str | None:
+        """A lifecycle driver that is not active: configured and activated for the check
+        (its step 0 then), and put back after it (``put_back``). What was done, or None."""
+        from ..nodes.manager import LifecycleError, Manager
+        self.manager = Manager(self.node.get_namespace(), self.rate_hz, (driver,))
+        if not self.manager.change[driver].wait_for_service(timeout_sec=2.0):
+            return None
+        was = self.manager.state(driver)
+        try:
+            if was == "unconfigured":
+                self.manager.transition(driver, Transition.TRANSITION_CONFIGURE, "configure")
+            if was in ("unconfigured", "inactive"):
+                self.manager.transition(driver, Transition.TRANSITION_ACTIVATE, "activate")
+        except LifecycleError as e:
+            return f"could not bring {driver} up: {e}"
+        self.restore = (driver, was)
+        return f"{driver} was {was}: brought up for the check"
+
+    def put_back(self) -> None:
+        restore = getattr(self, "restore", None)
+        if restore is None:
+            return
+        driver, was = restore
+        from ..nodes.manager import LifecycleError
+        try:
+            self.manager.transition(driver, Transition.TRANSITION_DEACTIVATE, "deactivate")
+            if was == "unconfigured":
+                self.manager.transition(driver, Transition.TRANSITION_CLEANUP, "cleanup")
+        except LifecycleError:
+            pass  # said by the driver's own log; the check's result stands
+
+    def run(self, driver_node: str = "drive_driver") -> list[C.Check]:
         checks: list[C.Check] = []
+        if not self.spin_until(lambda: len(self.record.stamps) > 0, 2.0):
+            done = self.bring_up(driver_node)
+            if done is not None:
+                checks.append(C.Check("lifecycle", C.PASS if "brought up" in done else C.FAIL,
+                                      done))
         if not self.spin_until(lambda: len(self.record.stamps) > 0, 5.0):
-            return [C.Check("joint_states", C.FAIL, "no joint_states within 5 s: is the driver "
-                            "running and active (its lifecycle state)?")]
+            return checks + [C.Check("joint_states", C.FAIL, "no joint_states within 7 s: is "
+                                     "the driver running and active (its lifecycle state)?")]
         checks.append(self.qos_check())
         watchdog = float(self.params.supervisor.watchdog_s)
         until_stale = [n for n, _ in PHASES].index("stale")
@@ -255,6 +292,9 @@ class Checker:
         return c.get(ON_TIME, 0) / n if n else math.nan
 
     def close(self) -> None:
+        self.put_back()
+        if getattr(self, "manager", None) is not None:
+            self.manager.close()
         self.executor.shutdown()
         self.node.destroy_node()
         if self.context.ok():

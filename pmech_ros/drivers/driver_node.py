@@ -24,6 +24,7 @@ A vendor subclasses nothing here: they write a ``DriveHardware`` (hardware.py) a
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from collections.abc import Callable
@@ -43,6 +44,7 @@ from .simulated import SimulatedDrives
 
 NAME = "drive_driver"
 ZERO = (0.0, 0.0, 0.0, 0.0)
+MAX_CATCH_UP = 100  # periods integrated at most in one call (a stall longer than 0.1 s)
 
 
 class DriverNode(ManagedNode):
@@ -65,6 +67,8 @@ class DriverNode(ManagedNode):
         self.sent_times: dict[int, float] = {}
         self.latencies = LatencyHistogram()
         self.received = self.late = self.steps = 0  # over the node's life (all runs)
+        self.skipped = 0  # steps the timer came too late for: no state published
+        self.started_at: float | None = None
         self.guard = DriveGuard(1)
         self.limits = (0.0,) * 4
         self.pub = self.loop_publisher(JointState, "joint_states")
@@ -94,6 +98,7 @@ class DriverNode(ManagedNode):
         self.hw.enable()
         if self.k < 0:
             self.k = 0
+            self.started_at = None  # the first tick sets the phase: step 1 is due then
             self.publish_state()  # step 0: the run starts
         self.get_logger().info(f"drives enabled at step {self.k}")
 
@@ -103,6 +108,7 @@ class DriverNode(ManagedNode):
         self.k = -1
         self.command = None
         self.sent_times.clear()
+        self.get_logger().info("cleaned up: silent until activated again (at step 0)")
 
     def deactivate_node(self) -> None:
         if self.hw is not None:
@@ -117,9 +123,20 @@ class DriverNode(ManagedNode):
 
     # -- the loop --------------------------------------------------------------------------
     def tick(self) -> None:
-        """One period: apply the current command, read, publish the next step."""
+        """A period is over: apply the current command, read, publish the next step. The
+        steps follow the wall clock, not the timer's calls: a timer that fired late (a busy
+        machine) skips a call, so a step that is due is taken here and the ones missed
+        meanwhile are counted (the mechanism moved on under the held torque; a simulated
+        one is integrated over them). So stamp time keeps pace with the wall clock."""
         if self.hw is None or self.k < 0:
             return  # not started (configure, activate)
+        now = time.monotonic()
+        if self.started_at is None:
+            self.started_at = now - self.k / self.rate_hz - self.dt
+        # rounded: a call up to half a period early or late is the step it was meant for
+        due = int(round((now - self.started_at) * self.rate_hz))
+        if due <= self.k:
+            return  # early: this step is not over yet
         why = self.hw.fault()
         if why is not None and self.guard.latch.trip(f"drive fault: {why}", self.k, time.time()):
             self.get_logger().error(f"FAULT: drive fault: {why}: torque-free until re-armed")
@@ -128,9 +145,11 @@ class DriverNode(ManagedNode):
         self.applied = tuple(min(max(t, -lim), lim) if t == t else 0.0
                              for t, lim in zip(torques, self.limits, strict=True))
         try:
-            self.hw.write(self.applied)  # type: ignore[arg-type]
-            self.k += 1
-            self.steps += 1
+            for _ in range(min(due - self.k, MAX_CATCH_UP)):
+                self.hw.write(self.applied)  # type: ignore[arg-type]
+            self.skipped += due - self.k - 1
+            self.steps += due - self.k
+            self.k = due
             self.publish_state()
         except Exception as e:  # the hardware's error: FAULT, torque-free; the node lives on
             self.hardware_error(f"{type(e).__name__}: {e}")
@@ -179,7 +198,8 @@ class DriverNode(ManagedNode):
         return {"steps": self.steps,
                 "latency_ms": {"p50": q(0.5), "p99": q(0.99), "max": self.latencies.max_ms()},
                 "late_fraction": self.late / n,
-                "missed_fraction": max(0, self.steps - self.received) / n,
+                "missed_fraction": max(0, self.steps - self.skipped - self.received) / n,
+                "skipped_fraction": self.skipped / n,
                 "rejected": dict(self.rejected), "fault": self.guard.latch.reason}
 
     def diagnose(self) -> None:
@@ -201,8 +221,10 @@ class DriverNode(ManagedNode):
                 json.dump(self.stats(), fh, indent=2)
 
 
-def main() -> int:
-    return run_node(DriverNode)
+def main(hardware: Callable[[Params], DriveHardware] = SimulatedDrives) -> int:
+    """The console script (``drive_driver``): the template on the simulated mechanism. A
+    vendor's: ``main(hardware=MyDrives)`` (README, Drive drivers)."""
+    return run_node(functools.partial(DriverNode, hardware=hardware))
 
 
 if __name__ == "__main__":

@@ -42,6 +42,8 @@ class Topic:
             out["root_name"] = self.root_name
         if not self.recorded:
             out["recorded"] = False
+        if self.sim_only:
+            out["sim_only"] = True
         return out
 
 

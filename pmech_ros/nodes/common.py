@@ -245,7 +245,7 @@ class PmechNode(Node):
         name = self.resolve_topic_name(topic)
         local = INTRA.subscribe(name, callback)
         qos = qos or self.loop_sub_qos
-        if self.realtime:  # (lockstep keeps one each: a reliable reader per node, as before)
+        if self.realtime and INTRA.share_dds:  # (nodes/intra.py: a drive driver's cell)
             group = INTRA.share(name, qos, local)
             if group is not None:
                 return group.subscription

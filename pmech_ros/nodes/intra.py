@@ -97,6 +97,11 @@ class IntraProcess:
     def __init__(self) -> None:
         self.subscribers: dict[str, list[LocalSubscriber]] = {}
         self.shared: dict[str, list[SharedSubscription]] = {}
+        # a process whose loop input comes from another process (a drive driver's cell: no
+        # plant here) takes it once for all its nodes (realtime); loop_container decides.
+        # With the plant here the input is local and each node keeps its own DDS copy
+        # subscription (the plant's start waits for those to match, one per subscriber)
+        self.share_dds = False
         self.queue: deque[tuple[LocalSubscriber, bytes]] = deque()
         self.depth = 0  # inside a callback: deliveries wait until it returns
         self.step_end = StepEnd()

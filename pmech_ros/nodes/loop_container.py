@@ -69,6 +69,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"loop_container: {e}\nusage: loop_container NODE [PARAM:=VALUE ...] ... "
               "--ros-args ...", file=sys.stderr)
         return 2
+    # no plant here: the loop's input (joint_states) comes from a drive driver's process, and
+    # this process's nodes take each sample once between them (nodes/intra.py)
+    from .intra import INTRA
+    INTRA.share_dds = all(name != "plant_node" for name, _ in nodes)
     factories = []
     for name, own in nodes:
         cli = ["--ros-args", *shared, *[a for p in own for a in ("-p", p)]]

@@ -236,15 +236,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--namespace", default="")
     parser.add_argument("--rate", type=float, default=1000.0, help="loop rate, Hz")
     parser.add_argument("--timeout", type=float, default=60.0, help="bring-up time-out, s")
+    parser.add_argument("--driver", default="", help="a drive driver's node name: no plant, "
+                        "bring it up after the cell (pmech run --driver external)")
+    parser.add_argument("--listeners", type=int, default=2,
+                        help="with --driver: processes that subscribe to joint_states")
     args, _ = parser.parse_known_args(argv)  # launch may append --ros-args
-    manager = Manager(args.namespace, args.rate)
+    names = tuple(n for n in MANAGED if not (args.driver and n == "plant_node"))
+    manager = Manager(args.namespace, args.rate, names)
 
     def on_term(signum: int, frame: Any) -> None:
         raise KeyboardInterrupt  # the controlled stop, as on Ctrl-C
     signal.signal(signal.SIGTERM, on_term)
     try:
-        manager.bring_up(timeout=args.timeout)
-        print(f"lifecycle_manager: {', '.join(MANAGED)} active", file=sys.stderr, flush=True)
+        if args.driver:
+            manager.bring_up_with_driver(args.driver, args.listeners, args.timeout)
+        else:
+            manager.bring_up(timeout=args.timeout)
+        print(f"lifecycle_manager: {', '.join((*names, args.driver))} active",
+              file=sys.stderr, flush=True)
         while True:
             manager.executor.spin_once(timeout_sec=0.2)
     except LifecycleError as e:
@@ -252,6 +261,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt:
         print(f"lifecycle_manager: {manager.controlled_stop()}", file=sys.stderr)
+        if args.driver:
+            print(f"lifecycle_manager: {manager.release_driver(args.driver)}", file=sys.stderr)
         return 0
     finally:
         manager.close()
