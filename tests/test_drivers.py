@@ -4,24 +4,30 @@ check it fails), and `pmech run --driver external` against the template, also wh
 is too slow. Real processes, each test its own domain."""
 
 import json
+import os
+import random
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
 from tests.conftest import ROOT
-from tests.rosutil import new_domain, pmech, ros_env, stop, wait_for
+from tests.rosutil import MONITORS_OFF_SET, new_domain, pmech, ros_env, stop, wait_for
 
 CONFIG = str(ROOT / "config" / "paper.yaml")
 # a mechanism nobody commands yet stands still (simulation.start_at_rest)
 AT_REST = ("-p", "simulation.timing:=realtime", "-p", "simulation.start_at_rest:=true")
 
 
-def start_driver(domain, *ros_args, kind=None):
+def start_driver(domain, *ros_args, kind=None, log=None):
+    """The template (or a broken one, ``kind``); its output to ``log`` if given."""
     cmd = [sys.executable, str(ROOT / "tests" / "broken_drivers.py"), kind] if kind else \
         [sys.executable, "-m", "pmech_ros.drivers.driver_node"]
     return subprocess.Popen([*cmd, "--ros-args", "--params-file", CONFIG, *ros_args],
-                            cwd=ROOT, env=ros_env(domain), stdout=subprocess.PIPE,
+                            cwd=ROOT, env=ros_env(domain),
+                            stdout=subprocess.PIPE if log is None else open(log, "w"),
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
 
 
@@ -125,3 +131,49 @@ def test_a_driver_too_slow_is_stopped_by_the_deadline_monitor(tmp_path):
     echo = s["cell"]["driver"]["echo"]
     assert echo["late"] > 10 * echo["on time"], echo
     assert any("effort echo" in x["reason"] for x in stops), stops
+
+
+def test_the_driver_goes_torque_free_when_the_loop_process_is_killed(tmp_path):
+    """Issue 12's peer death with a drive driver: the cell's loop process SIGKILLed at a
+    random time (3 times here; tests/repeat.py for more): the driver's watchdog takes the
+    torque away within 3 watchdog periods of its last command, never above a limit, and the
+    record holds the commands up to the kill."""
+    from pmech_ros.bag.reader import iter_raw
+    from pmech_ros.core import params as P
+    from pmech_ros.interfaces import cdr
+    from pmech_ros.interfaces.stamps import step_of_ns
+    p = P.load_file(CONFIG)
+    watchdog_steps = int(round(p.supervisor.watchdog_s * p.simulation.rate_hz))
+    limits = [p.supervisor.torque_limit_nm] * 2 + [p.supervisor.aux_torque_limit_nm] * 2
+    rng = random.Random(new_domain())
+    for i in range(3):
+        domain = new_domain()
+        stats, out, log = tmp_path / f"driver{i}.json", tmp_path / f"run{i}", tmp_path / f"d{i}"
+        driver = start_driver(domain, "-p", "simulation.timing:=realtime", "-p",
+                              "autostart:=false", "-p", f"stats_file:={stats}", log=log)
+        cell = subprocess.Popen([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
+                                 CONFIG, "--mode", "realtime", "--driver", "external", "--out",
+                                 str(out), "--quiet", *MONITORS_OFF_SET], cwd=ROOT,
+                                env=ros_env(domain), stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        try:
+            assert wait_for(lambda log=log: "drives enabled at step 0" in log.read_text(), 60), \
+                log.read_text()
+            time.sleep(rng.uniform(0.2, 2.0))
+            pids = json.loads((out / "pids.json").read_text())
+            os.kill(pids["loop_container"], signal.SIGKILL)  # by PID: the one we started
+            _, err = cell.communicate(timeout=60)
+            assert cell.returncode == 2 and "loop_container died" in err, err
+            time.sleep(3 * p.supervisor.watchdog_s)
+        finally:
+            stop(cell)
+            stop(driver)
+        s = json.loads(stats.read_text())
+        event = s["watchdog"][0]
+        assert 0 < event["torque_free_step"] - event["last_command_step"] \
+            <= 3 * watchdog_steps, s
+        assert all(a <= lim for a, lim in zip(s["peak_torque_nm"], limits, strict=True)), s
+        sent = {step_of_ns(cdr.stamp_ns(d), p.simulation.rate_hz)
+                for _, _, _, d in iter_raw(out / "bag", {"/drive_command"})}
+        # the last commands before the kill may have died with it, in its writer's history
+        assert max(sent) >= event["last_command_step"] - 10, (max(sent), event)

@@ -78,6 +78,7 @@ def answer(seconds: float) -> None:
     """The trivial answerer: zero torque for each joint state, at once (raw CDR, EventsExecutor,
     as the cell's nodes)."""
     import rclpy
+    from rclpy.executors import ExternalShutdownException
     from sensor_msgs.msg import JointState
 
     from ..interfaces import cdr
@@ -100,14 +101,15 @@ def answer(seconds: float) -> None:
     executor.add_node(node)
     end_at = time.monotonic() + seconds
     try:
-        while time.monotonic() < end_at:
+        while time.monotonic() < end_at and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
-    except KeyboardInterrupt:
-        pass
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass  # SIGINT: rclpy's handler has shut the context down already
     finally:
         executor.shutdown()
         node.destroy_node()
-        rclpy.shutdown()
+        if rclpy.ok():
+            rclpy.shutdown()
 
 
 def bench_driver(runs: int = 10, duration: float = 3.0) -> list[str]:

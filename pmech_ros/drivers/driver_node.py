@@ -68,6 +68,9 @@ class DriverNode(ManagedNode):
         self.latencies = LatencyHistogram()
         self.received = self.late = self.steps = 0  # over the node's life (all runs)
         self.skipped = 0  # steps the timer came too late for: no state published
+        self.stale = False  # the watchdog has taken the torque away
+        self.stale_events: list[dict[str, int]] = []
+        self.peak = ZERO  # the largest |torque| applied, per drive
         self.started_at: float | None = None
         self.guard = DriveGuard(1)
         self.limits = (0.0,) * 4
@@ -141,9 +144,11 @@ class DriverNode(ManagedNode):
         if why is not None and self.guard.latch.trip(f"drive fault: {why}", self.k, time.time()):
             self.get_logger().error(f"FAULT: drive fault: {why}: torque-free until re-armed")
         torques = self.guard.command(self.k, self.command) if self.active else ZERO
+        self.watch_staleness()
         # the cell sends torques within the limits; a driver clips anyway (never NaN)
         self.applied = tuple(min(max(t, -lim), lim) if t == t else 0.0
                              for t, lim in zip(torques, self.limits, strict=True))
+        self.peak = tuple(max(p, abs(a)) for p, a in zip(self.peak, self.applied, strict=True))
         try:
             for _ in range(min(due - self.k, MAX_CATCH_UP)):
                 self.hw.write(self.applied)  # type: ignore[arg-type]
@@ -153,6 +158,20 @@ class DriverNode(ManagedNode):
             self.publish_state()
         except Exception as e:  # the hardware's error: FAULT, torque-free; the node lives on
             self.hardware_error(f"{type(e).__name__}: {e}")
+
+    def watch_staleness(self) -> None:
+        """Say when the watchdog takes the torque away (and when commands come back): a
+        cell that died, a link that broke. Its record is in the statistics."""
+        stale = self.active and self.command is not None and \
+            self.k - self.command[0] > self.guard.watchdog_steps
+        if stale and not self.stale:
+            last = self.command[0] if self.command else -1
+            self.stale_events.append({"last_command_step": last, "torque_free_step": self.k})
+            self.get_logger().warn(f"watchdog: no command since step {last}: torque-free from "
+                                   f"step {self.k} until commands come again")
+        elif self.stale and not stale and self.active:
+            self.get_logger().info(f"commands again from step {self.k}")
+        self.stale = stale
 
     def hardware_error(self, why: str) -> None:
         if self.guard.latch.trip(f"hardware: {why}", self.k, time.time()):
@@ -200,7 +219,8 @@ class DriverNode(ManagedNode):
                 "late_fraction": self.late / n,
                 "missed_fraction": max(0, self.steps - self.skipped - self.received) / n,
                 "skipped_fraction": self.skipped / n,
-                "rejected": dict(self.rejected), "fault": self.guard.latch.reason}
+                "rejected": dict(self.rejected), "fault": self.guard.latch.reason,
+                "watchdog": self.stale_events, "peak_torque_nm": list(self.peak)}
 
     def diagnose(self) -> None:
         s = self.stats()

@@ -33,7 +33,8 @@ duplicate names, wrong array lengths and non-finite values: what a node rejects 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import operator
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from ..core.control import Measured, Reference, Requests, Vec2
@@ -58,34 +59,58 @@ class BadMessage(ValueError):
     """A message that is rejected (the reason is counted and logged, throttled)."""
 
 
+def joint_index(got: Sequence[str], names: Sequence[str]) -> Callable[[Sequence[float]],
+                                                                      tuple[float, ...]]:
+    """A picker of ``names``' values from arrays in the order ``got`` (a message's names);
+    BadMessage if ``got`` is not ``names`` in some order. Cached: a stream repeats one order."""
+    key = (tuple(got), tuple(names))
+    pick = _PICKERS.get(key)
+    if pick is None:
+        if not got:
+            raise BadMessage("empty message (no joint names)")
+        if len(set(got)) != len(got):
+            raise BadMessage(f"duplicate joint names {list(got)}")
+        unknown = [n for n in got if n not in names]
+        if unknown:
+            raise BadMessage(f"unknown joint names {unknown}")
+        missing = [n for n in names if n not in got]
+        if missing:
+            raise BadMessage(f"missing joint names {missing}")
+        index = [list(got).index(n) for n in names]
+        getter = operator.itemgetter(*index)
+        pick = (lambda v: tuple(getter(v))) if len(index) > 1 else (lambda v: (getter(v),))
+        if len(_PICKERS) < 64:  # (a stream of ever new orders is not worth remembering)
+            _PICKERS[key] = pick
+    return pick
+
+
+_PICKERS: dict[tuple[tuple[str, ...], tuple[str, ...]], Callable[[Sequence[float]],
+                                                                 tuple[float, ...]]] = {}
+
+
 def read_joints(msg: JointStateData, names: Sequence[str], fields: Sequence[str],
                 optional: Sequence[str] = ()) -> dict[str, tuple[float, ...]]:
     """Fields of a JointState mapped to ``names`` (any order on the wire). A field in
     ``optional`` may be empty (then it is left out of the result)."""
-    got = list(msg.name)
-    if not got:
-        raise BadMessage("empty message (no joint names)")
-    if len(set(got)) != len(got):
-        raise BadMessage(f"duplicate joint names {got}")
-    unknown = [n for n in got if n not in names]
-    if unknown:
-        raise BadMessage(f"unknown joint names {unknown}")
-    missing = [n for n in names if n not in got]
-    if missing:
-        raise BadMessage(f"missing joint names {missing}")
-    index = [got.index(n) for n in names]
+    pick = joint_index(msg.name, names)
+    n = len(msg.name)
     out: dict[str, tuple[float, ...]] = {}
     for field in (*fields, *optional):
         values = getattr(msg, field)
         if field in optional and not values:
             continue
-        if len(values) != len(got):
-            raise BadMessage(f"{field} has {len(values)} values for {len(got)} names")
-        picked = tuple(float(values[i]) for i in index)
-        if not all(math.isfinite(v) for v in picked):
-            raise BadMessage(f"non-finite {field} {list(picked)}")
-        out[field] = picked
+        out[field] = _checked(field, values, n, pick)
     return out
+
+
+def _checked(field: str, values: Sequence[float], n: int,
+             pick: Callable[[Sequence[float]], tuple[float, ...]]) -> tuple[float, ...]:
+    if len(values) != n:
+        raise BadMessage(f"{field} has {len(values)} values for {n} names")
+    picked = pick(values)
+    if not all(map(math.isfinite, picked)):
+        raise BadMessage(f"non-finite {field} {list(picked)}")
+    return tuple(map(float, picked))
 
 
 def decode_joint_state(data: bytes) -> JointStateData:
@@ -176,16 +201,17 @@ class ReferenceHorizon:
         except ValueError as e:
             raise BadMessage(f"malformed JointTrajectory ({len(data)} bytes): {e}") from None
         k0 = step_of_ns(msg.stamp_ns, rate_hz)
+        pick = joint_index(msg.name, REFERENCE_NAMES)  # one order for every point
+        n = len(msg.name)
         refs = []
         for i, p in enumerate(msg.points):
             # each point's step from its time: a horizon must be one sample per step
             k = step_of_ns(msg.stamp_ns + p.t_ns, rate_hz)
             if k != k0 + i:
                 raise BadMessage(f"point {i} is at step {k}, not {k0 + i} (one per step)")
-            f = read_joints(JointStateData(0, "", msg.name, p.position, p.velocity,
-                                           p.acceleration), REFERENCE_NAMES,
-                            ("position", "velocity", "effort"))
-            pos, vel, acc = f["position"], f["velocity"], f["effort"]
+            pos, vel, acc = (_checked("position", p.position, n, pick),
+                             _checked("velocity", p.velocity, n, pick),
+                             _checked("acceleration", p.acceleration, n, pick))
             refs.append(Reference(time_of_step(k, rate_hz), _pair(pos, 4), _pair(vel, 4),
                                   _pair(acc, 4), _pair(pos, 0), _pair(vel, 0), _pair(acc, 0),
                                   _pair(pos, 2), _pair(vel, 2), _pair(acc, 2)))

@@ -35,7 +35,7 @@ from ..core.trajectory import PathError
 from ..interfaces.cdr import JointStateData
 from ..interfaces.layouts import BadMessage, decode_joint_state
 from ..interfaces.stamps import ns_of_step, split_ns, step_of_ns
-from ..rt.env import tame_gc
+from ..rt.env import TRANSPORTS, tame_gc
 from ..rt.fifo_guard import DROPPED, FifoGuard
 from ..rt.proc import thread_ids
 from . import TEARDOWN_MARK
@@ -541,6 +541,8 @@ def run_nodes(factories: Sequence[tuple[Callable[..., Node], dict[str, Any]]],
             print(f"{names[0]}: bad parameter: config file {path}: No such file or directory",
                   file=sys.stderr)
             return 2
+    # the transport rule (rt/env.py: UDP, no shared memory) for a node started by ros2 run
+    os.environ.setdefault(TRANSPORTS, "UDPv4")
     rclpy.init(args=argv)
     nodes: list[Node] = []
     try:

@@ -2,6 +2,13 @@
 
 Network rule: discovery stays on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``)
 unless the user chose otherwise; this is the one place that sets it.
+
+Transport: Fast DDS over UDP only (``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``) unless the user chose
+otherwise. With its shared-memory transport, a process whose peer was SIGKILLed stalled in
+2 of 10 runs here (its executor's timers stopped for 1 s, or for good: a drive driver then
+held its last torque past its own watchdog, and could not report it); over UDP, 12 of 12
+went torque-free on time. A send over loopback UDP costs what one over SHM does here
+(40-60 us).
 """
 
 from __future__ import annotations
@@ -11,6 +18,7 @@ import os
 from collections.abc import Mapping
 
 DISCOVERY_RANGE = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+TRANSPORTS = "FASTDDS_BUILTIN_TRANSPORTS"
 
 
 def ros_env(base: Mapping[str, str] | None = None, **extra: str) -> dict[str, str]:
@@ -18,13 +26,15 @@ def ros_env(base: Mapping[str, str] | None = None, **extra: str) -> dict[str, st
     LOCALHOST unless it already names one, and ``extra`` set."""
     env = dict(os.environ if base is None else base)
     env.setdefault(DISCOVERY_RANGE, "LOCALHOST")
+    env.setdefault(TRANSPORTS, "UDPv4")
     env.update(extra)
     return env
 
 
 def localhost_here() -> None:
-    """Apply the rule to this process (before rclpy.init)."""
+    """Apply the rule (and the transport) to this process (before rclpy.init)."""
     os.environ.setdefault(DISCOVERY_RANGE, "LOCALHOST")
+    os.environ.setdefault(TRANSPORTS, "UDPv4")
 
 
 def tame_gc() -> None:
