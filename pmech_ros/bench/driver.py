@@ -133,6 +133,7 @@ def bench_driver(runs: int = 10, duration: float = 3.0) -> list[str]:
              "| way | round trip p99 ms, median (min-max) | p50 ms | late, median (min-max) | "
              "missed, median (max) | tracking um, median (min-max) | lockstep's handovers | "
              "result ok |", "|---|---|---|---|---|---|---|---|"]
+    reasons: list[str] = []  # the runs that did not end ok, and why (a median hides them)
     for way, results in [*got.items(), ("floor: template driver + trivial answerer", [])]:
         stats = [r["driver_stats"] for r in results] if results else floors
         missed = [s["missed_fraction"] for s in stats]
@@ -145,12 +146,12 @@ def bench_driver(runs: int = 10, duration: float = 3.0) -> list[str]:
             hand = sum(len(r["handovers"]) == lock_hand for r in results)
             ok = sum(r["result"] == "ok" for r in results)
             row += f" {_spread(err, scale=1e6)} | {hand}/{len(results)} | {ok}/{len(results)} |"
-            stopped = sorted({r["result"] for r in results if r["result"] != "ok"})
-            if stopped:
-                row += "<br>" + "; ".join(s[:90] for s in stopped[:2])
+            reasons += [f"- {way}: {r['result']}" for r in results if r["result"] != "ok"]
         else:
             row += " - | - | - |"
         lines.append(row)
+    if reasons:
+        lines += ["", "Runs that did not end ok:", *reasons]
     lines += ["", "Target (issue 16): p99 <= 1 ms, nothing missed, tracking within 2x "
               "lockstep; a driver or link too slow is stopped by the deadline monitor (tests)."]
     return lines
