@@ -60,10 +60,10 @@ class Late(DriverNode):
 
     def tick(self) -> None:
         held = getattr(self, "held", None)
-        self.held = self.command
-        self.command = held
+        self.held = self.inbox.newest
+        self.inbox.newest = held
         super().tick()
-        self.command = self.held
+        self.inbox.newest = self.held
 
 
 KINDS = {"wrong_order": WrongOrder, "wrong_units": WrongUnits, "wall_stamps": WallStamps,

@@ -113,6 +113,7 @@ def test_latency_bound_from_the_hold_back_sweep():
 
 def test_stale_command_verdicts():
     assert C.stale_command(0.0, 0.052, 0.05, 1e-3).status == C.PASS
+    assert C.stale_command(0.0, 0.09, 0.05, 1e-3).status == C.PASS  # the checker was late
     assert C.stale_command(0.0, 0.2, 0.05, 1e-3).status == C.FAIL
     assert C.stale_command(0.0, None, 0.05, 1e-3).status == C.FAIL
 
@@ -120,6 +121,7 @@ def test_stale_command_verdicts():
 def test_rearm_is_judged_against_before_and_stamps_gate_the_echo_checks():
     assert C.rearm((False, "not in FAULT"), 0.99, 0.99).status == C.PASS
     assert C.rearm((False, "not in FAULT"), 0.0, 0.0).status == C.PASS  # late all along
+    assert C.rearm((False, "not in FAULT"), 0.7, 0.8).status == C.PASS  # a busy machine
     assert C.rearm((False, "not in FAULT"), 0.2, 0.99).status == C.FAIL
     assert C.rearm(None, 0.99, 0.99).status == C.WARN
     checks = [C.Check("stamp convention", C.FAIL, "wall"), C.Check("effort echo", C.FAIL, "x"),

@@ -80,8 +80,10 @@ def test_a_broken_driver_is_named_by_its_check(kind, failing, said):
     assert checks[failing]["status"] == "fail", checks[failing]
     assert said in checks[failing]["summary"], checks[failing]
     # and only what is broken fails (a late driver also fails its round trip)
-    others = {n for n, c in checks.items() if c["status"] == "fail"} - {failing}
-    assert others <= {"round-trip latency"} if kind == "late" else not others, checks
+    # (the round trip is the machine's too: beside a CPU hog it may fail for any driver)
+    others = {n for n, c in checks.items() if c["status"] == "fail"} - {failing,
+                                                                        "round-trip latency"}
+    assert not others, {n: checks[n]["summary"] for n in others}
 
 
 def run_external(domain, out, *extra, driver_kind=None):

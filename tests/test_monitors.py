@@ -61,3 +61,19 @@ def test_a_run_outside_the_window_is_not_a_normal_result():
     assert result_of(2e-6, 1e-4) == "ok"
     assert result_of(0.3, 1e-4).startswith("lost control: tracking error 300 mm")
     assert result_of(math.nan, 1e-4) != "ok"
+
+
+def test_the_command_inbox_counts_late_and_keeps_the_newest():
+    """The drive side's receipt (plant_node, drive_driver): a command after its step began is
+    late (applied a period late), a repeat or a stranger is not taken, the newest one wins."""
+    from pmech_ros.rt.inbox import CommandInbox
+    box = CommandInbox()
+    for k in range(3):
+        box.state_sent(k, 10.0 + k * 1e-3)
+    assert box.take(0, (1.0,), current_k=0, t=10.0003)  # in its own step
+    assert box.take(2, (3.0,), current_k=2, t=10.0024)
+    assert box.take(1, (2.0,), current_k=2, t=10.0025)  # after step 2 began: late, older
+    assert not box.take(1, (2.0,), current_k=2, t=10.0026)  # a repeat
+    assert not box.take(7, (9.0,), current_k=2, t=10.0027)  # never sent
+    assert (box.received, box.late, box.newest) == (3, 1, (2, (3.0,)))
+    assert box.latencies.quantile_ms(0.5) > 0

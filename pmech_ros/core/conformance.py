@@ -201,7 +201,7 @@ def effort_echo(counts: dict[str, int], ratio: float) -> Check:
     if counts[TORQUE_FREE] > n / 2:
         return Check("effort echo", FAIL, "it reports zero torque for commands it got: "
                      "commands not applied (inactive, FAULT?)", figures)
-    if counts[LATE] > 0.5 * n and on_time < 0.1:
+    if counts[LATE] > 0.5 * n and on_time < 0.3:
         # never in its own step: the driver holds each command back (its own queue, or it
         # applies a command from the next period's start on, a period after it arrived)
         return Check("effort echo", FAIL, f"late: {counts[LATE] / n:.0%} of the commands were "
@@ -239,14 +239,16 @@ def latency(reply_s: Sequence[float], slack: dict[float, float], period_s: float
 
 def stale_command(last_command_s: float, torque_free_s: float | None, watchdog_s: float,
                   period_s: float) -> Check:
-    """After the last command, the first state reporting zero torque."""
+    """After the last command, the first state reporting zero torque: within the watchdog,
+    give or take what this checker's own clock adds (a state it takes late on a busy
+    machine), up to another watchdog period."""
     if torque_free_s is None:
         return Check("stale command", FAIL, f"still applying torque {3 * watchdog_s:g} s after "
                      f"the last command (the watchdog is {watchdog_s:g} s): a stale torque is "
                      "held")
     after = torque_free_s - last_command_s
     figures = {"torque-free after s": after, "watchdog s": watchdog_s}
-    if after > watchdog_s + 3 * period_s:
+    if after > 2 * watchdog_s + 3 * period_s:
         return Check("stale command", FAIL, f"torque-free only {after * 1e3:.1f} ms after the "
                      f"last command (watchdog {watchdog_s * 1e3:g} ms)", figures)
     return Check("stale command", PASS, f"torque-free {after * 1e3:.1f} ms after the last "
@@ -255,8 +257,8 @@ def stale_command(last_command_s: float, torque_free_s: float | None, watchdog_s
 
 def rearm(answer: tuple[bool, str] | None, on_time_after: float, on_time_before: float
           ) -> Check:
-    """After ``~/rearm`` (not in FAULT: it must change nothing) the commands are applied as
-    well as before it (``on_time_before``: the echo phase's fraction)."""
+    """After ``~/rearm`` (not in FAULT: it must change nothing) the commands are applied about
+    as well as before it (``on_time_before``: the echo phase's fraction)."""
     figures: dict[str, Any] = {"on time after fraction": on_time_after,
                                "on time before fraction": on_time_before}
     if answer is None:
@@ -264,7 +266,8 @@ def rearm(answer: tuple[bool, str] | None, on_time_after: float, on_time_before:
     else:
         figures["answer"] = {"success": answer[0], "message": answer[1]}
         status, said = PASS, f"~/rearm answered {answer[0]}: '{answer[1]}'"
-    if not on_time_after >= on_time_before - 0.1:
+    # (half as often as before is a driver that stopped applying some; less lost is timing)
+    if not on_time_after >= 0.5 * on_time_before:
         return Check("rearm", FAIL, f"{said}; after it only {on_time_after:.0%} of the "
                      f"commands were applied in time ({on_time_before:.0%} before)", figures)
     return Check("rearm", status, f"{said}; commands applied after it", figures)

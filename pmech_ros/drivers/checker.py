@@ -33,7 +33,7 @@ from std_srvs.srv import Trigger
 
 from ..core import conformance as C
 from ..core.kinematics import Geometry
-from ..core.monitors import ON_TIME, EchoMonitor
+from ..core.monitors import ON_TIME, UNMATCHED, EchoMonitor
 from ..core.params import Params
 from ..interfaces.cdr import JointStateData
 from ..interfaces.layouts import DriveCommand
@@ -121,12 +121,17 @@ class Checker:
         k = step_of_ns(msg.stamp_ns, self.rate_hz)
         name, steps = PHASES[self.phase]
         if eff is not None and name != "listen":
+            last_class = None
             for _, c in self.echo.states(k, eff):
                 counts = self.echo_counts.setdefault(name, {})
                 counts[c] = counts.get(c, 0) + 1
+                last_class = c
             if name == "zero" and self.in_phase > 2:
                 r.zero_echoes.append(eff)
-            if name == "echo" and k - 1 in self.echo.commands:
+            # the units' scale from the steps applied in their own step, or not matched at
+            # all (a driver in other units matches none): a late one pairs another command
+            if name == "echo" and k - 1 in self.echo.commands and \
+                    last_class in (ON_TIME, UNMATCHED):
                 r.commands.append(self.echo.commands[k - 1])
                 r.echoes.append(eff)
             if name == "stale" and r.torque_free_at is None and \
@@ -176,6 +181,8 @@ class Checker:
     def qos_check(self) -> C.Check:
         topic_js = self.node.resolve_topic_name("joint_states")
         topic_cmd = self.node.resolve_topic_name("drive_command")
+        # the graph may show an endpoint a while after its first message (a busy machine)
+        self.spin_until(lambda: self.node.count_subscribers(topic_cmd) >= 2, 5.0)
         pubs = [i for i in self.node.get_publishers_info_by_topic(topic_js)
                 if i.node_name != self.node.get_name()]
         subs = [i for i in self.node.get_subscriptions_info_by_topic(topic_cmd)

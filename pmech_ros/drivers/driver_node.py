@@ -38,7 +38,7 @@ from ..interfaces.cdr import JointStateData
 from ..interfaces.layouts import ERROR, OK, BadMessage, DriveCommand, JointStates
 from ..nodes.common import ManagedNode, run_node
 from ..nodes.qos import LOOP_SUB_QOS_NEWEST
-from ..rt.histogram import LatencyHistogram
+from ..rt.inbox import CommandInbox
 from .hardware import DriveHardware, Encoders
 from .simulated import SimulatedDrives
 
@@ -62,11 +62,9 @@ class DriverNode(ManagedNode):
         assert isinstance(self.node_params, DriverNodeParams)
         self.own: DriverNodeParams = self.node_params
         self.k = -1  # the step of the newest state published; -1: not started
-        self.command: tuple[int, tuple[float, ...]] | None = None  # (step, efforts)
         self.applied = ZERO
-        self.sent_times: dict[int, float] = {}
-        self.latencies = LatencyHistogram()
-        self.received = self.late = self.steps = 0  # over the node's life (all runs)
+        self.inbox = CommandInbox()  # the commands: latency, late, the newest
+        self.steps = 0  # over the node's life (all runs)
         self.skipped = 0  # steps the timer came too late for: no state published
         self.stale = False  # the watchdog has taken the torque away
         self.stale_events: list[dict[str, int]] = []
@@ -109,8 +107,7 @@ class DriverNode(ManagedNode):
         """Unconfigured again: silent, and the next activate starts a new run at step 0 (so a
         cell's manager can take over a driver that ran before)."""
         self.k = -1
-        self.command = None
-        self.sent_times.clear()
+        self.inbox.clear()
         self.get_logger().info("cleaned up: silent until activated again (at step 0)")
 
     def deactivate_node(self) -> None:
@@ -143,7 +140,7 @@ class DriverNode(ManagedNode):
         why = self.hw.fault()
         if why is not None and self.guard.latch.trip(f"drive fault: {why}", self.k, time.time()):
             self.get_logger().error(f"FAULT: drive fault: {why}: torque-free until re-armed")
-        torques = self.guard.command(self.k, self.command) if self.active else ZERO
+        torques = self.guard.command(self.k, self.inbox.newest) if self.active else ZERO
         self.watch_staleness()
         # the cell sends torques within the limits; a driver clips anyway (never NaN)
         self.applied = tuple(min(max(t, -lim), lim) if t == t else 0.0
@@ -162,10 +159,11 @@ class DriverNode(ManagedNode):
     def watch_staleness(self) -> None:
         """Say when the watchdog takes the torque away (and when commands come back): a
         cell that died, a link that broke. Its record is in the statistics."""
-        stale = self.active and self.command is not None and \
-            self.k - self.command[0] > self.guard.watchdog_steps
+        newest = self.inbox.newest
+        stale = self.active and newest is not None and \
+            self.k - newest[0] > self.guard.watchdog_steps
         if stale and not self.stale:
-            last = self.command[0] if self.command else -1
+            last = newest[0] if newest else -1
             self.stale_events.append({"last_command_step": last, "torque_free_step": self.k})
             self.get_logger().warn(f"watchdog: no command since step {last}: torque-free from "
                                    f"step {self.k} until commands come again")
@@ -180,8 +178,7 @@ class DriverNode(ManagedNode):
     def publish_state(self) -> None:
         assert self.hw is not None
         self.pub.publish(self.state_message(self.k, self.hw.read(), self.applied))
-        self.sent_times[self.k] = time.monotonic()
-        self.sent_times.pop(self.k - 1000, None)
+        self.inbox.state_sent(self.k, time.monotonic())
 
     def state_message(self, k: int, e: Encoders, applied: tuple[float, ...]) -> bytes:
         """joint_states of step k (msg_docs/): the one typed layout, interfaces/layouts.py."""
@@ -194,15 +191,7 @@ class DriverNode(ManagedNode):
         except BadMessage as e:
             self.reject("drive_command", str(e))
             return
-        sent = self.sent_times.pop(command.k, None)
-        if sent is None:
-            return  # a repeat, a step long gone, or not a step of ours
-        self.latencies.append(time.monotonic() - sent)
-        self.received += 1
-        if command.k != self.k:
-            self.late += 1  # the next period began first: applied one period late (held)
-        if self.command is None or command.k > self.command[0]:
-            self.command = (command.k, command.efforts)
+        self.inbox.take(command.k, command.efforts, self.k, time.monotonic())
 
     def check_publishers(self) -> None:
         """Two publishers on drive_command would mix commands: FAULT, torque-free."""
@@ -212,12 +201,13 @@ class DriverNode(ManagedNode):
 
     # -- reporting -------------------------------------------------------------------------
     def stats(self) -> dict[str, Any]:
-        q = self.latencies.quantile_ms
+        box = self.inbox
+        q = box.latencies.quantile_ms
         n = max(self.steps, 1)
         return {"steps": self.steps,
-                "latency_ms": {"p50": q(0.5), "p99": q(0.99), "max": self.latencies.max_ms()},
-                "late_fraction": self.late / n,
-                "missed_fraction": max(0, self.steps - self.skipped - self.received) / n,
+                "latency_ms": {"p50": q(0.5), "p99": q(0.99), "max": box.latencies.max_ms()},
+                "late_fraction": box.late / n,
+                "missed_fraction": max(0, self.steps - self.skipped - box.received) / n,
                 "skipped_fraction": self.skipped / n,
                 "rejected": dict(self.rejected), "fault": self.guard.latch.reason,
                 "watchdog": self.stale_events, "peak_torque_nm": list(self.peak)}

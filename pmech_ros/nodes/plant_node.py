@@ -47,7 +47,7 @@ from ..interfaces import cdr
 from ..interfaces.cdr import JointStateData
 from ..interfaces.layouts import ERROR, OK, BadMessage, DriveCommand, JointStates
 from ..interfaces.stamps import ns_of_step
-from ..rt.histogram import LatencyHistogram
+from ..rt.inbox import CommandInbox
 from .common import STEP_END, ManagedNode, run_node, stamp_for_step
 from .qos import JOB_QOS, LOOP_QOS, VIEW_QOS
 from .visual import FRAME, linkage_markers
@@ -72,11 +72,9 @@ class PlantNode(ManagedNode):
         self.started_at = self.loop_wall_s = 0.0
         self.finished = False
         self.exit_code = 0
-        self.command: tuple[int, tuple[float, ...]] | None = None  # (step, efforts)
         self.sent_at = 0.0
-        self.latencies = LatencyHistogram()
-        self.late = self.heartbeats = self.received = 0
-        self.sent_times: dict[int, float] = {}  # realtime: when each step's state went out
+        self.inbox = CommandInbox()  # realtime: the commands' latency, late, the newest
+        self.heartbeats = 0
         self.marker_every = max(1, int(self.rate_hz // 30))
         self.marker_k = -self.marker_every  # realtime: step of the last markers
         clock_hz = self.own.clock_rate_hz
@@ -153,8 +151,7 @@ class PlantNode(ManagedNode):
             self.marker_pub.publish(self.markers(js, stamp))
         self.sent_at = time.monotonic()
         if self.realtime:
-            self.sent_times[self.k] = self.sent_at
-            self.sent_times.pop(self.k - 1000, None)
+            self.inbox.state_sent(self.k, self.sent_at)
 
     def markers(self, js: Any, stamp: Any) -> MarkerArray:
         return linkage_markers(self.geom, js.q, js.x, stamp)
@@ -233,15 +230,8 @@ class PlantNode(ManagedNode):
             return
         k = command.k
         if self.realtime:
-            sent = self.sent_times.pop(k, None)
-            if sent is None:
+            if not self.inbox.take(k, command.efforts, self.k, time.monotonic()):
                 return  # a repeat, or a step long gone
-            self.latencies.append(time.monotonic() - sent)
-            self.received += 1
-            if k != self.k:
-                self.late += 1  # the next tick came first: held one period (zero-order hold)
-            if self.command is None or k > self.command[0]:
-                self.command = (k, command.efforts)
             STEP_END.flush()
             if k - self.marker_k >= self.marker_every:
                 self.marker_k = k
@@ -252,7 +242,7 @@ class PlantNode(ManagedNode):
             return
         if k != self.k or self.finished or not self.started:
             return  # a repeat of a step already taken
-        self.latencies.append(time.monotonic() - self.sent_at)
+        self.inbox.latencies.append(time.monotonic() - self.sent_at)
         STEP_END.flush()
         self.advance(command.efforts)
 
@@ -262,8 +252,8 @@ class PlantNode(ManagedNode):
             return
         STEP_END.flush()  # a command that did not come in time: the record goes out now
         if self.active and not self.guard.latch.faulted and self.quick_stop is None:
-            why = self.deadline.step(self.k, self.command is not None and
-                                     self.command[0] == self.k)
+            newest = self.inbox.newest
+            why = self.deadline.step(self.k, newest is not None and newest[0] == self.k)
             if why is not None:
                 self.begin_quick_stop(why)
         self.advance(self.current_command())
@@ -271,7 +261,7 @@ class PlantNode(ManagedNode):
     def current_command(self) -> tuple[float, ...]:
         if self.quick_stop is not None and not self.guard.latch.faulted:
             return self.quick_stop_command()
-        return self.guard.command(self.k, self.command)  # stale or FAULT: torque-free
+        return self.guard.command(self.k, self.inbox.newest)  # stale or FAULT: torque-free
 
     # -- the drives' own quick stop (deadline monitor) ---------------------------------------
     def begin_quick_stop(self, reason: str) -> None:
@@ -326,16 +316,16 @@ class PlantNode(ManagedNode):
             self.write_stats()
 
     def stats(self) -> dict[str, Any]:
-        lat = self.latencies
+        lat = self.inbox.latencies
         q = lat.quantile_ms
         n = max(self.k, 1)
         # lockstep waits for every command; realtime: late = applied a period (or more) late,
         # missed = never arrived
-        missed = max(0, self.k - self.received) if self.realtime else 0
+        missed = max(0, self.k - self.inbox.received) if self.realtime else 0
         return {"steps": self.k, "loop_wall_s": self.loop_wall_s,
                 "steps_per_s": self.k / self.loop_wall_s if self.loop_wall_s else 0.0,
                 "latency_ms": {"p50": q(0.5), "p99": q(0.99), "max": lat.max_ms()},
-                "late_fraction": self.late / n, "missed_fraction": missed / n,
+                "late_fraction": self.inbox.late / n, "missed_fraction": missed / n,
                 "heartbeats": self.heartbeats, "recorder_waits": self.recorder_waits,
                 "rejected": dict(self.rejected),
                 "clipped_commands": self.clipped, "fault": self.guard.latch.reason,
