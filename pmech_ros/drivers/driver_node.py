@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 import time
 from collections.abc import Callable
 from typing import Any
@@ -44,6 +45,9 @@ from .simulated import SimulatedDrives
 
 NAME = "drive_driver"
 ZERO = (0.0, 0.0, 0.0, 0.0)
+# diagnosis: with PMECH_DUMP_STALL set, every thread's stack goes to the log when no period
+# has been taken for 0.3 s (faulthandler's own thread: no GIL needed)
+DUMP_STALL = bool(os.environ.get("PMECH_DUMP_STALL"))
 MAX_CATCH_UP = 100  # periods integrated at most in one call (a stall longer than 0.1 s)
 
 
@@ -124,13 +128,20 @@ class DriverNode(ManagedNode):
     # -- the loop --------------------------------------------------------------------------
     def tick(self) -> None:
         """A period is over: apply the current command, read, publish the next step. The
-        steps follow the wall clock, not the timer's calls: a timer that fired late (a busy
-        machine) skips a call, so a step that is due is taken here and the ones missed
-        meanwhile are counted (the mechanism moved on under the held torque; a simulated
-        one is integrated over them). So stamp time keeps pace with the wall clock."""
+        steps follow the wall clock, not the timer's calls: a call that came late (a busy
+        machine, or a publish that blocked: Fast DDS did for 1-2 s after a peer was killed,
+        README) takes every period that is due, each with the command and the watchdog of
+        its own step (a simulated mechanism is integrated over them, at most MAX_CATCH_UP),
+        and publishes the newest. So stamps keep pace with the wall clock, and a held torque
+        never outlives the watchdog in the mechanism's time. A real drive must not hold a
+        torque while this process stalls: its own watchdog (an EtherCAT sync manager's, a
+        CANopen heartbeat consumer) is armed in ``DriveHardware.write``'s fieldbus."""
         if self.hw is None or self.k < 0:
             return  # not started (configure, activate)
         now = time.monotonic()
+        if DUMP_STALL:
+            import faulthandler  # (diagnosis: every thread's stack if no tick for 0.3 s)
+            faulthandler.dump_traceback_later(0.3, exit=False)
         if self.started_at is None:
             self.started_at = now - self.k / self.rate_hz - self.dt
         # rounded: a call up to half a period early or late is the step it was meant for
@@ -140,15 +151,9 @@ class DriverNode(ManagedNode):
         why = self.hw.fault()
         if why is not None and self.guard.latch.trip(f"drive fault: {why}", self.k, time.time()):
             self.get_logger().error(f"FAULT: drive fault: {why}: torque-free until re-armed")
-        torques = self.guard.command(self.k, self.inbox.newest) if self.active else ZERO
-        self.watch_staleness()
-        # the cell sends torques within the limits; a driver clips anyway (never NaN)
-        self.applied = tuple(min(max(t, -lim), lim) if t == t else 0.0
-                             for t, lim in zip(torques, self.limits, strict=True))
-        self.peak = tuple(max(p, abs(a)) for p, a in zip(self.peak, self.applied, strict=True))
         try:
-            for _ in range(min(due - self.k, MAX_CATCH_UP)):
-                self.hw.write(self.applied)  # type: ignore[arg-type]
+            for j in range(max(self.k, due - MAX_CATCH_UP), due):
+                self.apply(j)
             self.skipped += due - self.k - 1
             self.steps += due - self.k
             self.k = due
@@ -156,19 +161,30 @@ class DriverNode(ManagedNode):
         except Exception as e:  # the hardware's error: FAULT, torque-free; the node lives on
             self.hardware_error(f"{type(e).__name__}: {e}")
 
-    def watch_staleness(self) -> None:
+    def apply(self, j: int) -> None:
+        """Period j: its torques (the newest command, zero once stale or in FAULT or
+        inactive), clipped to the limits (the cell sends them within; never NaN)."""
+        assert self.hw is not None
+        torques = self.guard.command(j, self.inbox.newest) if self.active else ZERO
+        self.watch_staleness(j)
+        self.applied = tuple(min(max(t, -lim), lim) if t == t else 0.0
+                             for t, lim in zip(torques, self.limits, strict=True))
+        self.peak = tuple(max(p, abs(a)) for p, a in zip(self.peak, self.applied, strict=True))
+        self.hw.write(self.applied)  # type: ignore[arg-type]
+
+    def watch_staleness(self, j: int) -> None:
         """Say when the watchdog takes the torque away (and when commands come back): a
         cell that died, a link that broke. Its record is in the statistics."""
         newest = self.inbox.newest
         stale = self.active and newest is not None and \
-            self.k - newest[0] > self.guard.watchdog_steps
+            j - newest[0] > self.guard.watchdog_steps
         if stale and not self.stale:
             last = newest[0] if newest else -1
-            self.stale_events.append({"last_command_step": last, "torque_free_step": self.k})
+            self.stale_events.append({"last_command_step": last, "torque_free_step": j})
             self.get_logger().warn(f"watchdog: no command since step {last}: torque-free from "
-                                   f"step {self.k} until commands come again")
+                                   f"step {j} until commands come again")
         elif self.stale and not stale and self.active:
-            self.get_logger().info(f"commands again from step {self.k}")
+            self.get_logger().info(f"commands again from step {j}")
         self.stale = stale
 
     def hardware_error(self, why: str) -> None:
