@@ -333,16 +333,34 @@ def test_recorder_frontier_waits_for_repairs_but_passes_gaps_beyond_the_history(
     assert f.k == 9_999 and f.skipped == 2
 
 
-def call_trigger(node, name, timeout=20.0):
-    """Call a std_srvs/Trigger service; its response message."""
+_CLIENTS = {}
+
+
+def call_trigger(node, name, timeout=20.0, again=True):
+    """Call a std_srvs/Trigger service; its response message. A new client's first answer
+    can be lost while the server has not matched its response reader yet (the DDS service
+    race nodes/manager.py works around): an idempotent call (``again``) is made again after
+    3 s without an answer; a client made early (``client_for``) has matched by then."""
     import rclpy
     from std_srvs.srv import Trigger
-    client = node.create_client(Trigger, name)
+    client = client_for(node, name)
     assert client.wait_for_service(timeout_sec=timeout), name
-    future = client.call_async(Trigger.Request())
-    rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
+    end = time.monotonic() + timeout
+    while True:
+        future = client.call_async(Trigger.Request())
+        rclpy.spin_until_future_complete(node, future, timeout_sec=3.0 if again else timeout)
+        if future.done() or not again or time.monotonic() > end:
+            break
+        client.remove_pending_request(future)
     assert future.done(), name
     return future.result().message
+
+
+def client_for(node, name):
+    from std_srvs.srv import Trigger
+    if (node, name) not in _CLIENTS:
+        _CLIENTS[(node, name)] = node.create_client(Trigger, name)
+    return _CLIENTS[(node, name)]
 
 
 def test_recorder_pause_resume_and_split_services(tmp_path):
@@ -360,6 +378,7 @@ def test_recorder_pause_resume_and_split_services(tmp_path):
     rclpy.init(domain_id=domain)
     node = Node("recorder_client")
     pub = node.create_publisher(String, "/path_status", JOB_QOS)
+    client_for(node, "/recorder_node/split_bagfile")  # early: not idempotent, called once
     try:
         def send(texts):
             for t in texts:
@@ -374,7 +393,8 @@ def test_recorder_pause_resume_and_split_services(tmp_path):
         assert call_trigger(node, "/recorder_node/pause") == "paused"
         send(["p1", "p2", "p3"])
         assert call_trigger(node, "/recorder_node/resume") == "recording"
-        assert "now writing bag_1.mcap" in call_trigger(node, "/recorder_node/split_bagfile")
+        assert "now writing bag_1.mcap" in call_trigger(node, "/recorder_node/split_bagfile",
+                                                        again=False)
         send(["b1"])
     finally:
         node.destroy_node()
@@ -405,6 +425,7 @@ def test_replay_pause_resume_and_rate_while_playing(tmp_path):
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
     node.create_subscription(JointState, "/joint_states", lambda m: got.append(
         m.header.stamp.sec + m.header.stamp.nanosec * 1e-9), qos)
+    client_for(node, "/pmech_replay/toggle_paused")  # early: not idempotent, called once
     proc = subprocess.Popen([sys.executable, "-m", "pmech_ros.cli.main", "replay", str(SAMPLE),
                              "--topics", "/joint_states", "--start-paused", "--quiet"], cwd=ROOT,
                             env=ros_env(domain), stderr=subprocess.PIPE, text=True)
@@ -413,7 +434,7 @@ def test_replay_pause_resume_and_rate_while_playing(tmp_path):
         while time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.05)
         assert got == []  # started paused: nothing
-        assert call_trigger(node, "/pmech_replay/toggle_paused") == "playing"
+        assert call_trigger(node, "/pmech_replay/toggle_paused", again=False) == "playing"
         assert call_trigger(node, "/pmech_replay/pause") == "paused"
         end = time.monotonic() + 0.3  # what was in flight
         while time.monotonic() < end:

@@ -173,11 +173,18 @@ def test_the_driver_goes_torque_free_when_the_loop_process_is_killed(tmp_path):
             stop(cell)
             stop(driver)
         s = json.loads(stats.read_text())
-        event = s["watchdog"][0]
-        assert 0 < event["torque_free_step"] - event["last_command_step"] \
-            <= 3 * watchdog_steps, s
+        # in the mechanism's time: no torque on it past 3 watchdog periods after the last
+        # command. (Fast DDS blocked the driver's publish for 1-2 s after such a kill now
+        # and then, and once for good: its periods are then taken late, each with its own
+        # step's watchdog, or not at all; README, Drive drivers)
+        last = s["last_command_step"]
+        assert s["last_torque_step"] - last <= 3 * watchdog_steps, s
+        if s["watchdog"]:  # (none when its thread stayed blocked to the end)
+            event = s["watchdog"][0]
+            assert event["last_command_step"] == last, s
+            assert 0 < event["torque_free_step"] - last <= 3 * watchdog_steps, s
         assert all(a <= lim for a, lim in zip(s["peak_torque_nm"], limits, strict=True)), s
         sent = {step_of_ns(cdr.stamp_ns(d), p.simulation.rate_hz)
                 for _, _, _, d in iter_raw(out / "bag", {"/drive_command"})}
         # the last commands before the kill may have died with it, in its writer's history
-        assert max(sent) >= event["last_command_step"] - 10, (max(sent), event)
+        assert max(sent) >= last - 10, (max(sent), last)

@@ -73,6 +73,7 @@ class DriverNode(ManagedNode):
         self.stale = False  # the watchdog has taken the torque away
         self.stale_events: list[dict[str, int]] = []
         self.peak = ZERO  # the largest |torque| applied, per drive
+        self.last_torque_step = -1  # the mechanism's newest period with a torque on it
         self.started_at: float | None = None
         self.guard = DriveGuard(1)
         self.limits = (0.0,) * 4
@@ -170,6 +171,8 @@ class DriverNode(ManagedNode):
         self.applied = tuple(min(max(t, -lim), lim) if t == t else 0.0
                              for t, lim in zip(torques, self.limits, strict=True))
         self.peak = tuple(max(p, abs(a)) for p, a in zip(self.peak, self.applied, strict=True))
+        if any(self.applied):
+            self.last_torque_step = j
         self.hw.write(self.applied)  # type: ignore[arg-type]
 
     def watch_staleness(self, j: int) -> None:
@@ -226,7 +229,9 @@ class DriverNode(ManagedNode):
                 "missed_fraction": max(0, self.steps - self.skipped - box.received) / n,
                 "skipped_fraction": self.skipped / n,
                 "rejected": dict(self.rejected), "fault": self.guard.latch.reason,
-                "watchdog": self.stale_events, "peak_torque_nm": list(self.peak)}
+                "watchdog": self.stale_events, "peak_torque_nm": list(self.peak),
+                "last_command_step": box.newest[0] if box.newest else None,
+                "last_torque_step": self.last_torque_step}
 
     def diagnose(self) -> None:
         s = self.stats()
