@@ -255,21 +255,22 @@ def stale_command(last_command_s: float, torque_free_s: float | None, watchdog_s
                  f"command (watchdog {watchdog_s * 1e3:g} ms)", figures)
 
 
-def rearm(answer: tuple[bool, str] | None, on_time_after: float, on_time_before: float
+def rearm(answer: tuple[bool, str] | None, applied_after: float, applied_before: float
           ) -> Check:
-    """After ``~/rearm`` (not in FAULT: it must change nothing) the commands are applied about
-    as well as before it (``on_time_before``: the echo phase's fraction)."""
-    figures: dict[str, Any] = {"on time after fraction": on_time_after,
-                               "on time before fraction": on_time_before}
+    """After ``~/rearm`` (not in FAULT: it must change nothing) the commands are applied (in
+    their step or late: timing is the round trip's to judge) about as often as before it
+    (``applied_before``: the echo phase's share)."""
+    figures: dict[str, Any] = {"applied after fraction": applied_after,
+                               "applied before fraction": applied_before}
     if answer is None:
         status, said = WARN, "no ~/rearm service (std_srvs/Trigger) on the driver"
     else:
         figures["answer"] = {"success": answer[0], "message": answer[1]}
         status, said = PASS, f"~/rearm answered {answer[0]}: '{answer[1]}'"
     # (half as often as before is a driver that stopped applying some; less lost is timing)
-    if not on_time_after >= 0.5 * on_time_before:
-        return Check("rearm", FAIL, f"{said}; after it only {on_time_after:.0%} of the "
-                     f"commands were applied in time ({on_time_before:.0%} before)", figures)
+    if not applied_after >= 0.5 * applied_before:
+        return Check("rearm", FAIL, f"{said}; after it only {applied_after:.0%} of the "
+                     f"commands were applied ({applied_before:.0%} before)", figures)
     return Check("rearm", status, f"{said}; commands applied after it", figures)
 
 

@@ -33,7 +33,7 @@ from std_srvs.srv import Trigger
 
 from ..core import conformance as C
 from ..core.kinematics import Geometry
-from ..core.monitors import ON_TIME, UNMATCHED, EchoMonitor
+from ..core.monitors import LATE, ON_TIME, UNMATCHED, EchoMonitor
 from ..core.params import Params
 from ..interfaces.cdr import JointStateData
 from ..interfaces.layouts import DriveCommand
@@ -286,12 +286,18 @@ class Checker:
         checks.append(C.latency(r.replies, slack, self.period))
         checks.append(C.stale_command(self.stale_started or r.last_command_at,
                                       r.torque_free_at, watchdog, self.period))
-        checks.append(C.rearm(rearm_answer, self._on_time("rearm"), self._on_time("echo")))
+        checks.append(C.rearm(rearm_answer, self._applied("rearm"), self._applied("echo")))
         checks = C.not_judged_without_steps(checks)
         if self.rejected:
             checks.append(C.Check("messages", C.FAIL, f"{len(self.rejected)} of {n} states "
                                   f"did not deserialise: {self.rejected[0]}"))
         return checks
+
+    def _applied(self, phase: str) -> float:
+        """The share of a phase's commands the driver applied, in their step or late."""
+        c = self.echo_counts.get(phase, {})
+        n = sum(c.values())
+        return (c.get(ON_TIME, 0) + c.get(LATE, 0)) / n if n else math.nan
 
     def _on_time(self, phase: str) -> float:
         c = self.echo_counts.get(phase, {})
