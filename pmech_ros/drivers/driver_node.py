@@ -36,7 +36,7 @@ from sensor_msgs.msg import JointState
 from ..core.params import DriverNodeParams, Params
 from ..core.safety import DriveGuard
 from ..interfaces.cdr import JointStateData
-from ..interfaces.layouts import ERROR, OK, BadMessage, DriveCommand, JointStates
+from ..interfaces.layouts import ERROR, OK, DriveCommand, JointStates
 from ..nodes.common import ManagedNode, run_node
 from ..nodes.qos import LOOP_SUB_QOS_NEWEST
 from ..rt.inbox import CommandInbox
@@ -205,10 +205,8 @@ class DriverNode(ManagedNode):
                            (applied[2], applied[3])).encode(self.rate_hz)
 
     def on_command(self, msg: JointStateData) -> None:
-        try:
-            command = DriveCommand.decode(msg, self.rate_hz)
-        except BadMessage as e:
-            self.reject("drive_command", str(e))
+        command = self.decoded(DriveCommand, msg, "drive_command")
+        if command is None:
             return
         self.inbox.take(command.k, command.efforts, self.k, time.monotonic())
 

@@ -287,6 +287,15 @@ class PmechNode(Node):
             allowed += int((time.monotonic() - last_wall) * self.rate_hz)
         return k > last_k + allowed
 
+    def decoded(self, layout: Any, msg: Any, topic: str) -> Any:
+        """``layout.decode(msg)`` (interfaces/layouts.py), or None with the message rejected
+        and counted (a bad message never stops a node)."""
+        try:
+            return layout.decode(msg, self.rate_hz)
+        except BadMessage as e:
+            self.reject(topic, str(e))
+            return None
+
     def reject(self, topic: str, reason: str) -> None:
         """Count a rejected message and log it, at most once a second per topic."""
         self.rejected[topic] = self.rejected.get(topic, 0) + 1

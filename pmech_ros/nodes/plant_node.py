@@ -45,7 +45,7 @@ from ..core.stop import JointBrake, StopTrack
 from ..core.scalar import Model
 from ..interfaces import cdr
 from ..interfaces.cdr import JointStateData
-from ..interfaces.layouts import ERROR, OK, BadMessage, DriveCommand, JointStates
+from ..interfaces.layouts import ERROR, OK, DriveCommand, JointStates
 from ..interfaces.stamps import ns_of_step
 from ..rt.inbox import CommandInbox
 from .common import STEP_END, ManagedNode, run_node, stamp_for_step
@@ -223,10 +223,8 @@ class PlantNode(ManagedNode):
             self.publish_state()  # a lost message or a peer not up yet: say it again
 
     def on_command(self, msg: JointStateData) -> None:
-        try:
-            command = DriveCommand.decode(msg, self.rate_hz)
-        except BadMessage as e:
-            self.reject("drive_command", str(e))
+        command = self.decoded(DriveCommand, msg, "drive_command")
+        if command is None:
             return
         k = command.k
         if self.realtime:
