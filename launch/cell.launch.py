@@ -45,7 +45,7 @@ ARGUMENTS = {
 def nodes(context, *args, **kwargs):
     from pathlib import Path
 
-    from pmech_ros.cli.cell_spec import MANAGED, cell, find_config
+    from pmech_ros.cli.cell_spec import MANAGED, cell, find_config, joint_state_listeners
     from pmech_ros.core import params as P
 
     def arg(name):
@@ -74,7 +74,7 @@ def nodes(context, *args, **kwargs):
                         ros_arguments=list(spec.ros_args))
         actions.append(node)
     if layout == "composed" or external:
-        listeners = sum(1 for spec in specs if set(spec.holds) - {"plant_node"})
+        listeners = joint_state_listeners(spec.holds for spec in specs)
         driver = ["--driver", arg("driver_node"), "--listeners", str(listeners)] \
             if external else []
         return actions + [Node(package="pmech_ros", executable="lifecycle_manager",

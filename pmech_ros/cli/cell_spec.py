@@ -6,7 +6,7 @@ the launch file against this). Pure: no rclpy, no launch import.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -134,6 +134,15 @@ def cell(config: Path | Sequence[Path], params: Params, out: Path, sets: list[st
             arguments += [name, *(a for a in own if a != "-p")]
         specs.append(NodeSpec(CONTAINER, tuple(common), tuple(arguments), loop))
     return specs
+
+
+def joint_state_listeners(processes: Iterable[Sequence[str]]) -> int:
+    """Of these processes (the nodes each holds), those that take ``joint_states`` besides a
+    plant: trajectory, controller, supervisor (a drive driver's echo), recorder. One DDS
+    subscription each (realtime: a process's nodes share one, nodes/intra.py), what a drive
+    driver's manager waits for before it activates the driver."""
+    return sum(1 for nodes in processes if set(nodes) & {"trajectory_node", "controller_node",
+                                                         "supervisor_node", RECORDER})
 
 
 def find_config(path: str) -> Path:

@@ -25,7 +25,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .cell_spec import (MANAGED, NodeSpec, cell, common_ros_args, node_specific)
+from .cell_spec import (MANAGED, NodeSpec, cell, common_ros_args, joint_state_listeners,
+                        node_specific)
 from .common import Interrupted, LostControl, UsageError, config_paths
 from .offline import Progress, prepare_out, report, sim_params
 from ..core import simulation as sim
@@ -198,11 +199,12 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
     bar = Progress("run", args.quiet)
     plant = cell.procs[cell.plant] if cell.plant else None
     manager = None
+    stalled = None  # why a drive driver's run ended early
     driver = args.driver_node if cell.plant is None else None
     try:
         manager = bring_up(cell, params, args.namespace or "", driver,
                            getattr(args, "driver_timeout", 30.0))
-        while plant.poll() is None if plant else not driver_done(manager, cell, n_steps):
+        while plant.poll() is None if plant else not driver_done(manager, n_steps):
             dead = cell.dead()
             if dead:
                 name, code = dead[0]
@@ -218,6 +220,9 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
             if time.monotonic() - started < 1.5:  # the first RSS is taken once started up
                 cell.rss.clear()
         if driver is not None:  # the job is done; the driver is not the cell's to end
+            stalled = driver_stall(manager, n_steps)
+            if stalled:
+                print(f"pmech run: {stalled}", file=sys.stderr, flush=True)
             print(f"pmech run: {manager.controlled_stop()}; "
                   f"{manager.release_driver(driver)}", file=sys.stderr, flush=True)
     except KeyboardInterrupt:
@@ -255,24 +260,21 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
               "its work was done (nothing lost; the log has the stack or the error)",
               file=sys.stderr)
     cpu = {n: cell.cpu.get(n, 0.0) for n in cell.procs}  # every process, even one not sampled
-    return cpu, cell.rss, guard.demoted if guard else None, hung, \
-        getattr(cell, "driver_stalled", None)
+    return cpu, cell.rss, guard.demoted if guard else None, hung, stalled
 
 
-def driver_done(manager: Any, cell: Cell, n_steps: int) -> bool:
+def driver_done(manager: Any, n_steps: int) -> bool:
     """A drive driver's cell: the record has the job's last step, or has stood still for
-    DRIVER_STALL_S (the driver stopped: the run ends, and says so)."""
-    now = time.monotonic()
-    if manager.progress != getattr(cell, "seen_progress", None):
-        cell.seen_progress, cell.progress_at = manager.progress, now
+    DRIVER_STALL_S (the driver stopped: the run ends, and says so, ``driver_stall``)."""
+    return manager.progress >= n_steps or manager.progress_stood_s() > DRIVER_STALL_S
+
+
+def driver_stall(manager: Any, n_steps: int) -> str | None:
+    """Why a drive driver's run ended before the job's last step (None: it did not)."""
     if manager.progress >= n_steps:
-        return True
-    if now - cell.progress_at > DRIVER_STALL_S:
-        cell.driver_stalled = (f"the drive driver's joint_states stopped: the record stood at "
-                               f"step {manager.progress} for {DRIVER_STALL_S:g} s")
-        print(f"pmech run: {cell.driver_stalled}", file=sys.stderr, flush=True)
-        return True
-    return False
+        return None
+    return (f"the drive driver's joint_states stopped: the record stood at step "
+            f"{manager.progress} for {DRIVER_STALL_S:g} s")
 
 
 def bring_up(cell: Cell, params: Params, namespace: str, driver: str | None = None,
@@ -286,14 +288,8 @@ def bring_up(cell: Cell, params: Params, namespace: str, driver: str | None = No
         if driver is None:
             manager.bring_up(timeout=60.0, alive=lambda: not cell.dead())
         else:
-            # trajectory, controller, supervisor (the echo) and recorder listen to it: one DDS
-            # subscription a process (realtime: a process's nodes share one, nodes/intra.py)
-            listeners = sum(1 for nodes in cell.holds.values()
-                            if {"trajectory_node", "controller_node", "supervisor_node",
-                                "recorder_node"} & set(nodes))
-            manager.bring_up_with_driver(driver, listeners, driver_timeout,
-                                         alive=lambda: not cell.dead())
-            cell.seen_progress, cell.progress_at = None, time.monotonic() + 1.0
+            manager.bring_up_with_driver(driver, joint_state_listeners(cell.holds.values()),
+                                         driver_timeout, alive=lambda: not cell.dead())
     except LifecycleError as e:
         manager.close()
         cell.stop(list(cell.procs))

@@ -34,6 +34,7 @@ from typing import Any
 from sensor_msgs.msg import JointState
 
 from ..core.params import DriverNodeParams, Params
+from ..core.plant import saturate
 from ..core.safety import DriveGuard
 from ..interfaces.cdr import JointStateData
 from ..interfaces.layouts import ERROR, OK, DriveCommand, JointStates
@@ -76,7 +77,7 @@ class DriverNode(ManagedNode):
         self.last_torque_step = -1  # the mechanism's newest period with a torque on it
         self.started_at: float | None = None
         self.guard = DriveGuard(1)
-        self.limits = (0.0,) * 4
+        self.limits = (0.0, 0.0)  # main, aux (N m)
         self.pub = self.loop_publisher(JointState, "joint_states")
         # best effort, the newest only, in any timing: a driver runs on its clock, and a
         # held-back or queued command is a late one
@@ -96,7 +97,7 @@ class DriverNode(ManagedNode):
         if self.hw is None:  # a re-configure keeps the mechanism (and its encoders) as is
             self.hw = self.make_hardware(self.params)
         s = self.params.supervisor
-        self.limits = (float(s.torque_limit_nm),) * 2 + (float(s.aux_torque_limit_nm),) * 2
+        self.limits = (float(s.torque_limit_nm), float(s.aux_torque_limit_nm))  # main, aux
         self.guard = DriveGuard(int(round(float(s.watchdog_s) * self.rate_hz)))
 
     def activate_node(self) -> None:
@@ -168,8 +169,8 @@ class DriverNode(ManagedNode):
         assert self.hw is not None
         torques = self.guard.command(j, self.inbox.newest) if self.active else ZERO
         self.watch_staleness(j)
-        self.applied = tuple(min(max(t, -lim), lim) if t == t else 0.0
-                             for t, lim in zip(torques, self.limits, strict=True))
+        main, aux = self.limits
+        self.applied = saturate(torques[:2], main) + saturate(torques[2:], aux)
         self.peak = tuple(max(p, abs(a)) for p, a in zip(self.peak, self.applied, strict=True))
         if any(self.applied):
             self.last_torque_step = j
@@ -219,10 +220,8 @@ class DriverNode(ManagedNode):
     # -- reporting -------------------------------------------------------------------------
     def stats(self) -> dict[str, Any]:
         box = self.inbox
-        q = box.latencies.quantile_ms
         n = max(self.steps, 1)
-        return {"steps": self.steps,
-                "latency_ms": {"p50": q(0.5), "p99": q(0.99), "max": box.latencies.max_ms()},
+        return {"steps": self.steps, "latency_ms": box.latency_ms(),
                 "late_fraction": box.late / n,
                 "missed_fraction": max(0, self.steps - self.skipped - box.received) / n,
                 "skipped_fraction": self.skipped / n,

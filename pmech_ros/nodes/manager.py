@@ -63,6 +63,7 @@ class Manager:
         # goes on: it is not the cell's to end)
         self.recorder_ready = False
         self.progress = -1
+        self.progress_at = time.monotonic()  # when progress last moved
         self.node.create_subscription(Bool, "recorder/ready", self._on_ready, JOB_QOS)
         self.node.create_subscription(Int64, "recorder/progress", self._on_progress, VIEW_QOS)
 
@@ -70,7 +71,14 @@ class Manager:
         self.recorder_ready = self.recorder_ready or bool(msg.data)
 
     def _on_progress(self, msg: Int64) -> None:
-        self.progress = max(self.progress, int(msg.data))
+        if int(msg.data) > self.progress:
+            self.progress = int(msg.data)
+            self.progress_at = time.monotonic()
+
+    def progress_stood_s(self) -> float:
+        """How long the record's progress has not moved (since the manager began to watch
+        it, before its first step)."""
+        return time.monotonic() - self.progress_at
 
     def _on_state(self, data: bytes) -> None:
         try:
@@ -122,11 +130,14 @@ class Manager:
         response = self._call(self.get[name], GetState.Request(), timeout)
         return "unknown" if response is None else str(response.current_state.label)
 
-    def bring_up(self, timeout: float = 30.0, alive: Callable[[], bool] = lambda: True) -> None:
-        """configure every managed node, then activate them in order (supervisor first)."""
+    def bring_up(self, timeout: float = 30.0, alive: Callable[[], bool] = lambda: True,
+                 before_activate: Callable[[], None] = lambda: None) -> None:
+        """configure every managed node, then (after ``before_activate``) activate them in
+        order (supervisor first)."""
         self.wait_for(timeout, alive)
         for n in self.names:
             self.transition(n, Transition.TRANSITION_CONFIGURE, "configure")
+        before_activate()
         for n in self.names:
             self.transition(n, Transition.TRANSITION_ACTIVATE, "activate")
 
@@ -137,12 +148,7 @@ class Manager:
         has matched the driver's joint_states); then the driver activated once the recorder
         is ready and ``subscribers`` nodes listen to ``joint_states``: its step 0 is the
         job's."""
-        self.wait_for(timeout, alive)
-        for n in self.names:
-            self.transition(n, Transition.TRANSITION_CONFIGURE, "configure")
-        self.prepare_driver(driver, timeout, alive)
-        for n in self.names:
-            self.transition(n, Transition.TRANSITION_ACTIVATE, "activate")
+        self.bring_up(timeout, alive, lambda: self.prepare_driver(driver, timeout, alive))
         self.start_driver(driver, subscribers, timeout, alive)
 
     def prepare_driver(self, driver: str, timeout: float, alive: Callable[[], bool]) -> None:
@@ -185,6 +191,7 @@ class Manager:
                     f"{self.node.count_subscribers(topic)} of {subscribers})")
             self.executor.spin_once(timeout_sec=0.02)
         self.transition(driver, Transition.TRANSITION_ACTIVATE, "activate")
+        self.progress_at = time.monotonic() + 1.0  # its first steps' record may take a second
 
     def release_driver(self, driver: str) -> str:
         """After the job and the controlled stop: the drives disabled and the driver back to

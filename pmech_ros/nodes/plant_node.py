@@ -314,15 +314,13 @@ class PlantNode(ManagedNode):
             self.write_stats()
 
     def stats(self) -> dict[str, Any]:
-        lat = self.inbox.latencies
-        q = lat.quantile_ms
         n = max(self.k, 1)
         # lockstep waits for every command; realtime: late = applied a period (or more) late,
         # missed = never arrived
         missed = max(0, self.k - self.inbox.received) if self.realtime else 0
         return {"steps": self.k, "loop_wall_s": self.loop_wall_s,
                 "steps_per_s": self.k / self.loop_wall_s if self.loop_wall_s else 0.0,
-                "latency_ms": {"p50": q(0.5), "p99": q(0.99), "max": lat.max_ms()},
+                "latency_ms": self.inbox.latency_ms(),
                 "late_fraction": self.inbox.late / n, "missed_fraction": missed / n,
                 "heartbeats": self.heartbeats, "recorder_waits": self.recorder_waits,
                 "rejected": dict(self.rejected),

@@ -86,7 +86,6 @@ class SupervisorNode(ManagedNode):
                 # record's copies, the trajectory's top-up) goes out after the drive command
                 STEP_END.owner = self
                 STEP_END.at_chain_end = False
-        self.flushes = STEP_END.owner is self  # (a plant composed after takes it over)
         self.autostart()
 
     # -- lifecycle (common.ManagedNode) ------------------------------------------------------
@@ -181,7 +180,7 @@ class SupervisorNode(ManagedNode):
         return time.monotonic() - self.last_request_wall
 
     def watchdog(self) -> None:
-        if self.flushes and STEP_END.owner is self:
+        if STEP_END.owner is self:  # (a plant composed after takes it over)
             STEP_END.flush()  # no command for 5 ms (inactive, FAULT): nothing waits longer
         if self.stop is None and not self.active:
             return  # before activation nothing is expected
@@ -334,7 +333,7 @@ class SupervisorNode(ManagedNode):
                                 level).encode(self.rate_hz)
         self.pub.publish(out)
         STEP_END.defer(lambda: self.state_pub.publish(state))  # off the command's path
-        if self.flushes and STEP_END.owner is self:
+        if STEP_END.owner is self:  # (a plant composed after takes it over)
             STEP_END.flush()  # the command is out: now what waited for it
         if self.job_law is not None:
             self.laser_pub.publish(LaserCommand(k, self.laser_power(k, cmd)).encode(

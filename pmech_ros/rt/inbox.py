@@ -37,6 +37,11 @@ class CommandInbox:
             self.newest = (k, efforts)
         return True
 
+    def latency_ms(self) -> dict[str, float]:
+        """State out to command in: p50, p99, max (ms), as the statistics files give it."""
+        q = self.latencies.quantile_ms
+        return {"p50": q(0.5), "p99": q(0.99), "max": self.latencies.max_ms()}
+
     def clear(self) -> None:
         self.sent.clear()
         self.newest = None
