@@ -222,9 +222,13 @@ def test_realtime_loop_subscriptions_take_the_newest_not_every_sample(cell):
     reference horizon is sent 50-100 ms ahead: its subscription stays reliable (a repair
     delays nobody, a lost horizon would be a stop)."""
     domain, procs, probe, args = cell
-    horizon = [i for i in probe.node.get_subscriptions_info_by_topic("/reference_horizon")
-               if i.node_name == "controller_node"]
-    assert [i.qos_profile.reliability.name for i in horizon] == ["RELIABLE"], horizon
+
+    def horizon():
+        return [i for i in probe.node.get_subscriptions_info_by_topic("/reference_horizon")
+                if i.node_name == "controller_node"]
+    # (the graph may name an endpoint a while after the cell runs, as for the topics below)
+    assert wait_for(lambda: horizon(), 10), horizon()
+    assert [i.qos_profile.reliability.name for i in horizon()] == ["RELIABLE"], horizon()
     for topic in ("/joint_states", "/torque_request", "/drive_command"):
         want = set(TOPICS[topic[1:]].subscribers)
 
