@@ -25,3 +25,5 @@
       # what the cell's engineer sets for this hardware (not the plant: the controller's own)
       measurement_delay_steps: 1               # the drives' one-period encoder latency
       main_law: task                           # feedback not amplified as 1/sigma^2 near type II
+      velocity_filter_hz: 300.0                # the drives' rate filter: the reference passes it too
+      disturbance_observer_hz: 40.0            # the payload, J and friction the model lacks

@@ -108,6 +108,14 @@ def test_identify_a_realistic_bag_after_calibration(tmp_path):
                                         truth))
     assert after["max_tracking_error_m"] < 0.6 * before["max_tracking_error_m"], (
         before["max_tracking_error_m"], after["max_tracking_error_m"])
+    # issue 13's target for the whole profile, once its geometry is calibrated (the
+    # disturbance observer carries the unknown dynamics): <= 20 um, no drive saturated,
+    # the paper's two handovers
+    for run in (before, after):
+        assert run["max_tracking_error_m"] <= 20e-6, run["max_tracking_error_m"]
+        assert max(run["peak_main_torque_nm"]) < run["torque_limit_nm"]
+        assert max(run["peak_aux_torque_nm"]) < run["aux_torque_limit_nm"]
+        assert len(run["handovers"]) == 2
 
 
 def _with_truth(p: P.Params, truth: P.Params) -> P.Params:

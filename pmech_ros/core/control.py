@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 from .params import Params
 from .kernels import ct_acceleration
+from .fusion import Agreement, EncoderFusion, Fused
+from .observer import DisturbanceObserver, Effort, RateFilter
 from .scalar import Model
 
 
@@ -50,7 +52,9 @@ class Reference:
 
 @dataclass(frozen=True)
 class Measured:
-    """Measured joint state (what drives' encoders give) and the estimated output point."""
+    """Measured joint state (what drives' encoders give) and the estimated output point;
+    ``effort``: the torques the drives echo as applied (main 1 2, aux 1 2), if they do;
+    ``sets``: how the two encoder sets agreed, when they are fused (core/fusion.py)."""
 
     t: float
     q: Vec2
@@ -59,6 +63,8 @@ class Measured:
     phi_dot: Vec2
     x: Vec2
     x_dot: Vec2
+    effort: Effort | None = None
+    sets: Fused | None = None
 
 
 @dataclass(frozen=True)
@@ -92,6 +98,17 @@ class Controller:
         self.gamma0, self.gamma1 = gains(params.control.zeta, params.control.settling_time_s)
         self.delay = int(params.control.measurement_delay_steps)
         self.past: deque[Reference] = deque(maxlen=self.delay + 1)
+        dt = 1.0 / float(params.simulation.rate_hz)
+        c = params.control
+        self.observer = DisturbanceObserver(self.model, float(c.disturbance_observer_hz),
+                                            float(c.disturbance_limit_n), dt, self.delay)
+        # q1 q2 phi1 phi2 of the reference through the drives' velocity filter
+        self.rates = RateFilter(float(c.velocity_filter_hz), dt, 4)
+        self.agreement = Agreement()  # of the two encoder sets, when they are fused
+
+    def retune(self, params: Params) -> None:
+        """New gains (the run-time parameters) while running; every other state is kept."""
+        self.gamma0, self.gamma1 = gains(params.control.zeta, params.control.settling_time_s)
 
     @property
     def reading_reference(self) -> Reference:
@@ -107,13 +124,29 @@ class Controller:
         # the feed-forward acceleration is the current step's
         self.past.append(ref)
         then = self.past[0]
+        mp = mdl.maps(meas.x[0], meas.x[1], meas.x_dot[0], meas.x_dot[1])
+        x_dot, q_dot, phi_dot = then.x_dot, then.q_dot, then.phi_dot
+        if self.rates.active:
+            # the reference's joint rates through the drives' filter, and its task rate by
+            # the same least squares as the reading's (measured_from_joints)
+            r = self.rates.update(then.t, (*then.q, *then.phi), (*then.q_dot, *then.phi_dot))
+            q_dot, phi_dot = (r[0], r[1]), (r[2], r[3])
+            x_dot = mdl.estimate_velocity(mp, r[0], r[1], r[2], r[3])
 
         def law(i: int, pos: Vec2, vel: Vec2, rpos: Vec2, rvel: Vec2, racc: Vec2) -> float:
             return ct_acceleration(pos[i], vel[i], rpos[i], rvel[i], racc[i], g0, g1)
 
-        mp = mdl.maps(meas.x[0], meas.x[1], meas.x_dot[0], meas.x_dot[1])
-        task = mdl.task_force(mp, law(0, meas.x, meas.x_dot, then.x, then.x_dot, ref.x_ddot),
-                              law(1, meas.x, meas.x_dot, then.x, then.x_dot, ref.x_ddot))
+        dx, dy = self.observer.update(mp, meas.x_dot, meas.effort)
+        if meas.sets is not None:
+            self.agreement.add(meas.sets)
+
+        def wrench(ax: float, ay: float) -> Vec2:
+            # the model's W for that acceleration, plus what the observer sees beyond it
+            w = mdl.task_force(mp, ax, ay)
+            return (w[0] + dx, w[1] + dy)
+
+        task = wrench(law(0, meas.x, meas.x_dot, then.x, x_dot, ref.x_ddot),
+                      law(1, meas.x, meas.x_dot, then.x, x_dot, ref.x_ddot))
         main_ok = aux_ok = True
         try:
             if self.task_law:
@@ -122,17 +155,20 @@ class Controller:
             else:
                 # paper eq. 5 in q: near type II the q feedback maps to X_ddot through
                 # K_q^-1 and back to M through K_q^-T, i.e. amplified by 1/sigma^2
-                main = mdl.main_torque(
-                    mp, law(0, meas.q, meas.q_dot, then.q, then.q_dot, ref.q_ddot),
-                    law(1, meas.q, meas.q_dot, then.q, then.q_dot, ref.q_ddot))
+                ax, ay = mdl.task_accel(mp.kq11, mp.kq12, mp.kq21, mp.kq22, mp.cq1, mp.cq2,
+                                        law(0, meas.q, meas.q_dot, then.q, q_dot, ref.q_ddot),
+                                        law(1, meas.q, meas.q_dot, then.q, q_dot, ref.q_ddot))
+                main = mdl.torque_for(mp.kq11, mp.kq12, mp.kq21, mp.kq22, wrench(ax, ay))
             main_ok = all(math.isfinite(v) for v in main)
         except ZeroDivisionError:  # exactly at the main drives' type II
             main_ok = False
         try:
-            aux = mdl.aux_torque(mp, law(0, meas.phi, meas.phi_dot, then.phi, then.phi_dot,
-                                         ref.phi_ddot),
-                                 law(1, meas.phi, meas.phi_dot, then.phi, then.phi_dot,
-                                     ref.phi_ddot))
+            ax, ay = mdl.task_accel(mp.kp11, mp.kp12, mp.kp21, mp.kp22, mp.cp1, mp.cp2,
+                                    law(0, meas.phi, meas.phi_dot, then.phi, phi_dot,
+                                        ref.phi_ddot),
+                                    law(1, meas.phi, meas.phi_dot, then.phi, phi_dot,
+                                        ref.phi_ddot))
+            aux = mdl.torque_for(mp.kp11, mp.kp12, mp.kp21, mp.kp22, wrench(ax, ay))
             aux_ok = all(math.isfinite(v) for v in aux)
         except ZeroDivisionError:  # exactly at the auxiliary drives' type II
             aux_ok = False
@@ -141,13 +177,23 @@ class Controller:
 
 
 def measured_from_joints(model: Model, t: float, q: Vec2, q_dot: Vec2, phi: Vec2,
-                         phi_dot: Vec2, previous_point: Vec2) -> Measured:
+                         phi_dot: Vec2, previous_point: Vec2, effort: Effort | None = None,
+                         fusion: EncoderFusion | None = None) -> Measured:
     """The controller's view of the plant: joint encoders only (q as read, the zero offsets
-    added here), output point estimated."""
+    added here), output point estimated (by ``fusion`` from both sets, if given); the
+    efforts as the drives echo them."""
     q = model.true_angles(q)
-    x, y = model.estimate_point(q[0], q[1], phi[0], phi[1], previous_point[0],
-                                previous_point[1])
-    mp = model.maps(x, y, 0.0, 0.0)
-    v = model.estimate_velocity(mp, q_dot[0], q_dot[1], phi_dot[0], phi_dot[1])
+    if fusion is None:
+        sets = None
+        x, y = model.estimate_point(q[0], q[1], phi[0], phi[1], previous_point[0],
+                                    previous_point[1])
+        mp = model.maps(x, y, 0.0, 0.0)
+        v = model.estimate_velocity(mp, q_dot[0], q_dot[1], phi_dot[0], phi_dot[1])
+    else:
+        sets = fusion.fuse(q[0], q[1], phi[0], phi[1], previous_point[0], previous_point[1])
+        x, y = sets.x, sets.y
+        mp = model.maps(x, y, 0.0, 0.0)
+        v = fusion.velocity(mp, q_dot[0], q_dot[1], phi_dot[0], phi_dot[1])
+        fusion.remember(x, y, v[0], v[1])
     return Measured(t, (q[0], q[1]), (q_dot[0], q_dot[1]), (phi[0], phi[1]),
-                    (phi_dot[0], phi_dot[1]), (x, y), v)
+                    (phi_dot[0], phi_dot[1]), (x, y), v, effort, sets)

@@ -152,6 +152,22 @@ class ControlParams:
         "int", 0, "steps", "how old the encoder readings are when the controller gets them "
         "(the drives' latency): the error is taken against the reference of that step",
         low=0, high=100)
+    velocity_filter_hz: float = _spec(
+        "float", 0.0, "Hz", "the drives' velocity filter (first-order, on differentiated "
+        "counts): the reference's rates pass the same filter before the error is taken "
+        "(core/observer.py); 0: the readings' rates are exact", low=0.0, high=1e5)
+    encoder_sigma_rad: tuple[float, float] = _spec(
+        "float_array", (0.0, 0.0), "rad", "standard deviation of a main (q) and an elbow "
+        "(phi) encoder reading (quantisation / sqrt(12) and noise): the output point is the "
+        "weighted least squares of both sets, a disagreeing set down-weighted and reported "
+        "(core/fusion.py); [0, 0]: the single-set estimate", size=2, low=0.0, high=0.1)
+    disturbance_observer_hz: float = _spec(
+        "float", 0.0, "Hz", "bandwidth of the task-space disturbance observer: the force "
+        "the drives' echoed efforts show beyond the model is added to the control law "
+        "(core/observer.py); 0: off", low=0.0, high=500.0)
+    disturbance_limit_n: float = _spec(
+        "float", 20.0, "N", "bound of the disturbance estimate, per axis", low=0.0,
+        high=1e4)
 
 
 @dataclass(frozen=True)

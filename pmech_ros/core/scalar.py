@@ -201,6 +201,12 @@ class Model:
         """Drive torques u with K^T u = W, for a joint set alone (K = K_q or K_phi)."""
         return _solve2_t(k11, k12, k21, k22, w[0], w[1])
 
+    @staticmethod
+    def task_accel(k11: float, k12: float, k21: float, k22: float, c1: float, c2: float,
+                   dd1: float, dd2: float) -> tuple[float, float]:
+        """X_ddot = K^-1 (joint_ddot - c) for a joint set (K_q, c_q or K_phi, c_phi)."""
+        return _solve2(k11, k12, k21, k22, dd1 - c1, dd2 - c2)
+
     def main_torque(self, mp: Maps, qdd1: float, qdd2: float) -> tuple[float, float]:
         """M = K_q^-T W(X_ddot), X_ddot = K_q^-1 (q_ddot - c_q) (= dynamics.main_torque)."""
         ax, ay = _solve2(mp.kq11, mp.kq12, mp.kq21, mp.kq22, qdd1 - mp.cq1, qdd2 - mp.cq2)

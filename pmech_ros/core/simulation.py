@@ -15,6 +15,7 @@ import numpy as np
 
 from . import trajectory as traj
 from .control import Controller, Reference, Requests, gains, measured_from_joints
+from .fusion import fusion_of
 from .kinematics import Array, Geometry
 from .params import Params
 from .plant import JointSample, Plant, initial_state
@@ -51,6 +52,7 @@ class Loop:
         self.path_report = traj.check_path(self.geom, self.mode, self.law, self.n_steps * self.dt,
                                            float(params.simulation.rate_hz))
         self.model = Model(params)
+        self.fusion = fusion_of(params, self.model)
         self.controller = Controller(params)
         self.supervisor = Supervisor(params)
         ref0 = self.reference(0)
@@ -63,7 +65,8 @@ class Loop:
 
     def control(self, ref: Reference, js: JointSample) -> tuple[Requests, Command]:
         meas = measured_from_joints(self.model, js.t, js.q, js.q_dot, js.phi, js.phi_dot,
-                                    self.previous_x)
+                                    self.previous_x, (*js.effort_main, *js.effort_aux),
+                                    self.fusion)
         self.previous_x = meas.x
         req = self.controller.step(ref, meas)
         return req, self.supervisor.step(req, meas)
@@ -99,6 +102,8 @@ def simulate(params: Params, progress: Callable[[int, int], None] | None = None,
     series = np.array(rows)
     summary = summarize(params, series, loop.path_report["singular_crossings"])
     summary["events"] = [e.as_dict() for e in loop.supervisor.events]
+    if loop.fusion is not None:
+        summary["encoder_sets"] = loop.controller.agreement.as_dict()
     return summary, series
 
 

@@ -34,6 +34,7 @@ from trajectory_msgs.msg import JointTrajectory
 from ..core import simulation as sim
 from ..core import trajectory as traj
 from ..core.control import Controller, Reference, measured_from_joints
+from ..core.fusion import fusion_of
 from ..core.kinematics import UnreachableError
 from ..core.monitors import FollowingErrorWindow
 from ..core.params import Params
@@ -53,6 +54,7 @@ class ControllerNode(PmechNode):
     def __init__(self, **kw: Any):
         super().__init__("controller_node", **kw)
         self.core = Controller(self.params)
+        self.fusion = fusion_of(self.params, self.core.model)
         self.refs: dict[int, Reference] = {}
         self.unchecked: set[int] = set()  # streamed steps not yet checked (at their use)
         self.streamed = False  # a horizon has come: a missing step means it ran dry
@@ -90,7 +92,7 @@ class ControllerNode(PmechNode):
         self.create_timer(0.005, self.watchdog)
 
     def on_params(self, params: Params) -> None:
-        self.core = type(self.core)(params)  # new gains; the controller holds no other state
+        self.core.retune(params)  # new gains; the observer and the delay line keep their state
 
     def bad_reference(self, ref: Reference) -> str | None:
         """Why a reference cannot be tracked (None: it can)."""
@@ -275,8 +277,10 @@ class ControllerNode(PmechNode):
         ref, js = self.refs[k], self.states.pop(k)
         self.state_wait.pop(k, None)
         self.last_ref = ref if self.holding is None else self.last_ref
+        effort = (None if js.effort_main is None or js.effort_aux is None
+                  else (*js.effort_main, *js.effort_aux))
         meas = measured_from_joints(self.core.model, k * self.dt, js.q, js.q_dot, js.phi,
-                                    js.phi_dot, self.previous_x)
+                                    js.phi_dot, self.previous_x, effort, self.fusion)
         self.previous_x = meas.x
         if self.holding is not None and self.brake is not None and math.dist(
                 meas.x, ref.x) > REANCHOR_M:
@@ -322,6 +326,23 @@ class ControllerNode(PmechNode):
         level = WARN if self.holding else OK
         message = values["reference"]
         values["following error max m"] = self.window.max_m
+        obs = self.core.observer
+        if obs.active:
+            values["disturbance estimate n"] = list(obs.estimate)
+            if obs.updates == 0 and self.last_k > 10:
+                level = max(level, WARN)
+                message = (f"{message}; disturbance observer idle: joint_states carry no "
+                           "effort (the applied torques)")
+        if self.fusion is not None:
+            a = self.core.agreement
+            values.update({"encoder q residual max m": a.residual_q_max_m,
+                           "encoder phi residual max m": a.residual_phi_max_m,
+                           "encoder q down-weighted steps": a.downweighted_q,
+                           "encoder phi down-weighted steps": a.downweighted_phi})
+            if a.downweighted_q or a.downweighted_phi:
+                level = max(level, WARN)
+                message = (f"{message}; an encoder set disagrees (down-weighted: q "
+                           f"{a.downweighted_q}, phi {a.downweighted_phi} steps)")
         if self.last_state_wall is not None and now - self.last_state_wall > self.stale_s:
             values["plant"] = "stale (plant or drive driver gone?): not commanding"
             level = ERROR
