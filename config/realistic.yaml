@@ -27,3 +27,5 @@
       main_law: task                           # feedback not amplified as 1/sigma^2 near type II
       velocity_filter_hz: 300.0                # the drives' rate filter: the reference passes it too
       disturbance_observer_hz: 40.0            # the payload, J and friction the model lacks
+    supervisor:
+      handover_lead_s: 0.01                    # predictive: the blend is done before |M| climbs

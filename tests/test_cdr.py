@@ -128,7 +128,8 @@ def test_every_per_step_layout_round_trips_through_rclpy():
             L.JointStates(k, v2(), v2(), v2(), v2(), v2(), v2()),
             L.JointStates(k, v2(), v2(), v2(), v2()),  # a driver that sends no efforts
             L.ReferenceSample(k, Reference(t, *(v2() for _ in range(9)))),
-            L.TorqueRequest(k, Requests(t, v2(), v2(), v2(), k % 2 == 0, k % 3 == 0),
+            L.TorqueRequest(k, Requests(t, v2(), v2(), v2(), k % 2 == 0, k % 3 == 0,
+                                        rng.uniform(0, 100)),
                             Measured(t, *(v2() for _ in range(6)))),
             L.DriveCommand(k, v2(), v2()),
         ]
@@ -216,3 +217,18 @@ def test_trajectory_span_reads_the_steps_a_horizon_covers_without_its_points():
     assert cdr.trajectory_span(data) == (7_000_000, 13)
     assert cdr.trajectory_span(data[:20]) is None  # cut in the names
     assert cdr.trajectory_span(b"\x00\x00" + data[2:]) is None  # not little-endian XCDR1
+
+
+def test_a_torque_request_without_m_ahead_reads_as_no_look_ahead():
+    """Bags recorded before the predictive handover carry six names: they decode, with
+    main_ahead 0 (the supervisor then decides on the present request alone)."""
+    from pmech_ros.interfaces import layouts as L
+    names = L.REQUEST_NAMES
+    data = cdr.encode(L.ns_of_step(7, 1000.0), names, tuple(range(6)), (0.0,) * 6,
+                      (1.0, 2.0, 3.0, 4.0, 5.0, 6.0))
+    req = L.TorqueRequest.decode(L.decode_joint_state(data), 1000.0)
+    assert req.k == 7 and req.requests.main == (1.0, 2.0) and req.requests.main_ahead == 0.0
+    with_ahead = L.TorqueRequest(7, req.requests.__class__(
+        req.requests.t, (1.0, 2.0), (3.0, 4.0), (5.0, 6.0), True, True, 42.0), req.measured)
+    back = L.TorqueRequest.decode(L.decode_joint_state(with_ahead.encode(1000.0)), 1000.0)
+    assert back.requests.main_ahead == 42.0

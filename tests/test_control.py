@@ -116,6 +116,25 @@ def test_hysteresis_and_dwell_prevent_chatter():
     assert len(sup.events) == 1  # on once; 29 N m is not below the 15 N m return level
 
 
+def test_a_huge_request_cannot_slow_the_blend():
+    """Near type II the main request explodes (the MuJoCo run: -268 N m, in-in 5974 N m):
+    the blend runs on what the drives can apply, so it completes within limit / max_step
+    steps (6) of the 5 ms ramp, and no step of the applied torque exceeds max_step."""
+    sup = Supervisor(P.resolve({}))
+    x = meas_at([0.0, 0.3])
+    out = []
+    for k in range(12):
+        out.append(sup.step(ctl.Requests(k * 1e-3, (5000.0, -5000.0), (2.0, 2.0), (0, 0),
+                                         True, True), x))
+    blends = [c.blend for c in out]
+    assert sup.authority == AUX
+    # the switch step, then 6 (rounding may need a seventh); the old rate, 10 / 5000 per
+    # step, took 500
+    assert blends.index(1.0) <= 8, blends
+    steps = np.abs(np.diff([c.main + c.aux for c in out], axis=0))
+    assert steps.max() <= 10.0 + 1e-9
+
+
 def test_bumpless_blend_limits_the_torque_step():
     sup = Supervisor(P.resolve({}))
     x = meas_at([0.0, 0.3])
@@ -126,3 +145,24 @@ def test_bumpless_blend_limits_the_torque_step():
     steps = np.abs(np.diff([c.main + c.aux for c in out], axis=0))
     assert steps.max() <= 10.0 + 1e-9  # supervisor.max_switch_step_nm
     assert out[-1].main == (0.0, 0.0) and out[-1].aux == (2.0, 2.0)
+
+
+def test_predictive_handover_finishes_the_blend_before_the_request_climbs():
+    """supervisor.handover_lead_s: the feed-forward 10 ms ahead on the reference counts as a
+    request. The blend (5 ms) is then complete while the main request is still below the
+    handover threshold, the main drives' peak falls from 29.7 to ~22.5 N m, the same two
+    handovers happen (earlier), and the tracking is no worse."""
+    base = P.resolve({})
+    reactive, _ = sim.simulate(base)
+    lead = P.override(base, **{"supervisor.handover_lead_s": 0.01})
+    summary, series = sim.simulate(lead)
+    c = {n: series[:, i] for i, n in enumerate(sim.COLUMNS)}
+    assert len(summary["handovers"]) == len(reactive["handovers"]) == 2
+    for ours, theirs in zip(summary["handovers"], reactive["handovers"], strict=True):
+        assert theirs["t_on"] - 0.012 < ours["t_on"] < theirs["t_on"]
+        # at the first step of full auxiliary authority the main request was still low
+        done = np.flatnonzero((c["t"] >= ours["t_on"]) & (c["blend"] >= 1.0))[0]
+        assert max(abs(c["m1_req"][done]), abs(c["m2_req"][done])) < 30.0
+    assert max(summary["peak_main_torque_nm"]) < 0.8 * max(reactive["peak_main_torque_nm"])
+    assert summary["max_tracking_error_m"] <= reactive["max_tracking_error_m"]
+    assert "ahead" in summary["events"][0]["reason"]

@@ -32,6 +32,7 @@ def gains(zeta: float, settling_time_s: float) -> tuple[float, float]:
 
 
 Vec2 = tuple[float, float]
+AHEAD_SINGULAR = 1e9  # N m: main_ahead where the reference ahead is at the main type II
 
 
 @dataclass(frozen=True)
@@ -74,7 +75,8 @@ class Requests:
     ``main``: M if the main drives alone act (CT in q); ``aux``: M* if the auxiliary drives alone
     act, main drives torque-free (CT in phi); ``task_force``: W of a task-space CT law, for the
     redundant allocation. Non-finite requests (at a set's own singularity) are reported as 0
-    with ``aux_valid`` / ``main_valid`` False.
+    with ``aux_valid`` / ``main_valid`` False. ``main_ahead``: the largest feed-forward |M|
+    of the main drives at the reference ``supervisor.handover_lead_s`` ahead.
     """
 
     t: float
@@ -83,6 +85,9 @@ class Requests:
     task_force: Vec2
     main_valid: bool
     aux_valid: bool
+    # the main drives' feed-forward |M| at the reference supervisor.handover_lead_s ahead
+    # (0: no look-ahead; AHEAD_SINGULAR: singular there), for the predictive handover
+    main_ahead: float = 0.0
 
 
 class Controller:
@@ -116,7 +121,23 @@ class Controller:
         when there is no measurement delay)."""
         return self.past[0]
 
-    def step(self, ref: Reference, meas: Measured) -> Requests:
+    def feed_forward_peak(self, ref: Reference) -> float:
+        """max |M| the main drives alone need to follow ``ref`` exactly (inverse dynamics
+        at the reference's own state; AHEAD_SINGULAR at their type II)."""
+        mdl = self.model
+        try:
+            mp = mdl.maps(ref.x[0], ref.x[1], ref.x_dot[0], ref.x_dot[1])
+            w = mdl.task_force(mp, ref.x_ddot[0], ref.x_ddot[1])
+            m = mdl.torque_for(mp.kq11, mp.kq12, mp.kq21, mp.kq22, w)
+        except (ZeroDivisionError, ValueError):
+            return AHEAD_SINGULAR
+        peak = max(abs(m[0]), abs(m[1]))
+        return min(peak, AHEAD_SINGULAR) if math.isfinite(peak) else AHEAD_SINGULAR
+
+    def step(self, ref: Reference, meas: Measured, ahead: Reference | None = None
+             ) -> Requests:
+        """This step's requests; ``ahead``: the reference ``supervisor.handover_lead_s``
+        later, if known (the predictive handover)."""
         g0, g1 = self.gamma0, self.gamma1
         mdl = self.model
         # readings d periods old are compared with the reference of their own step (else the
@@ -173,7 +194,8 @@ class Controller:
         except ZeroDivisionError:  # exactly at the auxiliary drives' type II
             aux_ok = False
         return Requests(ref.t, main if main_ok else (0.0, 0.0), aux if aux_ok else (0.0, 0.0),
-                        task, main_ok, aux_ok)
+                        task, main_ok, aux_ok,
+                        0.0 if ahead is None else self.feed_forward_peak(ahead))
 
 
 def measured_from_joints(model: Model, t: float, q: Vec2, q_dot: Vec2, phi: Vec2,

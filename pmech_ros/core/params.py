@@ -210,6 +210,10 @@ class SupervisorParams:
     ramp_s: float = _spec(
         "float", 0.005, "s", "bumpless transfer blend time", low=0.0, high=1.0, runtime=True
     )
+    handover_lead_s: float = _spec(
+        "float", 0.0, "s", "predictive handover: the main drives' feed-forward torque this far "
+        "ahead on the reference counts as a request (the blend is done before the request "
+        "climbs); 0: reactive, as the paper", low=0.0, high=1.0)
     max_switch_step_nm: float = _spec(
         "float",
         10.0,

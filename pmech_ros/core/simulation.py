@@ -53,6 +53,8 @@ class Loop:
                                            float(params.simulation.rate_hz))
         self.model = Model(params)
         self.fusion = fusion_of(params, self.model)
+        self.lead_steps = round(float(params.supervisor.handover_lead_s)
+                                * float(params.simulation.rate_hz))
         self.controller = Controller(params)
         self.supervisor = Supervisor(params)
         ref0 = self.reference(0)
@@ -68,8 +70,15 @@ class Loop:
                                     self.previous_x, (*js.effort_main, *js.effort_aux),
                                     self.fusion)
         self.previous_x = meas.x
-        req = self.controller.step(ref, meas)
+        req = self.controller.step(ref, meas, self.ahead_of(ref))
         return req, self.supervisor.step(req, meas)
+
+    def ahead_of(self, ref: Reference) -> Reference | None:
+        """The reference supervisor.handover_lead_s after ``ref`` (None: no look-ahead)."""
+        j = round(ref.t / self.dt) + self.lead_steps
+        if self.lead_steps == 0 or j > self.n_steps:  # as the cell: none past the last step
+            return None
+        return self.reference(j)
 
 
 def row(ref: Reference, js: JointSample, req: Requests, cmd: Command, model: Model

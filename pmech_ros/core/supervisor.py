@@ -125,6 +125,7 @@ class Supervisor:
         self.off_torque = float(params.supervisor.return_torque_nm)
         self.dwell = float(params.supervisor.min_dwell_s)
         self.ramp = float(params.supervisor.ramp_s)
+        self.lead = float(params.supervisor.handover_lead_s)
         self.max_step = float(params.supervisor.max_switch_step_nm)
         self.aux_min_sigma = float(params.supervisor.aux_min_sigma)
         self.main_min_sigma = float(params.supervisor.main_min_sigma)
@@ -173,23 +174,32 @@ class Supervisor:
     def _handover(self, t: float, dt: float, req: Requests, main_sigma: float,
                   aux_sigma: float) -> tuple[Vec2, Vec2]:
         peak = max(abs(req.main[0]), abs(req.main[1])) if req.main_valid else math.inf
+        # predictive: the feed-forward the path will ask for handover_lead_s from now
+        # counts as today's request, so the blend is done before the request climbs
+        ahead = req.main_ahead
         aux_ok = req.aux_valid and aux_sigma >= self.aux_min_sigma
         dwelt = t - self.last_switch >= self.dwell
         if self.authority == MAIN:
             if peak > self.on_torque and aux_ok and dwelt:
                 self._switch(t, AUX, f"|M| request {peak:.3g} N m > {self.on_torque:g} N m")
+            elif ahead > self.on_torque and aux_ok and dwelt:
+                self._switch(t, AUX, f"|M| ahead {ahead:.3g} N m > {self.on_torque:g} N m "
+                             f"(in {self.lead:g} s)")
         elif not aux_ok:
             self._switch(t, MAIN, f"auxiliary drives near singular (sigma {aux_sigma:.3g})")
-        elif peak < self.off_torque and main_sigma >= self.main_min_sigma and dwelt:
+        elif (max(peak, ahead) < self.off_torque and main_sigma >= self.main_min_sigma
+              and dwelt):
             self._switch(t, MAIN, f"|M| request {peak:.3g} N m < {self.off_torque:g} N m")
         target = 1.0 if self.authority == AUX else 0.0
+        # blend the requests as each set's drives can apply them (saturated): a request
+        # that explodes near type II (thousands of N m) then cannot slow the blend below
+        # max_step / limit per step (1/6 with the paper's 10 and 60 N m)
+        main, aux = saturate(req.main, self.limit), saturate(req.aux, self.aux_limit)
         if self.blend != target:
             # blend rate: the ramp time, and never more than max_step N m per step on any drive
-            size = max(abs(req.main[0]), abs(req.main[1]), abs(req.aux[0]), abs(req.aux[1]),
-                       1e-9)
+            size = max(abs(main[0]), abs(main[1]), abs(aux[0]), abs(aux[1]), 1e-9)
             ds = min(dt / self.ramp if self.ramp > 0 else 1.0, self.max_step / size)
             step = ds if target > self.blend else -ds
             self.blend = min(1.0, max(0.0, self.blend + step))
         b = self.blend
-        return ((1.0 - b) * req.main[0], (1.0 - b) * req.main[1]), (b * req.aux[0],
-                                                                     b * req.aux[1])
+        return ((1.0 - b) * main[0], (1.0 - b) * main[1]), (b * aux[0], b * aux[1])

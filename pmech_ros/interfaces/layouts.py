@@ -47,6 +47,9 @@ JOINTS = ("q1", "q2", "phi1", "phi2")
 # the reference and the torque request carry both joint sets and the output point (x, y)
 REFERENCE_NAMES = (*JOINTS, "x", "y")
 REQUEST_NAMES = (*JOINTS, "x", "y")
+# and, last, the predicted main feed-forward |M| (effort; position and velocity 0): older
+# senders leave it out, which reads as no look-ahead
+AHEAD_NAME = "m_ahead"
 # frame_id of a torque request: the joint sets whose request is not finite (exactly singular)
 MAIN_SINGULAR, AUX_SINGULAR = "main_singular", "aux_singular"
 LOST = "lost_control"  # torque_request flag: the controller's following-error window tripped
@@ -234,19 +237,22 @@ class TorqueRequest:
         req, m = self.requests, self.measured
         flags = [n for n, ok in ((MAIN_SINGULAR, req.main_valid), (AUX_SINGULAR, req.aux_valid),
                                  (LOST, not self.lost_control)) if not ok]
-        return cdr.encode(ns_of_step(self.k, rate_hz), REQUEST_NAMES, (*m.q, *m.phi, *m.x),
-                          (*m.q_dot, *m.phi_dot, *m.x_dot),
-                          (*req.main, *req.aux, *req.task_force), frame_id=",".join(flags))
+        return cdr.encode(ns_of_step(self.k, rate_hz), (*REQUEST_NAMES, AHEAD_NAME),
+                          (*m.q, *m.phi, *m.x, 0.0), (*m.q_dot, *m.phi_dot, *m.x_dot, 0.0),
+                          (*req.main, *req.aux, *req.task_force, req.main_ahead),
+                          frame_id=",".join(flags))
 
     @classmethod
     def decode(cls, msg: JointStateData, rate_hz: float) -> TorqueRequest:
-        f = read_joints(msg, REQUEST_NAMES, ("position", "velocity", "effort"))
+        names = (*REQUEST_NAMES, AHEAD_NAME) if AHEAD_NAME in msg.name else REQUEST_NAMES
+        f = read_joints(msg, names, ("position", "velocity", "effort"))
         p, v, e = f["position"], f["velocity"], f["effort"]
         flags = msg.frame_id.split(",")
         k = step_of_ns(msg.stamp_ns, rate_hz)
         t = time_of_step(k, rate_hz)
+        ahead = e[6] if len(e) > 6 else 0.0
         req = Requests(t, _pair(e, 0), _pair(e, 2), _pair(e, 4), MAIN_SINGULAR not in flags,
-                       AUX_SINGULAR not in flags)
+                       AUX_SINGULAR not in flags, ahead)
         meas = Measured(t, _pair(p, 0), _pair(v, 0), _pair(p, 2), _pair(v, 2), _pair(p, 4),
                         _pair(v, 4))
         return cls(k, req, meas, LOST in flags)

@@ -55,6 +55,8 @@ class ControllerNode(PmechNode):
         super().__init__("controller_node", **kw)
         self.core = Controller(self.params)
         self.fusion = fusion_of(self.params, self.core.model)
+        self.lead_steps = round(float(self.params.supervisor.handover_lead_s)
+                                * float(self.params.simulation.rate_hz))
         self.refs: dict[int, Reference] = {}
         self.unchecked: set[int] = set()  # streamed steps not yet checked (at their use)
         self.streamed = False  # a horizon has come: a missing step means it ran dry
@@ -297,7 +299,7 @@ class ControllerNode(PmechNode):
         # judged against step k's own reference: a stand-in from an earlier step is behind by
         # the speed times its age (0.7 mm a period at the paper's peak), which is no tracking
         # error; the controller's own stop is judged by its re-anchoring
-        req = self.core.step(ref, meas)
+        req = self.core.step(ref, meas, self.ahead_of(k))
         if self.holding is None and not stand_in and k <= self.final_step:
             # a reading control.measurement_delay_steps old is judged against the reference
             # of its own step (the controller's delay match), not against step k's
@@ -315,6 +317,14 @@ class ControllerNode(PmechNode):
             del self.refs[old]
             self.unchecked.discard(old)
         self.stand_ins = {s for s in self.stand_ins if s > k}
+
+    def ahead_of(self, k: int) -> Reference | None:
+        """The reference supervisor.handover_lead_s after step k, from the horizon (as
+        offline: none past the job's last step; none while stopping or holding)."""
+        j = k + self.lead_steps
+        if self.lead_steps == 0 or j > self.final_step or self.holding is not None:
+            return None
+        return self.refs.get(j)
 
     def diagnose(self) -> None:
         now = time.monotonic()
