@@ -39,6 +39,7 @@ setup(
             "loop_container = pmech_ros.nodes.loop_container:main",
             "lifecycle_manager = pmech_ros.nodes.manager:main",
             "drive_driver = pmech_ros.drivers.driver_node:main",
+            "job_queue_node = pmech_ros.cli.job:queue_main",
         ],
     },
 )

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +14,10 @@ import numpy as np
 from .common import UsageError, load_config
 
 def cmd_job(args: argparse.Namespace) -> None:
+    if args.serve:
+        return serve_queue(args)
+    if args.file is None:
+        raise UsageError("give a job FILE (or --serve for the job queue)")
     from ..core import dxf, gcode
     from ..core import job as J
     from ..core.planner import PlanError
@@ -105,6 +110,35 @@ def through_cell(args: argparse.Namespace, p: Any, path: Path, moves: Any, out: 
     return J.JobRun(summary, series, loop)
 
 
+def serve_queue(args: argparse.Namespace) -> None:
+    """``pmech job --serve``: the job queue (nodes/job_queue_node.py) until SIGINT; each job
+    runs as ``pmech job FILE --cell`` with this command's --config, --set and --mode."""
+    from .common import config_paths
+    if args.file is not None:
+        raise UsageError("--serve takes jobs on job_queue/submit, not a FILE")
+    p = load_config(args.config, args.set)  # a bad config fails here, with its key
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    child = [*(a for c in config_paths(args.config) for a in ("--config", str(c))),
+             *(a for item in args.set for a in ("--set", item)), "--mode", args.mode,
+             *(["--namespace", args.namespace] if args.namespace else [])]
+    from ..nodes.job_queue_node import serve
+    print(f"pmech job --serve: jobs on {args.namespace or ''}/job_queue/submit (a file path), "
+          f"status on job_queue/status, job_queue/cancel and job_queue/clear (Trigger); "
+          f"records in {out}", file=sys.stderr, flush=True)
+    serve(p, child, out, args.namespace or "")
+
+
+def queue_main() -> int:
+    """Console script ``job_queue_node``: ``pmech job --serve`` with these arguments (a
+    ``--ros-args`` tail, as ``ros2 run`` adds it, is left out)."""
+    from .main import main
+    argv = sys.argv[1:]
+    if "--ros-args" in argv:
+        argv = argv[:argv.index("--ros-args")]
+    return main(["job", "--serve", *argv])
+
+
 def add_parser(sub: Any, common_config: Any) -> None:
     sp = sub.add_parser("job", help="a G-code or DXF job offline: contour error, cycle time",
                         description="Plans a G-code or DXF job (corner blends within "
@@ -114,7 +148,11 @@ def add_parser(sub: Any, common_config: Any) -> None:
                         "off on G0 and whenever the authority is not tracking), and writes "
                         "summary.json and job.csv.")
     common_config(sp)
-    sp.add_argument("file", help="G-code (.nc, .gcode, .ngc) or DXF (.dxf) file")
+    sp.add_argument("file", nargs="?", help="G-code (.nc, .gcode, .ngc) or DXF (.dxf) file")
+    sp.add_argument("--serve", action="store_true", help="the job queue: take jobs (file "
+                    "paths) on job_queue/submit and run them one at a time through the cell "
+                    "(--mode), each into OUT/NNN_name; status on job_queue/status, "
+                    "job_queue/cancel and job_queue/clear services (std_srvs/Trigger)")
     sp.add_argument("--out", required=True, help="output folder")
     sp.add_argument("--force", action="store_true", help="overwrite an existing output")
     sp.add_argument("--cell", action="store_true", help="run it through the ROS cell "

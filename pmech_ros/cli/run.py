@@ -36,7 +36,7 @@ from ..core.params import Params
 from ..nodes import TEARDOWN_MARK
 from ..rt.env import ros_env
 from ..rt.fifo_guard import DROPPED, FifoGuard
-from ..rt.proc import cpu_s, rss_mb
+from ..rt.proc import cpu_s, progress_of, rss_mb
 
 
 
@@ -162,20 +162,6 @@ class Cell:
     def tail(self, name: str, lines: int = 8) -> str:
         text = (self.logs / f"{name}.log").read_text(errors="replace").splitlines()
         return "\n".join(text[-lines:])
-
-
-def progress_of(log: Path) -> int:
-    try:
-        text = log.read_text(errors="replace")
-    except OSError:
-        return 0
-    i = text.rfind("progress ")
-    if i < 0:
-        return 0
-    try:
-        return int(text[i + 9:].split("/")[0])
-    except ValueError:
-        return 0
 
 
 def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int

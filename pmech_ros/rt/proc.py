@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 
 def _stat_fields(path: str) -> list[str]:
@@ -61,3 +62,19 @@ def cpu_model() -> str:
     except OSError:
         pass
     return "unknown"
+
+
+def progress_of(log: Path) -> int:
+    """The last step a node logged as ``progress k/n`` (the plant does, every so often), 0
+    before the first: how far a cell run has come, from its log file alone."""
+    try:
+        text = log.read_text(errors="replace")
+    except OSError:
+        return 0
+    i = text.rfind("progress ")
+    if i < 0:
+        return 0
+    try:
+        return int(text[i + 9:].split("/")[0])
+    except ValueError:
+        return 0
