@@ -116,6 +116,17 @@ def test_identify_a_realistic_bag_after_calibration(tmp_path):
         assert max(run["peak_main_torque_nm"]) < run["torque_limit_nm"]
         assert max(run["peak_aux_torque_nm"]) < run["aux_torque_limit_nm"]
         assert len(run["handovers"]) == 2
+    # issue 14's target for jobs on the realistic plant: <= 25 um of contour error, the
+    # bracket (radii, holes, slot) and the lettering (sharp corners: a stop and a start,
+    # Coulomb friction reversing, at each)
+    from pmech_ros.core import job as J
+    jobs = ROOT / "config" / "jobs"
+    for name in ("bracket.nc", "lettering.nc"):
+        p = _with_truth(P.load_files([PAPER, jobs / "bracket.yaml", REALISTIC, calibrated,
+                                      tmp_path / "identified.yaml"]), truth)
+        run = J.run(p, J.load_moves(p, str(jobs / name))).summary
+        assert run["result"] == "ok" and run["contour_error_max_m"] <= 25e-6, (
+            name, run["contour_error_max_m"])
 
 
 def _with_truth(p: P.Params, truth: P.Params) -> P.Params:
