@@ -175,6 +175,9 @@ def cmd_bench(args: argparse.Namespace) -> None:
     if args.what in ("driver", "all"):
         from .driver import bench_driver
         sections.append(bench_driver(args.runs))
+    if args.what in ("kill", "all"):
+        from .kill import bench_kill
+        sections.append(bench_kill(args.runs))
     if args.what in ("bag", "all"):
         from .cell import bench_bag
         sections.append(bench_bag())

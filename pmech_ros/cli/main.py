@@ -342,14 +342,14 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("bench", help="benchmarks that print figures",
                         description="Speed figures with baselines measured in the same run.")
     sp.add_argument("what", choices=("kinematics", "simulate", "planner", "cell", "layouts",
-                                     "driver", "bag", "soak", "all"),
+                                     "driver", "kill", "bag", "soak", "all"),
                     help="which benchmark")
     sp.add_argument("--out", help="write a markdown report")
     sp.add_argument("--duration", type=POSITIVE, default=600.0, help="soak length, s")
     sp.add_argument("--points", type=COUNT, default=1_000_000,
                     help="points of the kinematics benchmark")
     sp.add_argument("--runs", type=COUNT, default=10,
-                    help="runs of each layout (layouts) or way (driver)")
+                    help="runs of each layout (layouts), way (driver) or kill (kill)")
     sp.set_defaults(func=_lazy("bench.micro", "cmd_bench"))
     return ap
 
