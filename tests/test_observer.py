@@ -117,3 +117,22 @@ def test_the_filter_on_the_reference_removes_the_rate_filters_lag(hz):
         assert s["max_tracking_error_m"] < 1.0e-6
     else:
         assert s["max_tracking_error_m"] > 1.0e-5
+
+
+def test_a_skipped_state_re_anchors_instead_of_reading_a_false_acceleration():
+    """A realtime loop that answers the newest state may skip some: the difference of two
+    rates 5 periods apart is not one period's acceleration. The observer skips that pair
+    (the estimate unchanged), then goes on from the new reading."""
+    from pmech_ros.core.observer import DisturbanceObserver
+    model = Model(BASE)
+    obs = DisturbanceObserver(model, 40.0, 20.0, 1e-3, 0)
+    mp = model.maps(0.0, 0.3, 0.1, 0.0)
+    effort = (1.0, -1.0, 0.0, 0.0)
+    for k in range(5):
+        obs.update(mp, (0.1, 0.0), effort, k * 1e-3)
+    before = obs.estimate
+    updates = obs.updates
+    obs.update(mp, (0.6, 0.0), effort, 9e-3)  # 5 periods later, moved on meanwhile
+    assert obs.estimate == before and obs.updates == updates
+    obs.update(mp, (0.6, 0.0), effort, 10e-3)  # the next period: used again
+    assert obs.updates == updates + 1

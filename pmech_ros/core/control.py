@@ -157,7 +157,7 @@ class Controller:
         def law(i: int, pos: Vec2, vel: Vec2, rpos: Vec2, rvel: Vec2, racc: Vec2) -> float:
             return ct_acceleration(pos[i], vel[i], rpos[i], rvel[i], racc[i], g0, g1)
 
-        dx, dy = self.observer.update(mp, meas.x_dot, meas.effort)
+        dx, dy = self.observer.update(mp, meas.x_dot, meas.effort, meas.t)
         if meas.sets is not None:
             self.agreement.add(meas.sets)
 

@@ -56,6 +56,7 @@ class DisturbanceObserver:
         self.efforts: deque[Effort] = deque(maxlen=delay_steps + 1)
         self.previous_velocity: Vec2 | None = None
         self.previous_maps: Maps | None = None
+        self.previous_t: float | None = None
         self.estimate: Vec2 = (0.0, 0.0)
         self.updates = 0
 
@@ -67,17 +68,25 @@ class DisturbanceObserver:
         self.efforts.clear()
         self.previous_velocity = None
         self.previous_maps = None
+        self.previous_t = None
         self.estimate = (0.0, 0.0)
 
-    def update(self, mp: Maps, velocity: Vec2, effort: Effort | None) -> Vec2:
-        """One step: maps and velocity at the measured point, the efforts echoed this step
-        (None: the drives report none; the estimate is kept as it is)."""
+    def update(self, mp: Maps, velocity: Vec2, effort: Effort | None, t: float) -> Vec2:
+        """One step at time t: maps and velocity at the measured point, the efforts echoed
+        this step (None: the drives report none; the estimate is kept as it is). A reading
+        that is not the next period's (a realtime loop that skipped states) only re-anchors:
+        the difference of two rates that far apart is no period's acceleration."""
         if not self.active or effort is None:
             return self.estimate
+        consecutive = self.previous_t is not None and abs(t - self.previous_t - self.dt) < (
+            0.25 * self.dt)
+        self.previous_t = t
+        if not consecutive:
+            self.efforts.clear()
         self.efforts.append(effort)
         before, self.previous_velocity = self.previous_velocity, velocity
         then, self.previous_maps = self.previous_maps, mp
-        if (before is None or then is None
+        if (not consecutive or before is None or then is None
                 or len(self.efforts) < self.efforts.maxlen):  # type: ignore[operator]
             return self.estimate
         # the torques held over the period between the two readings against the mean
