@@ -128,7 +128,7 @@ def test_the_queue_on_ros_runs_refuses_and_cancels(tmp_path):
         assert float(canceled["progress"]) < 0.9
         assert (out / "003_long" / "cell" / "bag").is_dir()
         log = (out / "003_long" / "job.log").read_text()
-        assert "controlled stop" in log, log[-2000:]
+        assert "controlled stop: braked along the path" in log, log[-2000:]
         # the beam: on while it cut, off by the end of the stop
         from pmech_ros.bag.reader import laser_from_bag
         beam = laser_from_bag(out / "003_long" / "cell" / "bag", 1000.0, "")

@@ -3,6 +3,8 @@ configure checks their parameters, activate starts the run, deactivate of the su
 controlled stop to rest and a hold, an error in a transition is FAULT (torque-free)."""
 
 import math
+
+import numpy as np
 import time
 
 import pytest
@@ -39,8 +41,10 @@ def test_unconfigured_until_managed_then_a_controlled_stop_to_rest(tmp_path):
     manager = Manager(rate_hz=RATE, domain_id=domain)
     states, points = [], []
     manager.node.create_subscription(JointState, "joint_states", states.append, 100)
-    manager.node.create_subscription(PointStamped, "output_point",
-                                     lambda m: points.append((m.point.x, m.point.y)), 100)
+    stamps = []
+    manager.node.create_subscription(PointStamped, "output_point", lambda m: (
+        points.append((m.point.x, m.point.y)),
+        stamps.append(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9)), 100)
     try:
         manager.wait_for(timeout=60.0, alive=lambda: all(p.poll() is None for p in procs))
         assert manager.state("plant_node") == manager.state("supervisor_node") == "unconfigured"
@@ -50,8 +54,26 @@ def test_unconfigured_until_managed_then_a_controlled_stop_to_rest(tmp_path):
         assert manager.state("plant_node") == manager.state("supervisor_node") == "active"
         spin_for(manager, 3.0)
         assert len(states) > RATE  # running
+        # stop in the middle of the line, at speed (near its ends the path is slow)
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end and not (points and abs(points[-1][1] - 0.35) < 0.2):
+            manager.executor.spin_once(timeout_sec=0.005)
+        m0 = len(points)
         outcome = manager.controlled_stop(timeout=5.0)
-        assert outcome == "controlled stop: at rest, held", outcome
+        # first the controller brakes along the path (x = 0 here: the paper's line), then
+        # the supervisor's own stop finds it at rest and holds
+        assert outcome.startswith("controlled stop: braked along the path (braking along "
+                                  "the path from "), outcome
+        assert outcome.endswith("at rest; at rest, held"), outcome
+        # ... at a constant 2 m/s^2 (supervisor.stop_deceleration_m_s2), as the path stop's
+        # law says (the supervisor's joint damping would decelerate as the speed falls)
+        t, y = np.array(stamps[m0:]), np.array([p[1] for p in points[m0:]])
+        moving = np.flatnonzero(np.abs(np.diff(y)) > 1e-5)
+        assert moving.size > 10, (t, y)
+        cut = slice(int(moving[2]), int(moving[-3]))  # clear of the stop's ends
+        accel = 2 * np.polyfit(t[cut] - t[cut][0], y[cut], 2)[0]
+        assert abs(abs(accel) - 2.0) < 0.1, accel
+        assert max(abs(p[0]) for p in points[m0:]) < 2e-5  # on the line x = 0
         assert manager.state("supervisor_node") == "inactive"
         assert manager.state("plant_node") == "active"  # category 2: powered, holding
         n, n_points = len(states), len(points)

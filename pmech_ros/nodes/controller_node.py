@@ -29,6 +29,7 @@ import time
 from typing import Any
 
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from ..core import simulation as sim
@@ -70,6 +71,7 @@ class ControllerNode(PmechNode):
         self.last_msg: bytes | None = None
         self.missing_reference = 0
         self.holding: Reference | None = None
+        self.aborted = False  # ~/stop: the job was stopped; references are no longer taken
         self.brake: traj.BrakeLaw | None = None
         self.brake_origin: float | None = None  # the last reference the stop started from
         self.last_ref: Reference | None = None
@@ -90,6 +92,7 @@ class ControllerNode(PmechNode):
         # realtime: the newest state only (a node that fell behind answers the present step)
         self.subscribe_joints("joint_states", self.on_state,
                               LOOP_SUB_QOS_NEWEST if self.realtime else None)
+        self.create_service(Trigger, "~/stop", self.on_stop)
         self.create_timer(0.5, self.diagnose)
         self.create_timer(0.005, self.watchdog)
 
@@ -123,6 +126,8 @@ class ControllerNode(PmechNode):
             return
         if last <= self.last_k:
             return  # all done already (a repeat after a heartbeat)
+        if self.aborted:
+            return  # the job was stopped (~/stop): the rest of its path is not ours
         if self.holding is not None and self.streamed:
             # stopped because the horizon ran dry: the stop is latched. The stream's later
             # steps are where the path went on without us; tracking them would pull the
@@ -154,6 +159,8 @@ class ControllerNode(PmechNode):
             self.reject("reference", str(e))
             return
         k, ref = sample.k, sample.ref
+        if self.aborted:
+            return  # the job was stopped (~/stop)
         if k <= self.last_k and not self.realtime:
             return  # an old or repeated reference: that step is done
         if self.too_far_ahead(k, self.last_k, self.last_step_wall):
@@ -168,9 +175,32 @@ class ControllerNode(PmechNode):
         self._trim(self.refs, self.max_refs)
         self.try_step(k)
 
+    def on_stop(self, _request: Any, response: Any) -> Any:
+        """``~/stop`` (std_srvs/Trigger): the job is aborted. From the last reference on,
+        brake along the direction of motion at supervisor.stop_deceleration_m_s2 (the
+        trajectory-loss stop), then hold; the rest of the job is dropped and the stop is
+        latched. The answer says how long the braking takes."""
+        h = self.last_ref
+        if h is None:
+            response.success, response.message = False, "nothing is tracked yet"
+            return response
+        self.aborted = True
+        if self.holding is None:
+            self.holding = h
+        for k in [r for r in self.refs if r > self.last_k]:
+            del self.refs[k]
+            self.unchecked.discard(k)
+        speed = math.hypot(*self.holding.x_dot)
+        t_stop = speed / float(self.params.supervisor.stop_deceleration_m_s2)
+        self.get_logger().warn(f"job stopped (~/stop): braking along the path from "
+                               f"{speed:.3g} m/s, then holding")
+        response.success = True
+        response.message = f"braking along the path from {speed:.6g} m/s: {t_stop:.6g} s"
+        return response
+
     def _fresh_reference(self) -> None:
         self.last_ref_wall = time.monotonic()
-        if self.holding is not None:
+        if self.holding is not None and not self.aborted:
             self.get_logger().info("reference back: tracking again")
             self.holding = None
 
@@ -232,7 +262,8 @@ class ControllerNode(PmechNode):
             self.brake_origin = h.t
         try:
             return traj.reference(self.core.model, self.brake, k * self.dt)
-        except UnreachableError:  # the braking path left the workspace: hold where it was
+        except (UnreachableError, ZeroDivisionError):
+            # the braking path left the workspace (or met a drive axis): hold where it was
             z = (0.0, 0.0)
             return Reference(k * self.dt, h.x, z, z, h.q, z, z, h.phi, z, z)
 

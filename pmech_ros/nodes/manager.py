@@ -18,15 +18,18 @@ from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Int64
+from std_srvs.srv import Trigger
 
 from ..core.supervisor import FAULT, HOLD
 from ..interfaces.contract import MANAGED_NODES
-from ..interfaces.layouts import BadMessage, SupervisorState
+from ..interfaces.layouts import BadMessage, JointStates, SupervisorState, decode_joint_state
 from ..rt.env import localhost_here
 from .qos import JOB_QOS, LOOP_SUB_QOS, VIEW_QOS
 
 MANAGED = MANAGED_NODES  # activation order: the supervisor arms first
+REST_RATE = 1e-3  # rad/s on every joint: at rest (as core/stop.JointBrake decides)
 
 
 # the primary state each transition ends in (lifecycle_msgs labels)
@@ -56,6 +59,7 @@ class Manager:
                        for n in self.names}
         self.get = {n: self.node.create_client(GetState, f"{n}/get_state") for n in self.names}
         self.authority: str | None = None
+        self.rates: tuple[float, ...] | None = None  # the joints' last rates (path_stop)
         # supervisor/state comes every step: taken only for a controlled stop (a manager that
         # spins meanwhile, as a drive driver's cell's does, would take 1000 a second)
         self.state_sub: Any = None
@@ -203,9 +207,44 @@ class Manager:
             return f"{driver} not released ({e})"
         return f"{driver} deactivated (drives torque-free) and cleaned up"
 
+    def path_stop(self, timeout: float) -> str:
+        """The controller brakes along the path (``controller_node/stop``) and the joints come
+        to rest (every rate below REST_RATE, from ``joint_states``); what happened, in
+        words ("" if the controller offers no stop: the supervisor's stop alone)."""
+        client = self.node.create_client(Trigger, "controller_node/stop")
+        try:
+            if not client.wait_for_service(timeout_sec=0.5):
+                return ""
+            answer = self._call(client, Trigger.Request(), 2.0)
+            if answer is None or not answer.success:
+                return f"no stop along the path ({answer.message if answer else 'no answer'})"
+            self.rates = None
+            sub = self.node.create_subscription(JointState, "joint_states", self._on_joints,
+                                                LOOP_SUB_QOS, raw=True)
+            end = time.monotonic() + timeout
+            try:
+                while time.monotonic() < end:
+                    self.executor.spin_once(timeout_sec=0.02)
+                    if self.rates is not None and max(map(abs, self.rates)) < REST_RATE:
+                        return f"braked along the path ({answer.message}), at rest"
+            finally:
+                self.node.destroy_subscription(sub)
+            return f"braked along the path ({answer.message}), not at rest in {timeout:g} s"
+        finally:
+            self.node.destroy_client(client)
+
+    def _on_joints(self, data: bytes) -> None:
+        try:
+            js = JointStates.decode(decode_joint_state(data), self.rate_hz)
+        except BadMessage:
+            return
+        self.rates = (*js.q_dot, *js.phi_dot)
+
     def controlled_stop(self, timeout: float = 3.0) -> str:
-        """Deactivate the supervisor (its controlled stop) and wait until it holds at rest.
-        Returns what happened, in words."""
+        """The job's stop: the controller brakes along the path to rest (``path_stop``),
+        then the supervisor is deactivated (its own stop, which holds at rest), and this
+        waits until it holds. Returns what happened, in words."""
+        along = self.path_stop(timeout)
         self.authority = None
         if self.state_sub is None:
             self.state_sub = self.node.create_subscription(
@@ -222,7 +261,7 @@ class Manager:
             self.authority or "", f"not at rest within {timeout:g} s")
         # category 2: the drives stay powered and hold (the plant stays active). Disabling
         # them at rest lets the last 1e-3 rad/s coast on: 0.4 mm in a second, measured here
-        return f"controlled stop: {outcome}"
+        return f"controlled stop: {along + '; ' if along else ''}{outcome}"
 
     def close(self) -> None:
         self.executor.shutdown()
