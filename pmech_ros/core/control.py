@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 from .params import Params
 from .kernels import ct_acceleration
-from .fusion import Agreement, EncoderFusion, Fused
+from .fusion import Agreement, EncoderFusion, Fused, fusion_of
 from .observer import DisturbanceObserver, Effort, RateFilter
 from .scalar import Model
 
@@ -109,6 +109,9 @@ class Controller:
                                             float(c.disturbance_limit_n), dt, self.delay)
         # q1 q2 phi1 phi2 of the reference through the drives' velocity filter
         self.rates = RateFilter(float(c.velocity_filter_hz), dt, 4)
+        # both encoder sets fused (control.encoder_sigma_rad; None: the single-set estimate);
+        # measured_from_joints is given it, and the reference's rates take the same route
+        self.fusion = fusion_of(params, self.model)
         self.agreement = Agreement()  # of the two encoder sets, when they are fused
 
     def retune(self, params: Params) -> None:
@@ -152,7 +155,8 @@ class Controller:
             # the same least squares as the reading's (measured_from_joints)
             r = self.rates.update(then.t, (*then.q, *then.phi), (*then.q_dot, *then.phi_dot))
             q_dot, phi_dot = (r[0], r[1]), (r[2], r[3])
-            x_dot = mdl.estimate_velocity(mp, r[0], r[1], r[2], r[3])
+            x_dot = (mdl.estimate_velocity(mp, r[0], r[1], r[2], r[3]) if self.fusion is None
+                     else self.fusion.velocity(mp, r[0], r[1], r[2], r[3]))
 
         def law(i: int, pos: Vec2, vel: Vec2, rpos: Vec2, rvel: Vec2, racc: Vec2) -> float:
             return ct_acceleration(pos[i], vel[i], rpos[i], rvel[i], racc[i], g0, g1)

@@ -58,6 +58,7 @@ class EncoderFusion:
         self.weights = (1.0, 1.0)  # the last step's set weights, for the rates
         # the last fused point and rate: where the next reading should put the point
         self.last: tuple[float, float, float, float] | None = None
+        self.distrusted: int | None = None  # the set (0 q, 1 phi) found disagreeing
 
     def _rows(self, q1: float, q2: float, phi1: float, phi2: float) -> list[Row]:
         """The four constraints (``Row``): |A - centre| = radius."""
@@ -116,21 +117,28 @@ class EncoderFusion:
         x, y, chi, res, _ = self._solve(rows, x0, y0, (1.0, 1.0))
         weights = (1.0, 1.0)
         z = math.sqrt((chi[0] + chi[1]) / 2.0)  # 4 residuals, 2 unknowns
+        if z <= 0.5 * OUTLIER_Z:
+            self.distrusted = None  # the sets agree again
         if z > OUTLIER_Z:
             # the sets cannot both be right. Each alone fixes the point, so the residuals
             # cannot say which is wrong: the one whose own point is farther from where
-            # the last fused point and rate say A is now is (a slip, a glitch)
-            if self.last is not None:
-                lx, ly, lvx, lvy = self.last
-                px, py = lx + lvx * self.dt, ly + lvy * self.dt
-            else:
-                px, py = prev_x, prev_y
-            far = []
-            for alone in ((1.0, 1e-12), (1e-12, 1.0)):
-                ax, ay, _, _, regular = self._solve(rows, x0, y0, alone)
-                far.append(math.hypot(ax - px, ay - py) if regular else -1.0)
-            if min(far) >= 0.0:  # both sets alone well posed here (else: keep the blend)
-                bad = 0 if far[0] > far[1] else 1
+            # the last fused point and rate say A is now is (a slip, a glitch). Once
+            # chosen it stays distrusted until they agree again (to half the threshold):
+            # deciding afresh each step let a steady bias flip the choice back and forth
+            bad = self.distrusted
+            if bad is None:
+                if self.last is not None:
+                    lx, ly, lvx, lvy = self.last
+                    px, py = lx + lvx * self.dt, ly + lvy * self.dt
+                else:
+                    px, py = prev_x, prev_y
+                far = []
+                for alone in ((1.0, 1e-12), (1e-12, 1.0)):
+                    ax, ay, _, _, regular = self._solve(rows, x0, y0, alone)
+                    far.append(math.hypot(ax - px, ay - py) if regular else -1.0)
+                if min(far) >= 0.0:  # both sets alone well posed here (else: the blend)
+                    bad = self.distrusted = 0 if far[0] > far[1] else 1
+            if bad is not None:
                 cut = (OUTLIER_Z / z) ** 4  # redescending: a set far off has no say
                 weights = (cut, 1.0) if bad == 0 else (1.0, cut)
                 x, y, chi, res, _ = self._solve(rows, x, y, weights)

@@ -15,7 +15,6 @@ import numpy as np
 
 from . import trajectory as traj
 from .control import Controller, Reference, Requests, gains, measured_from_joints
-from .fusion import fusion_of
 from .kinematics import Array, Geometry
 from .params import Params
 from .plant import JointSample, Plant, initial_state
@@ -52,10 +51,10 @@ class Loop:
         self.path_report = traj.check_path(self.geom, self.mode, self.law, self.n_steps * self.dt,
                                            float(params.simulation.rate_hz))
         self.model = Model(params)
-        self.fusion = fusion_of(params, self.model)
         self.lead_steps = round(float(params.supervisor.handover_lead_s)
                                 * float(params.simulation.rate_hz))
         self.controller = Controller(params)
+        self.fusion = self.controller.fusion  # the estimator the controller's reference shares
         self.supervisor = Supervisor(params)
         ref0 = self.reference(0)
         x0, v0 = initial_state(params, ref0.x, ref0.x_dot)

@@ -35,7 +35,6 @@ from trajectory_msgs.msg import JointTrajectory
 from ..core import simulation as sim
 from ..core import trajectory as traj
 from ..core.control import Controller, Reference, measured_from_joints
-from ..core.fusion import fusion_of
 from ..core.kinematics import UnreachableError
 from ..core.monitors import FollowingErrorWindow
 from ..core.params import Params
@@ -55,7 +54,7 @@ class ControllerNode(PmechNode):
     def __init__(self, **kw: Any):
         super().__init__("controller_node", **kw)
         self.core = Controller(self.params)
-        self.fusion = fusion_of(self.params, self.core.model)
+        self.fusion = self.core.fusion
         self.lead_steps = round(float(self.params.supervisor.handover_lead_s)
                                 * float(self.params.simulation.rate_hz))
         self.refs: dict[int, Reference] = {}
