@@ -127,3 +127,20 @@ def test_compliance_is_reported_as_the_main_set_disagreeing():
     assert sets["downweighted_q_steps"] > 0 and sets["downweighted_phi_steps"] == 0
     assert s["max_tracking_error_m"] < 5e-6  # issue 13: encoder inconsistency alone
     assert max(s["peak_main_torque_nm"]) < s["torque_limit_nm"]
+
+
+def test_a_steady_disagreement_keeps_blaming_the_same_set():
+    """An elbow encoder that slipped stays slipped: step after step (the point moving) the
+    elbow set is the one down-weighted, never the main set, and the point follows the main
+    set; when the sets agree again the distrust ends."""
+    fusion = EncoderFusion(MODEL, 1e-6, 5e-6)
+    for i in range(30):
+        x = (0.12, 0.45 + 2e-4 * i)  # 0.2 m/s at 1 kHz
+        q1, q2, p1, p2 = joints(x)
+        f = fusion.fuse(q1, q2, p1 + 1e-3, p2, *x)
+        fusion.remember(f.x, f.y, 0.0, 0.2)
+        assert f.weight_q == 1.0 and f.weight_phi < 0.01, i
+        assert math.dist((f.x, f.y), x) < 1e-6, i
+    q1, q2, p1, p2 = joints((0.12, 0.457))
+    f = fusion.fuse(q1, q2, p1, p2, 0.12, 0.457)
+    assert f.weight_q == f.weight_phi == 1.0 and fusion.distrusted is None
