@@ -139,8 +139,10 @@ class JobQueueNode(Node):
                "--cell", "--out", str(out), "--force", "--json", *self.child_args]
         out.mkdir(parents=True, exist_ok=True)
         with open(out / "job.log", "w") as log:
+            # its own session: a Ctrl-C on the server's terminal reaches the server only,
+            # which forwards one SIGINT (a second one would cut the cell's controlled stop)
             self.child = child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log,
-                                                  text=True)
+                                                  text=True, start_new_session=True)
             signalled = False
             while child.poll() is None:
                 if self.queue.cancel_requested and not signalled:
