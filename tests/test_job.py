@@ -50,6 +50,37 @@ def test_blends_stay_within_the_tolerance_and_the_acceleration_limit(tolerance):
     assert np.all(distance_to_path(moves, x) <= tolerance * 1.001)
 
 
+@pytest.mark.parametrize("program", ["lettering.nc", "bracket.nc"])
+def test_the_jerk_limit_holds_and_the_cut_stays_on_its_path(program):
+    """job.max_jerk_m_s3: the tangential jerk, sampled every 0.1 ms, stays within the limit;
+    the speed never above the programmed feed of the piece the point is on, the total
+    acceleration within its limit, the point on the path, at rest at every stop and at the
+    end; and the cut costs a few tenths of a second (lettering 2.09 -> 2.67 s at 200 m/s^3)."""
+    jerk = 200.0
+    p = P.override(P.load_files([PAPER, JOBS / "bracket.yaml"]),
+                   **{"job.max_jerk_m_s3": jerk})
+    moves = J.load_moves(p, str(JOBS / program))
+    plan, plain = J.plan(p, moves), J.plan(P.load_files([PAPER, JOBS / "bracket.yaml"]), moves)
+    h = 1e-4
+    t = np.arange(0.0, plan.duration + h, h)
+    state = np.array([plan.state(x) for x in t])
+    s, v, a_t = state[:, 0], state[:, 1], state[:, 2]
+    assert np.max(np.abs(np.diff(a_t))) / h <= jerk * (1 + 1e-6)
+    assert np.max(np.abs(np.diff(a_t))) / h > 0.9 * jerk  # the limit is what shapes it
+    feed = np.array([plan.piece_at(x)[0].feed for x in s])
+    assert np.all(v <= feed + 1e-9)
+    assert J.path_accel_peak(plan) <= float(p.job.max_accel_m_s2) * (1 + 1e-9)
+    x, _, _ = plan.sample(t[::10])
+    cutting = np.array([plan.piece_at(z)[0].laser != "off" for z in s[::10]])
+    assert cutting.sum() > 100
+    assert np.all(distance_to_path(moves, x[cutting]) <= float(p.job.path_tolerance_m) * 1.001)
+    assert s[-1] == pytest.approx(plan.s[-1]) and v[-1] == 0.0
+    # the plain plan's jerk is the acceleration's steps over a sample: far above the limit
+    plain_a = np.array([plain.state(x)[2] for x in np.arange(0.0, plain.duration, h)])
+    assert np.max(np.abs(np.diff(plain_a))) / h > 100 * jerk
+    assert plain.duration < plan.duration < 1.35 * plain.duration
+
+
 def test_a_corner_that_cannot_be_blended_is_passed_at_rest():
     """Line into arc with a kink (no blend of that kind): the speed there is zero."""
     moves = gcode.parse("G21 G1 X10 Y0 F6000\nG3 X10 Y10 I-5 J5\n")

@@ -48,15 +48,34 @@ def plan(params: Params, moves: list[Move]) -> JobPlan:
     pieces = pieces_of(moves, float(j.path_tolerance_m), float(j.rapid_feed_m_s))
     accel = float(j.max_accel_m_s2)
     budget = TORQUE_SHARE * float(params.supervisor.handover_torque_nm)
-    for attempt in range(6):
-        job_plan = JobPlan(pieces, accel, float(j.max_accel_step_m_s2))
+    jerk = float(j.max_jerk_m_s3) or math.inf
+    limit = float(j.max_accel_m_s2)
+    for attempt in range(12):
+        job_plan = JobPlan(pieces, accel, float(j.max_accel_step_m_s2), max_jerk=jerk)
         if attempt == 0:
             check_reach(params, job_plan)  # the geometry does not change with the timing
+        if math.isfinite(jerk):
+            # the averaged profile (the jerk limit) keeps each part of the acceleration
+            # within its limit, not always their sum: checked, and the plan slowed if not
+            over = path_accel_peak(job_plan) / limit
+            if over > 1.0 + 1e-9:
+                accel *= 0.97 / over
+                continue
         peak = peak_torque(params, job_plan)
         if peak <= budget:
             return job_plan
         accel *= 0.95 * budget / peak  # torque ~ acceleration at a job's speeds
     return job_plan
+
+
+def path_accel_peak(job_plan: JobPlan, dt: float = 2e-4) -> float:
+    """The largest acceleration of the planned point (tangential and normal), sampled every
+    ``dt`` (instantaneous, not the loop's period mean)."""
+    hold, job_plan.hold_s = job_plan.hold_s, 0.0
+    try:
+        return max_accel(job_plan, dt)
+    finally:
+        job_plan.hold_s = hold
 
 
 def check_reach(params: Params, job_plan: JobPlan) -> None:

@@ -422,6 +422,10 @@ class JobParams:
         "float", 5.0, "m/s^2", "largest step of the acceleration where the curvature steps "
         "(line into arc, the blends): the speed there is capped to sqrt(step / curvature "
         "step)", positive=True, high=1000.0)
+    max_jerk_m_s3: float = _spec(
+        "float", 0.0, "m/s^3", "jerk limit of the tangential acceleration: the time-optimal "
+        "profile averaged over 2 a / j (core/planner.py), with a dwell of that long at each "
+        "stop; 0: none", low=0.0, high=1e6)
     rapid_feed_m_s: float = _spec("float", 0.2, "m/s", "speed of G0 moves (laser off)",
                                   positive=True, high=10.0)
     s_max: float = _spec("float", 1000.0, "", "the S word of full laser power (grbl $30)",

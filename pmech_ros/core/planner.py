@@ -11,6 +11,13 @@ most ``max_accel`` everywhere, the blends included (LinuxCNC overshoots its limi
 1.9x at P0.01); then a forward and a backward pass (acceleration-limited, the classical
 time-optimal profile). Within a grid cell the tangential acceleration is constant, so s(t)
 is exact there. The torques along the result are checked by `check_torques`.
+
+Jerk (``max_jerk``, job.max_jerk_m_s3): that profile averaged over a moving window of
+T = 2 a / j (``JobPlan._smooth``), which bounds the tangential jerk by j exactly, with a
+dwell of T at each stop and the speed caps spread so that the average respects them
+(``_eroded``); job.plan checks the combined acceleration and slows the plan if needed.
+The normal acceleration's steps where the curvature steps stay bounded by
+``max_accel_step``.
 """
 
 from __future__ import annotations
@@ -125,11 +132,15 @@ class JobPlan:
     law's interface (core/trajectory.Law)."""
 
     def __init__(self, pieces: list[Piece], max_accel: float, max_accel_step: float = math.inf,
-                 ds: float = 1e-4):
+                 ds: float = 1e-4, max_jerk: float = math.inf):
         if not pieces:
             raise PlanError("the job has no motion")
         self.pieces = pieces
         self.max_accel = max_accel
+        self.max_jerk = max_jerk
+        # the jerk limit: the time-optimal profile averaged over a window of T = 2 a / j
+        # (see _smooth); 0: none
+        self.window = 2.0 * max_accel / max_jerk if math.isfinite(max_jerk) else 0.0
         starts = np.cumsum([0.0] + [p.length for p in pieces])
         self.piece_start = starts
         n = max(2, int(math.ceil(starts[-1] / ds)) + 1)
@@ -161,6 +172,8 @@ class JobPlan:
                 if dk > 0:
                     v_cap[j] = min(v_cap[j], math.sqrt(max_accel_step / dk))
         v_cap[0] = v_cap[-1] = 0.0
+        if self.window > 0.0:
+            v_cap = _eroded(s, v_cap, self.window)
         ds_ = np.diff(s)
         # per cell, the quadratic of _reach: c u^2 - 2 u0 u + u0^2 - d = 0 (plain floats:
         # the two passes are sequential, numpy per element would be slower)
@@ -187,10 +200,44 @@ class JobPlan:
         self.curv = curv
         dt = 2 * ds_ / np.maximum(v[:-1] + v[1:], 1e-300)
         self.t = np.concatenate([[0.0], np.cumsum(dt)])
+        if self.window > 0.0:
+            self._smooth()
         self.duration: float | None = float(self.t[-1])
 
-    def state(self, t: float) -> tuple[float, float, float]:
-        """(s, v, a_t) at time t (constant tangential acceleration within a grid cell)."""
+    def _smooth(self) -> None:
+        """The jerk limit, as an average over a moving window of T = 2 a_max / j_max.
+
+        The time-optimal profile s(t) becomes s_f(t) = (1/T) int_{t-T}^{t} s. Then
+        v_f = (s(t) - s(t-T)) / T and a_f = (v(t) - v(t-T)) / T, so the tangential jerk
+        (a(t) - a(t-T)) / T is at most 2 a_max / T = j_max. The point stays on the path (only
+        its timing changes). The profile rests for T at every stop (an unblended corner, a
+        laser switch) and at the end, so s_f stops there exactly, at rest. The speed caps were
+        eroded over the distance T covers (``_eroded``), so a window's mean speed stays
+        under the cap where s_f is; the combined acceleration is checked by the planner
+        (job.plan)."""
+        rest = [i for i in range(1, len(self.v) - 1) if self.v[i] == 0.0]
+        t, s, v = list(self.t), list(self.s), list(self.v)
+        shift = 0.0
+        t_new, s_new, v_new = [], [], []
+        T = self.window
+        for i in range(len(t)):
+            t_new.append(t[i] + shift)
+            s_new.append(s[i])
+            v_new.append(v[i])
+            if i in rest or i == len(t) - 1:
+                shift += T  # a dwell of T at rest
+                t_new.append(t[i] + shift)
+                s_new.append(s[i])
+                v_new.append(0.0)
+        self.t, self.s, self.v = np.array(t_new), np.array(s_new), np.array(v_new)
+        # int_0^t s of the raw profile at each node (within a cell s is quadratic in t)
+        dt = np.diff(self.t)
+        acc = np.divide(np.diff(self.v), dt, out=np.zeros_like(dt), where=dt > 0)
+        cells = self.s[:-1] * dt + 0.5 * self.v[:-1] * dt ** 2 + acc * dt ** 3 / 6.0
+        self._integral = np.concatenate([[0.0], np.cumsum(cells)])
+
+    def _raw(self, t: float) -> tuple[float, float, float]:
+        """(s, v, a_t) of the time-optimal profile (constant acceleration within a cell)."""
         if t <= 0.0:
             return 0.0, 0.0, 0.0
         if t >= self.t[-1]:
@@ -201,6 +248,31 @@ class JobPlan:
         tau = t - self.t[i]
         return (float(self.s[i] + self.v[i] * tau + 0.5 * a * tau * tau),
                 float(self.v[i] + a * tau), float(a))
+
+    def _area(self, t: float) -> float:
+        """int_0^t s of the raw profile (0 before the start; s held after the end)."""
+        if t <= 0.0:
+            return 0.0
+        if t >= self.t[-1]:
+            return float(self._integral[-1] + self.s[-1] * (t - self.t[-1]))
+        i = bisect.bisect_right(self.t, t) - 1
+        dt = self.t[i + 1] - self.t[i]
+        a = (self.v[i + 1] - self.v[i]) / dt if dt > 0 else 0.0
+        tau = t - self.t[i]
+        return float(self._integral[i] + self.s[i] * tau + 0.5 * self.v[i] * tau ** 2
+                     + a * tau ** 3 / 6.0)
+
+    def state(self, t: float) -> tuple[float, float, float]:
+        """(s, v, a_t) at time t: the time-optimal profile (constant tangential acceleration
+        within a grid cell), or with a jerk limit its moving average (``_smooth``)."""
+        T = self.window
+        if T == 0.0:
+            return self._raw(t)
+        if t >= self.t[-1]:
+            return float(self.s[-1]), 0.0, 0.0
+        s1, v1, _ = self._raw(t)
+        s0, v0, _ = self._raw(t - T)
+        return ((self._area(t) - self._area(t - T)) / T, (s1 - s0) / T, (v1 - v0) / T)
 
     def piece_at(self, s: float) -> tuple[Piece, float]:
         k = min(bisect.bisect_right(self.piece_start, s) - 1, len(self.pieces) - 1)
@@ -238,6 +310,34 @@ class JobPlan:
         s, _, _ = self.state(t)
         piece, _ = self.piece_at(s)
         return piece.laser, piece.power, piece.feed
+
+
+def _eroded(s: Array, v_cap: Array, window: float) -> Array:
+    """Each speed cap c spread over the distance c * ``window`` around it (a lower cap
+    wins): a window's mean speed then stays under the cap where the averaged point is.
+    Why that radius is enough: a profile no faster than c within c T of a point cannot
+    leave that stretch within T, so every speed a window averages there is at most c. The
+    caps are spread in geometric bands (each value over its band's largest radius: never
+    less than its own). The rest points (cap 0) are kept as they are and not spread: the
+    profile dwells at them instead."""
+    from scipy.ndimage import minimum_filter1d
+    cell = float(np.median(np.diff(s))) if len(s) > 1 else 1.0
+    out = v_cap.copy()
+    moving = v_cap[v_cap > 0.0]
+    if moving.size == 0:
+        return out
+    hi = float(moving.max())
+    lo = float(moving.min())
+    while hi >= lo:
+        band = (v_cap > hi / 1.2) & (v_cap <= hi)
+        if band.any():
+            # +1 cell: a grid cell split at a piece boundary is shorter than the median
+            half = int(math.ceil(hi * window / cell)) + 1
+            spread = minimum_filter1d(np.where(band, v_cap, np.inf), size=2 * half + 1,
+                                      mode="nearest")
+            out = np.minimum(out, spread)
+        hi /= 1.2
+    return np.where(v_cap == 0.0, 0.0, out)
 
 
 def distance_to_path(moves: Sequence[Move], points: Array) -> Array:
