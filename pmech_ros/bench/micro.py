@@ -147,6 +147,8 @@ def bench_planner() -> list[str]:
     pieces = pieces_of(moves, 1e-5, 0.2)
     t_plan = best_of(lambda: JobPlan(pieces, 2.0), 3)
     plan = JobPlan(pieces, 2.0)
+    t_jerk = best_of(lambda: JobPlan(pieces, 2.0, max_jerk=200.0), 3)
+    jerk_plan = JobPlan(pieces, 2.0, max_jerk=200.0)
     return [
         "## job planner (1000 segments, 10 mm each, a blend at every corner)",
         f"- G-code reading: {t_parse * 1e3:.1f} ms (baseline)",
@@ -155,6 +157,8 @@ def bench_planner() -> list[str]:
         f"{(t_geom + t_plan) / t_parse:.0f}x",
         f"- per 1000 segments: {(t_parse + t_geom + t_plan) * 1e3:.0f} ms for "
         f"{plan.duration:.1f} s of motion",
+        f"- with the jerk limit (200 m/s^3): timing {t_jerk * 1e3:.0f} ms "
+        f"({t_jerk / t_plan:.2f}x the plain timing), {jerk_plan.duration:.1f} s of motion",
     ]
 
 
