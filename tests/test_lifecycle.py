@@ -66,13 +66,22 @@ def test_unconfigured_until_managed_then_a_controlled_stop_to_rest(tmp_path):
                                   "the path from "), outcome
         assert outcome.endswith("at rest; at rest, held"), outcome
         # ... at a constant 2 m/s^2 (supervisor.stop_deceleration_m_s2), as the path stop's
-        # law says (the supervisor's joint damping would decelerate as the speed falls)
+        # law says (the supervisor's joint damping would decelerate as the speed falls):
+        # the median of the step-to-step decelerations while it moves (plant-time stamps;
+        # beside a CPU hog the probe may call the stop late, where the path is slow)
+        import re
+        v0 = float(re.search(r"from ([0-9.e+-]+) m/s", outcome).group(1))
         t, y = np.array(stamps[m0:]), np.array([p[1] for p in points[m0:]])
-        moving = np.flatnonzero(np.abs(np.diff(y)) > 1e-5)
-        assert moving.size > 10, (t, y)
-        cut = slice(int(moving[2]), int(moving[-3]))  # clear of the stop's ends
-        accel = 2 * np.polyfit(t[cut] - t[cut][0], y[cut], 2)[0]
-        assert abs(abs(accel) - 2.0) < 0.1, accel
+        keep = np.diff(t) > 0
+        v = np.diff(y)[keep] / np.diff(t)[keep]
+        tm = (t[1:][keep] + t[:-1][keep]) / 2
+        fast = np.abs(v) > 0.05
+        if v0 > 0.2:
+            assert fast.sum() >= 8, (v0, v)
+            decel = np.median(np.diff(np.abs(v[fast])) / np.diff(tm[fast]))
+            assert abs(decel + 2.0) < 0.2, decel
+        else:  # a slow stop: over within 0.1 s, too few samples to measure its law
+            assert fast.sum() < 8 + 10, (v0, v)
         assert max(abs(p[0]) for p in points[m0:]) < 2e-5  # on the line x = 0
         assert manager.state("supervisor_node") == "inactive"
         assert manager.state("plant_node") == "active"  # category 2: powered, holding

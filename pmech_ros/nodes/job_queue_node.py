@@ -138,10 +138,11 @@ class JobQueueNode(Node):
         cmd = [sys.executable, "-m", "pmech_ros.cli.main", "job", str(Path(entry.file).resolve()),
                "--cell", "--out", str(out), "--force", "--json", *self.child_args]
         out.mkdir(parents=True, exist_ok=True)
-        with open(out / "job.log", "w") as log:
+        # the summary to a file, not a pipe: a pipe that fills would stop the job
+        with open(out / "job.log", "w") as log, open(out / "job.json", "w") as printed:
             # its own session: a Ctrl-C on the server's terminal reaches the server only,
             # which forwards one SIGINT (a second one would cut the cell's controlled stop)
-            self.child = child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log,
+            self.child = child = subprocess.Popen(cmd, stdout=printed, stderr=log,
                                                   text=True, start_new_session=True)
             signalled = False
             while child.poll() is None:
@@ -151,7 +152,7 @@ class JobQueueNode(Node):
                 with self.lock:
                     self.queue.progress(progress_in(out / "cell" / "logs") / max(entry.steps, 1))
                 time.sleep(0.1)
-            stdout = child.stdout.read() if child.stdout else ""
+        stdout = (out / "job.json").read_text(errors="replace")
         self.child = None
         try:
             summary = json.loads(stdout)
