@@ -92,7 +92,7 @@ def test_the_reference_rate_filter_is_the_drives_filter():
     differenced, first-order low-pass) and through RateFilter give the same rates."""
     p = P.override(BASE, **{"plant.velocity_filter_hz": 300.0})
     enc = Encoders(p, 1e-3)
-    rf = RateFilter(300.0, 1e-3, 4)
+    rf = RateFilter(300.0, 1e-3)
     for k in range(200):
         t = k * 1e-3
         q = (1.7 + 0.5 * math.sin(3 * t), 1.4 - 0.2 * t * t)

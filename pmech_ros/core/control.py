@@ -108,11 +108,15 @@ class Controller:
         self.observer = DisturbanceObserver(self.model, float(c.disturbance_observer_hz),
                                             float(c.disturbance_limit_n), dt, self.delay)
         # q1 q2 phi1 phi2 of the reference through the drives' velocity filter
-        self.rates = RateFilter(float(c.velocity_filter_hz), dt, 4)
+        self.rates = RateFilter(float(c.velocity_filter_hz), dt)
         # both encoder sets fused (control.encoder_sigma_rad; None: the single-set estimate);
         # measured_from_joints is given it, and the reference's rates take the same route
         self.fusion = fusion_of(params, self.model)
         self.agreement = Agreement()  # of the two encoder sets, when they are fused
+        # the predictive handover's look-ahead (supervisor.handover_lead_s) in steps: the
+        # reference that far ahead is what ``step`` is given as ``ahead``
+        self.lead_steps = round(float(params.supervisor.handover_lead_s)
+                                * float(params.simulation.rate_hz))
 
     def retune(self, params: Params) -> None:
         """New gains (the run-time parameters) while running; every other state is kept."""

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .observer import RateFilter
 from .params import Params, override
 
 if TYPE_CHECKING:  # plant.py imports this module
@@ -67,14 +68,13 @@ class Encoders:
         self.resolution = tuple(2.0 * math.pi / c if c > 0 else 0.0 for c in pl.encoder_counts)
         self.noise = tuple(float(v) for v in pl.encoder_noise_rad)
         self.compliance = float(pl.compliance_rad_per_nm)
-        f = float(pl.velocity_filter_hz)
-        self.alpha = 1.0 - math.exp(-2.0 * math.pi * f * dt) if f > 0 else 0.0
+        # rates from the differenced readings through the drive's first-order low-pass: the
+        # filter the controller applies to its reference too (control.velocity_filter_hz)
+        self.rate_filter = RateFilter(float(pl.velocity_filter_hz), dt)
         self.delay = int(pl.measurement_delay_steps)
         self.rng = np.random.default_rng(int(pl.seed))
         self.active = (any(self.offset) or any(self.resolution) or any(self.noise) or
-                       self.compliance > 0 or self.alpha > 0 or self.delay > 0)
-        self.previous: tuple[float, ...] | None = None  # the last readings (q1 q2 phi1 phi2)
-        self.rates: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+                       self.compliance > 0 or self.rate_filter.active or self.delay > 0)
         self.queue: deque[JointSample] = deque()
 
     def _read(self, value: float, which: int) -> float:
@@ -93,17 +93,8 @@ class Encoders:
              true.q[1] + c * true.effort_main[1] - self.offset[1])
         readings = (self._read(q[0], 0), self._read(q[1], 0), self._read(true.phi[0], 1),
                     self._read(true.phi[1], 1))
-        if self.alpha > 0.0:
-            if self.previous is None:  # the first reading: the drive starts at the true rate
-                self.rates = (*true.q_dot, *true.phi_dot)
-            else:
-                raw = [(a - b) / self.dt for a, b in zip(readings, self.previous, strict=True)]
-                self.rates = tuple(v + self.alpha * (r - v)
-                                   for v, r in zip(self.rates, raw, strict=True))
-            rates = self.rates
-        else:
-            rates = (*true.q_dot, *true.phi_dot)
-        self.previous = readings
+        # (off: the true rates; the first reading: the drive starts at the true rate)
+        rates = self.rate_filter.update(true.t, readings, (*true.q_dot, *true.phi_dot))
         measured = replace(true, q=(readings[0], readings[1]), phi=(readings[2], readings[3]),
                            q_dot=(rates[0], rates[1]), phi_dot=(rates[2], rates[3]))
         self.queue.append(measured)

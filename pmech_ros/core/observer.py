@@ -64,13 +64,6 @@ class DisturbanceObserver:
     def active(self) -> bool:
         return self.alpha > 0.0
 
-    def reset(self) -> None:
-        self.efforts.clear()
-        self.previous_velocity = None
-        self.previous_maps = None
-        self.previous_t = None
-        self.estimate = (0.0, 0.0)
-
     def update(self, mp: Maps, velocity: Vec2, effort: Effort | None, t: float) -> Vec2:
         """One step at time t: maps and velocity at the measured point, the efforts echoed
         this step (None: the drives report none; the estimate is kept as it is). A reading
@@ -114,15 +107,15 @@ class DisturbanceObserver:
 
 
 class RateFilter:
-    """The drives' velocity filter applied to reference positions: the rate of differenced
-    samples, low-passed (the first sample starts it at its own analytic rate)."""
+    """A drive's velocity filter: the rate of differenced samples, low-passed (the first
+    sample starts it at its own analytic rate). The simulated encoders (core/imperfect.py)
+    compute their rates with it, and the controller passes its reference through it."""
 
-    def __init__(self, cutoff_hz: float, dt: float, size: int):
+    def __init__(self, cutoff_hz: float, dt: float):
         self.alpha = low_pass_gain(cutoff_hz, dt)
         self.dt = dt
-        self.size = size
         self.previous: tuple[float, ...] | None = None
-        self.rates: tuple[float, ...] = (0.0,) * size
+        self.rates: tuple[float, ...] = ()
         self.t: float | None = None
 
     @property

@@ -51,10 +51,7 @@ class Loop:
         self.path_report = traj.check_path(self.geom, self.mode, self.law, self.n_steps * self.dt,
                                            float(params.simulation.rate_hz))
         self.model = Model(params)
-        self.lead_steps = round(float(params.supervisor.handover_lead_s)
-                                * float(params.simulation.rate_hz))
         self.controller = Controller(params)
-        self.fusion = self.controller.fusion  # the estimator the controller's reference shares
         self.supervisor = Supervisor(params)
         ref0 = self.reference(0)
         x0, v0 = initial_state(params, ref0.x, ref0.x_dot)
@@ -67,15 +64,16 @@ class Loop:
     def control(self, ref: Reference, js: JointSample) -> tuple[Requests, Command]:
         meas = measured_from_joints(self.model, js.t, js.q, js.q_dot, js.phi, js.phi_dot,
                                     self.previous_x, (*js.effort_main, *js.effort_aux),
-                                    self.fusion)
+                                    self.controller.fusion)
         self.previous_x = meas.x
         req = self.controller.step(ref, meas, self.ahead_of(ref))
         return req, self.supervisor.step(req, meas)
 
     def ahead_of(self, ref: Reference) -> Reference | None:
         """The reference supervisor.handover_lead_s after ``ref`` (None: no look-ahead)."""
-        j = round(ref.t / self.dt) + self.lead_steps
-        if self.lead_steps == 0 or j > self.n_steps:  # as the cell: none past the last step
+        lead = self.controller.lead_steps
+        j = round(ref.t / self.dt) + lead
+        if lead == 0 or j > self.n_steps:  # as the cell: none past the last step
             return None
         return self.reference(j)
 
@@ -110,7 +108,7 @@ def simulate(params: Params, progress: Callable[[int, int], None] | None = None,
     series = np.array(rows)
     summary = summarize(params, series, loop.path_report["singular_crossings"])
     summary["events"] = [e.as_dict() for e in loop.supervisor.events]
-    if loop.fusion is not None:
+    if loop.controller.fusion is not None:
         summary["encoder_sets"] = loop.controller.agreement.as_dict()
     return summary, series
 

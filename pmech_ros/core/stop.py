@@ -26,6 +26,7 @@ from .params import Params
 from .plant import saturate
 
 Vec4 = tuple[float, float, float, float]
+REST_RATE = 1e-3  # rad/s: below this on every joint the mechanism is at rest
 
 
 @dataclass
@@ -36,7 +37,7 @@ class JointBrake:
     stiffness_nm_rad: float  # k of the hold, N m/rad on each joint
     main_limit_nm: float
     aux_limit_nm: float
-    rest_rate: float = 1e-3  # rad/s: below this on every joint the mechanism is at rest
+    rest_rate: float = REST_RATE
     anchor: Vec4 | None = None  # the frozen pose (q1, q2, phi1, phi2); None while braking
 
     @classmethod

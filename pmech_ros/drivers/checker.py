@@ -295,14 +295,17 @@ class Checker:
 
     def _applied(self, phase: str) -> float:
         """The share of a phase's commands the driver applied, in their step or late."""
-        c = self.echo_counts.get(phase, {})
-        n = sum(c.values())
-        return (c.get(ON_TIME, 0) + c.get(LATE, 0)) / n if n else math.nan
+        return self._share(phase, ON_TIME, LATE)
 
     def _on_time(self, phase: str) -> float:
+        """The share of a phase's commands applied in their own step."""
+        return self._share(phase, ON_TIME)
+
+    def _share(self, phase: str, *classes: str) -> float:
+        """The share of a phase's echoes in ``classes`` (NaN: none in the phase)."""
         c = self.echo_counts.get(phase, {})
         n = sum(c.values())
-        return c.get(ON_TIME, 0) / n if n else math.nan
+        return sum(c.get(k, 0) for k in classes) / n if n else math.nan
 
     def close(self) -> None:
         self.put_back()

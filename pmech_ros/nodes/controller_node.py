@@ -54,9 +54,6 @@ class ControllerNode(PmechNode):
     def __init__(self, **kw: Any):
         super().__init__("controller_node", **kw)
         self.core = Controller(self.params)
-        self.fusion = self.core.fusion
-        self.lead_steps = round(float(self.params.supervisor.handover_lead_s)
-                                * float(self.params.simulation.rate_hz))
         self.refs: dict[int, Reference] = {}
         self.unchecked: set[int] = set()  # streamed steps not yet checked (at their use)
         self.streamed = False  # a horizon has come: a missing step means it ran dry
@@ -312,7 +309,7 @@ class ControllerNode(PmechNode):
         effort = (None if js.effort_main is None or js.effort_aux is None
                   else (*js.effort_main, *js.effort_aux))
         meas = measured_from_joints(self.core.model, k * self.dt, js.q, js.q_dot, js.phi,
-                                    js.phi_dot, self.previous_x, effort, self.fusion)
+                                    js.phi_dot, self.previous_x, effort, self.core.fusion)
         self.previous_x = meas.x
         if self.holding is not None and self.brake is not None and math.dist(
                 meas.x, ref.x) > REANCHOR_M:
@@ -351,8 +348,9 @@ class ControllerNode(PmechNode):
     def ahead_of(self, k: int) -> Reference | None:
         """The reference supervisor.handover_lead_s after step k, from the horizon (as
         offline: none past the job's last step; none while stopping or holding)."""
-        j = k + self.lead_steps
-        if self.lead_steps == 0 or j > self.final_step or self.holding is not None:
+        lead = self.core.lead_steps
+        j = k + lead
+        if lead == 0 or j > self.final_step or self.holding is not None:
             return None
         return self.refs.get(j)
 
@@ -373,7 +371,7 @@ class ControllerNode(PmechNode):
                 level = max(level, WARN)
                 message = (f"{message}; disturbance observer idle: joint_states carry no "
                            "effort (the applied torques)")
-        if self.fusion is not None:
+        if self.core.fusion is not None:
             a = self.core.agreement
             values.update({"encoder q residual max m": a.residual_q_max_m,
                            "encoder phi residual max m": a.residual_phi_max_m,

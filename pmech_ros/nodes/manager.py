@@ -22,6 +22,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Int64
 from std_srvs.srv import Trigger
 
+from ..core.stop import REST_RATE
 from ..core.supervisor import FAULT, HOLD
 from ..interfaces.contract import MANAGED_NODES
 from ..interfaces.layouts import BadMessage, JointStates, SupervisorState, decode_joint_state
@@ -29,7 +30,6 @@ from ..rt.env import localhost_here
 from .qos import JOB_QOS, LOOP_SUB_QOS, VIEW_QOS
 
 MANAGED = MANAGED_NODES  # activation order: the supervisor arms first
-REST_RATE = 1e-3  # rad/s on every joint: at rest (as core/stop.JointBrake decides)
 
 
 # the primary state each transition ends in (lifecycle_msgs labels)
