@@ -148,18 +148,14 @@ class EncoderFusion:
     def velocity(self, mp: Maps, qd1: float, qd2: float, pd1: float, pd2: float
                  ) -> tuple[float, float]:
         """Weighted least squares [K_q; K_phi] X_dot = [q_dot; phi_dot], each set's rows by
-        1 / sigma and the set's weight of the last ``fuse``."""
-        wq = self.weights[0] / self.sigma_q ** 2
-        wp = self.weights[1] / self.sigma_phi ** 2
-        n11 = wq * (mp.kq11 ** 2 + mp.kq21 ** 2) + wp * (mp.kp11 ** 2 + mp.kp21 ** 2)
-        n12 = (wq * (mp.kq11 * mp.kq12 + mp.kq21 * mp.kq22)
-               + wp * (mp.kp11 * mp.kp12 + mp.kp21 * mp.kp22))
-        n22 = wq * (mp.kq12 ** 2 + mp.kq22 ** 2) + wp * (mp.kp12 ** 2 + mp.kp22 ** 2)
-        b1 = wq * (mp.kq11 * qd1 + mp.kq21 * qd2) + wp * (mp.kp11 * pd1 + mp.kp21 * pd2)
-        b2 = wq * (mp.kq12 * qd1 + mp.kq22 * qd2) + wp * (mp.kp12 * pd1 + mp.kp22 * pd2)
-        det = n11 * n22 - n12 * n12
-        vx, vy = (n22 * b1 - n12 * b2) / det, (n11 * b2 - n12 * b1) / det
-        return vx, vy
+        1 / sigma and the set's weight of the last ``fuse``: the model's own least squares
+        (``Model.estimate_velocity``) on rows and rates scaled by the square roots."""
+        sq = math.sqrt(self.weights[0]) / self.sigma_q
+        sp = math.sqrt(self.weights[1]) / self.sigma_phi
+        scaled = mp._replace(kq11=sq * mp.kq11, kq12=sq * mp.kq12, kq21=sq * mp.kq21,
+                             kq22=sq * mp.kq22, kp11=sp * mp.kp11, kp12=sp * mp.kp12,
+                             kp21=sp * mp.kp21, kp22=sp * mp.kp22)
+        return self.model.estimate_velocity(scaled, sq * qd1, sq * qd2, sp * pd1, sp * pd2)
 
     def remember(self, x: float, y: float, vx: float, vy: float) -> None:
         """The step's fused point and rate: the next step's prediction."""
