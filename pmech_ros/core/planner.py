@@ -137,7 +137,6 @@ class JobPlan:
             raise PlanError("the job has no motion")
         self.pieces = pieces
         self.max_accel = max_accel
-        self.max_jerk = max_jerk
         # the jerk limit: the time-optimal profile averaged over a window of T = 2 a / j
         # (see _smooth); 0: none
         self.window = 2.0 * max_accel / max_jerk if math.isfinite(max_jerk) else 0.0
@@ -215,7 +214,7 @@ class JobPlan:
         eroded over the distance T covers (``_eroded``), so a window's mean speed stays
         under the cap where s_f is; the combined acceleration is checked by the planner
         (job.plan)."""
-        rest = [i for i in range(1, len(self.v) - 1) if self.v[i] == 0.0]
+        rest = {i for i in range(1, len(self.v) - 1) if self.v[i] == 0.0}
         t, s, v = list(self.t), list(self.s), list(self.v)
         shift = 0.0
         t_new, s_new, v_new = [], [], []
@@ -236,16 +235,20 @@ class JobPlan:
         cells = self.s[:-1] * dt + 0.5 * self.v[:-1] * dt ** 2 + acc * dt ** 3 / 6.0
         self._integral = np.concatenate([[0.0], np.cumsum(cells)])
 
+    def _cell(self, t: float) -> tuple[int, float, float]:
+        """The grid cell of time t (inside the profile): its index, the time into it and its
+        constant tangential acceleration."""
+        i = bisect.bisect_right(self.t, t) - 1
+        dt = self.t[i + 1] - self.t[i]
+        return i, t - self.t[i], (self.v[i + 1] - self.v[i]) / dt if dt > 0 else 0.0
+
     def _raw(self, t: float) -> tuple[float, float, float]:
         """(s, v, a_t) of the time-optimal profile (constant acceleration within a cell)."""
         if t <= 0.0:
             return 0.0, 0.0, 0.0
         if t >= self.t[-1]:
             return float(self.s[-1]), 0.0, 0.0
-        i = bisect.bisect_right(self.t, t) - 1
-        dt = self.t[i + 1] - self.t[i]
-        a = (self.v[i + 1] - self.v[i]) / dt if dt > 0 else 0.0
-        tau = t - self.t[i]
+        i, tau, a = self._cell(t)
         return (float(self.s[i] + self.v[i] * tau + 0.5 * a * tau * tau),
                 float(self.v[i] + a * tau), float(a))
 
@@ -255,10 +258,7 @@ class JobPlan:
             return 0.0
         if t >= self.t[-1]:
             return float(self._integral[-1] + self.s[-1] * (t - self.t[-1]))
-        i = bisect.bisect_right(self.t, t) - 1
-        dt = self.t[i + 1] - self.t[i]
-        a = (self.v[i + 1] - self.v[i]) / dt if dt > 0 else 0.0
-        tau = t - self.t[i]
+        i, tau, a = self._cell(t)
         return float(self._integral[i] + self.s[i] * tau + 0.5 * self.v[i] * tau ** 2
                      + a * tau ** 3 / 6.0)
 
