@@ -93,16 +93,16 @@ def run_and_kill(node: str, delay_s: float, env: dict[str, str], out: Path) -> f
 
 def judge(bag: Path, node: str, killed_ns: float, params: Any) -> dict[str, Any]:
     """The kill's verdict from the bag (see the module docstring)."""
-    from ..bag.reader import _joints, iter_raw
+    from ..bag.reader import iter_raw
     from ..core.control import measured_from_joints
     from ..core.scalar import Model
-    from ..interfaces.layouts import DriveCommand, JointStates
+    from ..interfaces.layouts import DriveCommand, JointStates, decode_joint_state
     rate = float(params.simulation.rate_hz)
     states: dict[int, Any] = {}
     logged: dict[int, int] = {}
     commands: set[int] = set()
     for topic, _, t, data in iter_raw(bag, {"/joint_states", "/drive_command"}):
-        msg = _joints(data)
+        msg = decode_joint_state(data)
         if topic == "/joint_states":
             js = JointStates.decode(msg, rate)
             states.setdefault(js.k, js)

@@ -72,7 +72,6 @@ class JobQueueNode(Node):
         self.create_service(Trigger, "job_queue/clear", self.on_clear)
         self.create_timer(0.5, self.heartbeat)
         self.stopping = threading.Event()
-        self.child: subprocess.Popen[str] | None = None
         self.worker = threading.Thread(target=self.work, name="job_queue", daemon=True)
         self.worker.start()
         self.get_logger().info(f"job queue ready: jobs to {out}")
@@ -142,8 +141,8 @@ class JobQueueNode(Node):
         with open(out / "job.log", "w") as log, open(out / "job.json", "w") as printed:
             # its own session: a Ctrl-C on the server's terminal reaches the server only,
             # which forwards one SIGINT (a second one would cut the cell's controlled stop)
-            self.child = child = subprocess.Popen(cmd, stdout=printed, stderr=log,
-                                                  text=True, start_new_session=True)
+            child = subprocess.Popen(cmd, stdout=printed, stderr=log, text=True,
+                                     start_new_session=True)
             signalled = False
             while child.poll() is None:
                 if self.queue.cancel_requested and not signalled:
@@ -152,10 +151,8 @@ class JobQueueNode(Node):
                 with self.lock:
                     self.queue.progress(progress_in(out / "cell" / "logs") / max(entry.steps, 1))
                 time.sleep(0.1)
-        stdout = (out / "job.json").read_text(errors="replace")
-        self.child = None
         try:
-            summary = json.loads(stdout)
+            summary = json.loads((out / "job.json").read_text(errors="replace"))
         except ValueError:
             summary = {}
         figures = {k: summary[k] for k in FIGURES if k in summary}
