@@ -92,18 +92,16 @@ def start_point(params: Params, q: Array) -> tuple[float, float]:
 def points(params: Params, s: Samples) -> tuple[Array, Array]:
     """The output point and its velocity per sample, from both encoder sets (the estimate
     the controller uses, continued from sample to sample)."""
+    from .control import measured_from_joints
     model = Model(params)
     x = np.empty((len(s), 2))
     v = np.empty((len(s), 2))
-    q_true = s.q + np.asarray(params.geometry.q_offset, dtype=float)
-    prev = start_point(params, q_true[0])
+    prev = start_point(params, s.q[0] + np.asarray(params.geometry.q_offset, dtype=float))
     for i in range(len(s)):
-        q, phi, qd, pd = q_true[i], s.phi[i], s.q_dot[i], s.phi_dot[i]
-        xi = model.estimate_point(q[0], q[1], phi[0], phi[1], prev[0], prev[1])
-        mp = model.maps(xi[0], xi[1], 0.0, 0.0)
-        v[i] = model.estimate_velocity(mp, qd[0], qd[1], pd[0], pd[1])
-        x[i] = xi
-        prev = xi
+        m = measured_from_joints(model, 0.0, tuple(s.q[i]), tuple(s.q_dot[i]),
+                                 tuple(s.phi[i]), tuple(s.phi_dot[i]), prev)
+        x[i], v[i] = m.x, m.x_dot
+        prev = m.x
     return x, v
 
 
