@@ -184,9 +184,15 @@ class DriverNode(ManagedNode):
             j - newest[0] > self.guard.watchdog_steps
         if stale and not self.stale:
             last = newest[0] if newest else -1
-            self.stale_events.append({"last_command_step": last, "torque_free_step": j})
+            # the guard zeroes every period past last + watchdog: that one is the first
+            # torque-free period of the mechanism, also when this call comes later (a thread
+            # that was blocked resumes with the periods due; those beyond MAX_CATCH_UP are
+            # never applied); ``noticed_step`` is the period this loop saw it in
+            free = last + self.guard.watchdog_steps + 1
+            self.stale_events.append({"last_command_step": last, "torque_free_step": free,
+                                      "noticed_step": j})
             self.get_logger().warn(f"watchdog: no command since step {last}: torque-free from "
-                                   f"step {j} until commands come again")
+                                   f"step {free} (seen at step {j}) until commands come again")
         elif self.stale and not stale and self.active:
             self.get_logger().info(f"commands again from step {j}")
         self.stale = stale
