@@ -334,6 +334,28 @@ def test_recorder_frontier_waits_for_repairs_but_passes_gaps_beyond_the_history(
     assert f.k == 9_999 and f.skipped == 2
 
 
+def test_recorder_waits_for_the_clock_up_to_its_next_sample():
+    from pmech_ros.nodes.recorder_node import Strided
+    c = Strided()
+    assert c.covered == -1
+    c.add(0)
+    assert c.covered == 0  # the stride is not known yet: step 0 only
+    for k in (10, 20, 20, 10):  # repeats and a stale one change nothing
+        c.add(k)
+    assert (c.stride, c.covered) == (10, 29)  # /clock at 20 stands for steps 20..29
+    c.add(50)  # 30 and 40 still in repair: delivered in order, so they come before 50
+    assert (c.stride, c.covered) == (10, 59)
+    # the end of a 1200-step run whose last three /clock samples are held back: the record
+    # is not complete until they come
+    late = Strided()
+    for k in range(0, 1170, 10):
+        late.add(k)
+    assert late.covered == 1169 < 1200
+    for k in (1170, 1180, 1190, 1200):
+        late.add(k)
+    assert late.covered >= 1200
+
+
 _CLIENTS = {}
 
 

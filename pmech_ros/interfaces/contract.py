@@ -30,6 +30,8 @@ class Topic:
     recorded: bool = True
     per_step: bool = False  # published once per loop step, stamped with the step
     covers_steps: bool = False  # each message holds steps k0.. (stamp k0, one point a step)
+    # published every few steps, at a fixed stride, stamped with its step (/clock)
+    every_few_steps: bool = False
     # the simulated plant's only: a drive driver that stands in for plant_node need not
     # publish it (the recorder waits for it only while it has a publisher)
     sim_only: bool = False
@@ -71,7 +73,7 @@ TOPICS: dict[str, Topic] = {
     "laser": Topic("sensor_msgs/msg/JointState", "loop", ("supervisor_node",), ()),
     "markers": Topic("visualization_msgs/msg/MarkerArray", "view", ("plant_node",), ()),
     "clock": Topic("rosgraph_msgs/msg/Clock", "loop", ("plant_node",), (),
-                   root_name="/clock", sim_only=True),
+                   root_name="/clock", sim_only=True, every_few_steps=True),
     "path": Topic("std_msgs/msg/String", "job", (), ("trajectory_node",)),
     "path_status": Topic("std_msgs/msg/String", "job", ("trajectory_node",), ()),
     "rearm": Topic("std_msgs/msg/Empty", "job", (), ("supervisor_node", "plant_node")),
@@ -107,6 +109,9 @@ PER_STEP = tuple(name for name, t in TOPICS.items() if t.per_step)
 # the steps these cover count too, while they have a publisher (the reference horizon: a
 # run's last steps are in its last messages, which the record must not end without)
 COVERING = tuple(name for name, t in TOPICS.items() if t.covers_steps)
+# ... and these the steps up to their next message's (a lost /clock near the end is repaired
+# only at the writer's next reliability heartbeat, 3 s later: the record must wait for it)
+EVERY_FEW_STEPS = tuple(name for name, t in TOPICS.items() if t.every_few_steps)
 SIM_ONLY = tuple(name for name, t in TOPICS.items() if t.sim_only)
 
 

@@ -20,7 +20,8 @@ from std_srvs.srv import Trigger
 from ..bag.writer import BagWriter, qos_dicts
 from ..core.params import RecorderNodeParams
 from ..interfaces import cdr
-from ..interfaces.contract import COVERING, PER_STEP, SIM_ONLY, full_name, resolved
+from ..interfaces.contract import (COVERING, EVERY_FEW_STEPS, PER_STEP, SIM_ONLY, full_name,
+                                   resolved)
 from ..interfaces.stamps import step_of_ns
 from .common import PmechNode, message_class, run_node
 from .qos import JOB_QOS, LOOP_QOS, RECORDER_QOS, VIEW_QOS
@@ -58,6 +59,29 @@ class Frontier:
             self.beyond.discard(self.k)
 
 
+class Strided:
+    """Of a topic published every few steps at a fixed stride (/clock, every 10th step): the
+    newest step its record covers, its newest message's step + stride - 1. A reliable
+    writer's samples are delivered in order, so the ones after a lost sample wait for its
+    repair and the coverage stands meanwhile. The stride is the smallest step difference
+    seen (1 until two have come)."""
+
+    def __init__(self) -> None:
+        self.newest = -1
+        self.stride: int | None = None
+
+    def add(self, k: int) -> None:
+        if k <= self.newest:
+            return  # a repeat
+        if self.newest >= 0:
+            self.stride = min(self.stride or k - self.newest, k - self.newest)
+        self.newest = k
+
+    @property
+    def covered(self) -> int:
+        return self.newest + (self.stride or 1) - 1 if self.newest >= 0 else -1
+
+
 class RecorderNode(PmechNode):
     def __init__(self, own_process: bool = False, **kw: Any):
         super().__init__("recorder_node", **kw)
@@ -86,6 +110,7 @@ class RecorderNode(PmechNode):
         self.frontier = {name: Frontier() for name in per_step}
         covering = {full_name(self.get_namespace(), t) for t in COVERING}
         self.covered = {name: -1 for name in covering}  # the newest step covered
+        self.strided = {full_name(self.get_namespace(), t): Strided() for t in EVERY_FEW_STEPS}
         for name, info in self.topics.items():
             msgtype = message_class(info.type)
             self.create_subscription(msgtype, name, self._callback(name, info.type,
@@ -119,6 +144,9 @@ class RecorderNode(PmechNode):
         for name, newest in self.covered.items():
             if self.count_publishers(name):  # a generator that left cannot hold the record
                 k = min(k, newest)
+        for name, strided in self.strided.items():
+            if self.count_publishers(name):  # (a drive driver's cell has no /clock)
+                k = min(k, strided.covered)
         self.progress_pub.publish(Int64(data=k))
         now = time.monotonic()
         k0, since, reported, received = self.last_progress
@@ -130,8 +158,9 @@ class RecorderNode(PmechNode):
             self.last_progress = (k, since, True, received)
             held = {n: (f.k, len(f.beyond), min(f.beyond, default=None))
                     for n, f in self.frontier.items()}
+            covered = {n: c.covered for n, c in self.strided.items()}
             self.get_logger().warn(f"progress held at step {k} for 2 s: (step, waiting, "
-                                   f"first waiting) per topic {held}")
+                                   f"first waiting) per topic {held}; covered {covered}")
 
     def _callback(self, name: str, msgtype: str, per_step: bool) -> Any:
         def on_message(data: bytes) -> None:
@@ -144,6 +173,10 @@ class RecorderNode(PmechNode):
                 if span is not None and span[1]:
                     self.covered[name] = max(self.covered[name],
                                              step_of_ns(span[0], self.rate_hz) + span[1] - 1)
+            elif name in self.strided:
+                stamp = cdr.stamp_ns(data)
+                if stamp is not None:
+                    self.strided[name].add(step_of_ns(stamp, self.rate_hz))
             if self.paused:
                 self.dropped_paused += 1
                 return
