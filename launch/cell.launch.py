@@ -1,6 +1,7 @@
 """`ros2 launch pmech_ros cell.launch.py [config:=paper.yaml] [namespace:=cell_a]
 [timing:=lockstep|realtime] [out:=out/launch] [set:="dynamics.mass=5 ..."]
-[processes:=composed|separate] [driver:=sim|external] [driver_node:=drive_driver]`
+[processes:=composed|separate] [driver:=sim|external] [driver_node:=drive_driver]
+[loop_cpus:=auto|none|LIST]`
 
 The same cell as `pmech run`: the same processes, executables, parameters, namespace and
 remaps (both read pmech_ros/cli/cell_spec.py; tests/test_launch.py checks it). By default
@@ -39,14 +40,17 @@ ARGUMENTS = {
     "processes": ("composed", "composed (the loop's nodes in one process) or separate"),
     "driver": ("sim", "sim (plant_node) or external (a drive driver stands in for it)"),
     "driver_node": ("drive_driver", "driver:=external: the driver's node name"),
+    "loop_cpus": ("auto", "CPUs of the loop's process(es) (taskset -c list; the others get "
+                  "the rest), none, or auto: the last CPU with driver:=external"),
 }
 
 
 def nodes(context, *args, **kwargs):
     from pathlib import Path
 
-    from pmech_ros.cli.cell_spec import MANAGED, cell, find_config, joint_state_listeners
+    from pmech_ros.cli.cell_spec import LOOP, MANAGED, cell, find_config, joint_state_listeners
     from pmech_ros.core import params as P
+    from pmech_ros.rt.affinity import cpu_list, placement
 
     def arg(name):
         return LaunchConfiguration(name).perform(context)
@@ -60,25 +64,32 @@ def nodes(context, *args, **kwargs):
     external = arg("driver") == "external"
     specs = cell(config, params, out, sets, arg("namespace"), layout=layout,
                  driver=arg("driver"))
+    # as pmech run places them (pmech_ros/rt/affinity.py), with taskset as each one's prefix
+    where = placement(arg("loop_cpus"), external)
+
+    def on(nodes):
+        return {} if where is None else {"prefix": f"taskset -c {cpu_list(where.of(nodes, LOOP))}"}
     for spec in specs:
         if spec.nodes:  # a container of several nodes (nodes/loop_container.py)
             node = Node(package="pmech_ros", executable=spec.executable, output="screen",
-                        arguments=list(spec.arguments), ros_arguments=list(spec.ros_args))
+                        arguments=list(spec.arguments), ros_arguments=list(spec.ros_args),
+                        **on(spec.holds))
         elif spec.executable in MANAGED:
             node = LifecycleNode(package="pmech_ros", executable=spec.executable,
                                  name=spec.executable, namespace=arg("namespace"),
-                                 output="screen", ros_arguments=list(spec.ros_args))
+                                 output="screen", ros_arguments=list(spec.ros_args),
+                                 **on(spec.holds))
             managed[spec.executable] = node
         else:
             node = Node(package="pmech_ros", executable=spec.executable, output="screen",
-                        ros_arguments=list(spec.ros_args))
+                        ros_arguments=list(spec.ros_args), **on(spec.holds))
         actions.append(node)
     if layout == "composed" or external:
         listeners = joint_state_listeners(spec.holds for spec in specs)
         driver = ["--driver", arg("driver_node"), "--listeners", str(listeners)] \
             if external else []
         return actions + [Node(package="pmech_ros", executable="lifecycle_manager",
-                               output="screen", arguments=[
+                               output="screen", **on(()), arguments=[
                                    "--namespace", arg("namespace"),
                                    "--rate", repr(float(params.simulation.rate_hz)), *driver])]
     return actions + bring_up([managed[name] for name in MANAGED])

@@ -165,6 +165,10 @@ def test_the_driver_goes_torque_free_when_the_loop_process_is_killed(tmp_path):
                 log.read_text()
             time.sleep(rng.uniform(0.2, 2.0))
             pids = json.loads((out / "pids.json").read_text())
+            cpus = os.sched_getaffinity(0)
+            if len(cpus) >= 2:  # the loop's process on the last CPU, the recorder elsewhere
+                assert os.sched_getaffinity(pids["loop_container"]) == {max(cpus)}
+                assert os.sched_getaffinity(pids["recorder_node"]) == cpus - {max(cpus)}
             os.kill(pids["loop_container"], signal.SIGKILL)  # by PID: the one we started
             _, err = cell.communicate(timeout=60)
             assert cell.returncode == 2 and "loop_container died" in err, err

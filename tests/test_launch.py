@@ -119,7 +119,8 @@ def transitions(events, start):
 def test_the_launch_file_starts_what_pmech_run_starts(monkeypatch, tmp_path, layout):
     values = {"config": str(PAPER), "namespace": "cell_a", "timing": "realtime",
               "out": str(tmp_path), "set": "dynamics.mass=5.0 control.zeta=0.8",
-              "processes": layout, "driver": "sim", "driver_node": "drive_driver"}
+              "processes": layout, "driver": "sim", "driver_node": "drive_driver",
+              "loop_cpus": "auto"}
     declared, nodes, _ = launched(monkeypatch, values)
     assert set(declared) == set(values) and declared["processes"] == "composed"
     assert declared["driver"] == "sim"
@@ -132,6 +133,7 @@ def test_the_launch_file_starts_what_pmech_run_starts(monkeypatch, tmp_path, lay
            for n in nodes if n.kwargs["executable"] != "lifecycle_manager"]
     assert got == want
     assert all(n.kwargs["package"] == "pmech_ros" for n in nodes)
+    assert not any("prefix" in n.kwargs for n in nodes)  # a simulated cell: not pinned
     # every executable is a console script of setup.py (what ros2 launch runs)
     setup = (ROOT / "setup.py").read_text()
     exes = [n.kwargs["executable"] for n in nodes]
@@ -156,9 +158,13 @@ def test_the_launch_file_with_an_external_driver_starts_what_pmech_run_does(monk
                                                                              tmp_path, layout):
     """driver:=external: no plant; the lifecycle_manager brings the driver up after the cell,
     in either layout, waiting for every process that listens to joint_states."""
+    from pmech_ros.rt.affinity import allowed, cpu_list
+    cpus = allowed()
+    if len(cpus) < 2:
+        pytest.skip("one CPU: nothing to place")
     values = {"config": str(PAPER), "namespace": "", "timing": "realtime",
               "out": str(tmp_path), "set": "", "processes": layout, "driver": "external",
-              "driver_node": "vendor_drives"}
+              "driver_node": "vendor_drives", "loop_cpus": str(min(cpus))}
     _, nodes, events = launched(monkeypatch, values)
     args = argparse.Namespace(config=str(PAPER), namespace="", set=[], processes=layout,
                               driver="external")
@@ -169,6 +175,15 @@ def test_the_launch_file_with_an_external_driver_starts_what_pmech_run_does(monk
            for n in nodes if n.kwargs["executable"] != "lifecycle_manager"]
     assert got == want
     assert not any("plant_node" in s.holds for s in specs)
+    # placed as pmech run places them (the loop on the first CPU here, the others on the
+    # rest)
+    rest = f"taskset -c {cpu_list(cpus - {min(cpus)})}"
+    for n, s in zip([n for n in nodes if n.kwargs["executable"] != "lifecycle_manager"],
+                    specs, strict=True):
+        loop = bool(set(s.holds) & {"trajectory_node", "controller_node", "supervisor_node"})
+        assert n.kwargs["prefix"] == (f"taskset -c {min(cpus)}" if loop else rest), s.holds
+    assert [n.kwargs["prefix"] for n in nodes
+            if n.kwargs["executable"] == "lifecycle_manager"] == [rest]
     assert all("supervisor.watch_drive_echo:=true" in s.ros_args for s in specs)
     manager = [n for n in nodes if n.kwargs["executable"] == "lifecycle_manager"]
     assert len(manager) == 1 and not events  # no launch_ros lifecycle events: the manager's
@@ -183,7 +198,7 @@ def test_the_launch_file_brings_the_lifecycle_nodes_up_as_pmech_run_does(monkeyp
     from pmech_ros.nodes.manager import MANAGED
     values = {"config": str(PAPER), "namespace": "", "timing": "lockstep",
               "out": str(tmp_path), "set": "", "processes": "separate", "driver": "sim",
-              "driver_node": "drive_driver"}
+              "driver_node": "drive_driver", "loop_cpus": "auto"}
     _, nodes, events = launched(monkeypatch, values)
     start = [e for e in events if isinstance(e, EmitEvent)]
     configure, activate = Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE

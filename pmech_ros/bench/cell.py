@@ -6,6 +6,7 @@ chain); realtime latency at 500 Hz and 1 kHz; bag and soak figures.
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -22,17 +23,23 @@ def _runs(values: list[float]) -> str:
     return ", ".join(f"{v:.0f}" for v in values)
 
 
-def run_cell(env: dict[str, str], *args: str, timeout: float = 600, failed_ok: bool = False
-             ) -> dict[str, Any]:
+def run_cell(env: dict[str, str], *args: str, timeout: float = 600, failed_ok: bool = False,
+             keep: Path | None = None) -> dict[str, Any]:
     """One `pmech run`'s summary. ``failed_ok``: a run that ended otherwise than planned
-    (exit 3: its summary says why) is a result too, not an error of the benchmark."""
+    (exit 3: its summary says why) is a result too, not an error of the benchmark; its
+    folder (logs, bag, summary) is copied to ``keep`` if given (then ``summary["kept"]``)."""
     with tempfile.TemporaryDirectory() as d:
         r = subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
                             "config/paper.yaml", "--out", d, "--quiet", *args], env=env,
                            capture_output=True, text=True, timeout=timeout)
         if r.returncode != 0 and not (failed_ok and r.returncode == 3):
             raise RuntimeError(r.stderr)
-        return dict(json.loads((Path(d) / "summary.json").read_text()))
+        summary = dict(json.loads((Path(d) / "summary.json").read_text()))
+        if keep is not None and r.returncode != 0:
+            shutil.copytree(d, keep)
+            (keep / "stderr.txt").write_text(r.stderr)
+            summary["kept"] = str(keep)
+        return summary
 
 
 def _latency_row(rate: str, label: str, r: dict[str, Any], cpu: float) -> str:

@@ -7,6 +7,7 @@ in the same run. The driver measures the round trip (state out to its command in
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -17,17 +18,19 @@ from typing import Any
 
 from ..rt.env import ros_env
 from ..rt.fifo_guard import fifo_allowed
+from ..rt.proc import steal_s
 from .cell import _spread, run_cell
 
 CONFIG = "config/paper.yaml"
 
 
 def start_driver(env: dict[str, str], stats: Path, *extra: str) -> subprocess.Popen[bytes]:
+    """The template driver; its log beside ``stats`` (driver.log)."""
     return subprocess.Popen([sys.executable, "-m", "pmech_ros.drivers.driver_node",
                              "--ros-args", "--params-file", CONFIG, "-p",
                              "simulation.timing:=realtime", "-p", f"stats_file:={stats}",
-                             *extra], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+                             *extra], env=env, stdout=open(stats.with_suffix(".log"), "wb"),
+                            stderr=subprocess.STDOUT)
 
 
 def end(proc: subprocess.Popen[bytes]) -> None:
@@ -41,22 +44,29 @@ def end(proc: subprocess.Popen[bytes]) -> None:
         proc.wait()
 
 
-def one_run(env: dict[str, str], fifo: int, duration: float) -> dict[str, Any]:
-    """The template driver (unconfigured) and the external cell; the summary with the
-    driver's statistics in it."""
+def one_run(env: dict[str, str], fifo: int, duration: float, cpus: str = "auto",
+            keep: Path | None = None) -> dict[str, Any]:
+    """The template driver (unconfigured) and the external cell (``--loop-cpus cpus``); the
+    summary with the driver's statistics in it. A run that does not end ok is kept in
+    ``keep`` with the driver's log and statistics."""
     with tempfile.TemporaryDirectory() as d:
         stats = Path(d) / "driver.json"
         driver = start_driver(env, stats, "-p", "autostart:=false",
                               *(["-p", f"realtime_priority:={fifo}"] if fifo else []))
         try:
             time.sleep(0.5)
+            steal = steal_s()
             summary = run_cell(env, "--mode", "realtime", "--driver", "external",
-                               "--duration", str(duration),
+                               "--duration", str(duration), "--loop-cpus", cpus,
                                *(["--realtime-priority", str(fifo)] if fifo else []),
-                               failed_ok=True)
+                               failed_ok=True, keep=keep)
+            summary["steal_ms"] = (steal_s() - steal) * 1e3
         finally:
             end(driver)
         summary["driver_stats"] = json.loads(stats.read_text())
+        if "kept" in summary:
+            for f in (stats, stats.with_suffix(".log")):
+                shutil.copy(f, Path(summary["kept"]) / f.name)
         return summary
 
 
@@ -65,8 +75,8 @@ def floor_run(env: dict[str, str], duration: float) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as d:
         stats = Path(d) / "driver.json"
         echo = subprocess.Popen([sys.executable, "-m", "pmech_ros.bench.driver", "answer",
-                                 str(duration + 2.0)], env=env)
-        time.sleep(0.5)
+                                 str(duration + 3.0)], env=env)
+        time.sleep(1.5)  # its node up and discovered (0.5 s: once 99.6 % missed)
         driver = start_driver(env, stats, "-p", "simulation.start_at_rest:=true")
         time.sleep(duration)
         end(driver)
@@ -117,22 +127,29 @@ def bench_driver(runs: int = 10, duration: float = 3.0) -> list[str]:
     env.setdefault("ROS_DOMAIN_ID", "93")
     lock = run_cell(env, "--duration", str(duration))
     lock_err, lock_hand = lock["max_tracking_error_m"], len(lock["handovers"])
-    ways = [("normal scheduling", 0)] + ([("SCHED_FIFO 50 (cell and driver)", 50)]
-                                         if fifo_allowed() else [])
-    got: dict[str, list[dict[str, Any]]] = {w: [] for w, _ in ways}
+    # the loop pinned to its own CPU (the default, rt/affinity.py) against unpinned
+    ways = [("normal scheduling, unpinned", 0, "none"), ("normal scheduling", 0, "auto")]
+    if fifo_allowed():
+        ways += [("SCHED_FIFO 50 (cell and driver), unpinned", 50, "none"),
+                 ("SCHED_FIFO 50 (cell and driver)", 50, "auto")]
+    got: dict[str, list[dict[str, Any]]] = {w: [] for w, _, _ in ways}
     floors = []
-    for _ in range(runs):  # interleaved: a drift of the machine touches every way alike
-        for way, fifo in ways:
-            got[way].append(one_run(env, fifo, duration))
+    kept = Path(tempfile.mkdtemp(prefix="pmech_bench_driver_"))  # the runs not ok
+    for i in range(runs):  # interleaved: a drift of the machine touches every way alike
+        for j, (way, fifo, cpus) in enumerate(ways):
+            got[way].append(one_run(env, fifo, duration, cpus, kept / f"run{i}_way{j}"))
         floors.append(floor_run(env, duration))
     lines = [f"## drive driver: the cell against the template driver in its own process, "
              f"realtime 1 kHz, {duration:g} s runs, {runs} of each, interleaved",
              f"- lockstep (composed, plant_node) reference: max tracking error "
              f"{lock_err * 1e6:.2f} um, {lock_hand} handovers",
-             "- round trip = the driver's: its state out to that step's command in", "",
+             "- round trip = the driver's: its state out to that step's command in",
+             "- pinned (the default): the loop's process on the last CPU, the recorder and "
+             "the launcher on the others; the driver is free", "",
              "| way | round trip p99 ms, median (min-max) | p50 ms | late, median (min-max) | "
              "missed, median (max) | tracking um, median (min-max) | lockstep's handovers | "
-             "result ok |", "|---|---|---|---|---|---|---|---|"]
+             "result ok | hypervisor steal ms, median (max) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     reasons: list[str] = []  # the runs that did not end ok, and why (a median hides them)
     for way, results in [*got.items(), ("floor: template driver + trivial answerer", [])]:
         stats = [r["driver_stats"] for r in results] if results else floors
@@ -145,10 +162,14 @@ def bench_driver(runs: int = 10, duration: float = 3.0) -> list[str]:
             err = [r["max_tracking_error_m"] for r in results]
             hand = sum(len(r["handovers"]) == lock_hand for r in results)
             ok = sum(r["result"] == "ok" for r in results)
-            row += f" {_spread(err, scale=1e6)} | {hand}/{len(results)} | {ok}/{len(results)} |"
-            reasons += [f"- {way}: {r['result']}" for r in results if r["result"] != "ok"]
+            steal = [r["steal_ms"] for r in results]
+            row += (f" {_spread(err, scale=1e6)} | {hand}/{len(results)} | {ok}/{len(results)} |"
+                    f" {_spread(steal, digits=0).split(' (')[0]} ({max(steal):.0f}) |")
+            reasons += [f"- {way}: {r['result']} (hypervisor steal {r['steal_ms']:.0f} ms "
+                        f"in the run; kept in {r.get('kept', '-')})"
+                        for r in results if r["result"] != "ok"]
         else:
-            row += " - | - | - |"
+            row += " - | - | - | - |"
         lines.append(row)
     if reasons:
         lines += ["", "Runs that did not end ok:", *reasons]

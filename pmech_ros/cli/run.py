@@ -14,6 +14,7 @@ same keys as ``pmech simulate``.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import shutil
@@ -25,7 +26,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .cell_spec import (MANAGED, NodeSpec, cell, common_ros_args, joint_state_listeners,
+from .cell_spec import (LOOP, MANAGED, NodeSpec, cell, common_ros_args, joint_state_listeners,
                         node_specific)
 from .common import Interrupted, LostControl, UsageError, config_paths
 from .offline import Progress, prepare_out, report, sim_params
@@ -35,6 +36,7 @@ from ..core.kinematics import Geometry
 from ..core.params import Params
 from ..nodes import TEARDOWN_MARK
 from ..rt.env import ros_env
+from ..rt.affinity import Placement, allowed, pin, placement
 from ..rt.fifo_guard import DROPPED, FifoGuard
 from ..rt.proc import cpu_s, progress_of, rss_mb
 
@@ -78,18 +80,34 @@ def layout_of(args: argparse.Namespace) -> str:
         getattr(args, "processes", None) or "composed"
 
 
-def loop_priority(args: argparse.Namespace, lockstep: bool) -> int:
+def loop_priority(args: argparse.Namespace) -> int:
     """SCHED_FIFO priority for the loop nodes: 0 (normal scheduling) unless asked. FIFO makes
     the loop fast (lockstep ~1430 steps/s, realtime 1 kHz p99 0.9 ms) but on 2 cores the
-    cell holds both at ~90 %, and the kernel's fair server then stalls every FIFO task for up
-    to 50 ms a second to run the starved normal ones: 600 s soaks faulted after 112-459 s.
-    Opt-in (README, Scheduling)."""
+    simulated cell holds both at ~90 %, and the kernel's fair server then stalls every FIFO
+    task for up to 50 ms a second to run the starved normal ones: 600 s soaks faulted after
+    112-459 s. Against a drive driver on normal scheduling a FIFO cell starves the driver
+    instead (p99 1.2-1.8 ms, 2-3 % of the steps missed). Opt-in (README, Scheduling)."""
     chosen = getattr(args, "realtime_priority", None)
     if chosen is None:
         return 0
     if not 0 <= chosen <= 98:
         raise SystemExit(f"pmech run: --realtime-priority {chosen}: not 0 to 98")
     return chosen
+
+
+def placement_of(args: argparse.Namespace) -> Placement | None:
+    """Where the cell's processes run (rt/affinity.py): ``--loop-cpus``, by default the last
+    CPU for the loop of a drive driver's cell and no pinning for a simulated one."""
+    try:
+        return placement(getattr(args, "loop_cpus", None), driver_of(args) == "external")
+    except ValueError as e:
+        raise UsageError(f"--loop-cpus {e}") from None
+
+
+def _child_start(cpus: frozenset[int] | None) -> None:
+    """Child side of Popen, before exec: its CPUs (every thread it starts inherits them)."""
+    _die_with_parent()
+    pin(cpus)
 
 
 def run_params(args: argparse.Namespace) -> Params:
@@ -113,14 +131,20 @@ class Cell:
         self.rss: dict[str, tuple[float, float]] = {}
         self.killed: list[str] = []  # did not end within the timeout after SIGINT
         env = ros_env()
-        priority = loop_priority(args, params.simulation.timing == "lockstep")
-        for spec in cell_spec_of(args, params, out, priority):  # the recorder first
+        self.priority = loop_priority(args)
+        self.placement = placement_of(args)
+        self.launcher_cpus = allowed()
+        if self.placement is not None:
+            pin(self.placement.rest)  # the launcher (its manager node's threads follow)
+        for spec in cell_spec_of(args, params, out, self.priority):  # the recorder first
             log = open(self.logs / f"{spec.executable}.log", "wb")
+            cpus = None if self.placement is None else self.placement.of(set(spec.holds), LOOP)
             # `python -m pmech_ros.nodes.<node>`: the module its console script runs
             self.procs[spec.executable] = subprocess.Popen(
                 [sys.executable, "-m", f"pmech_ros.nodes.{spec.executable}", *spec.arguments,
                  "--ros-args", *spec.ros_args], stdout=log, stderr=subprocess.STDOUT, env=env,
-                stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
+                stdin=subprocess.DEVNULL, start_new_session=True,
+                preexec_fn=functools.partial(_child_start, cpus))
             self.holds[spec.executable] = spec.holds
         # the process of the plant: the run ends when it does (a drive driver's cell: when
         # the record has the job's last step)
@@ -172,8 +196,12 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
     in their ROS teardown after their work was done, and why a drive driver's run ended
     before its last step (None: it did not)."""
     cell = Cell(args, params, out)
+    if cell.priority or cell.placement:
+        how = f"SCHED_FIFO {cell.priority}" if cell.priority else "normal scheduling"
+        where = f", {cell.placement.describe()}" if cell.placement else ""
+        print(f"pmech run: {how}{where}", file=sys.stderr, flush=True)
     guard = None
-    if loop_priority(args, params.simulation.timing == "lockstep"):
+    if cell.priority:
         # the nodes' own guards need their GIL, which a thread stuck in a blocked publish
         # holds: this one has its own (FIFO, above the loop) and guards every child
         guard = FifoGuard(lambda reason: print(f"pmech run: {DROPPED} in every node: "
@@ -225,6 +253,7 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
             manager.close()
         if guard is not None:
             guard.stop()
+        pin(cell.launcher_cpus)
     bar(n_steps, n_steps)
     code = plant.returncode if plant else 0
     cell.stop([n for n in cell.procs if n not in ("recorder_node", cell.plant)])
@@ -318,7 +347,7 @@ def run_single(args: argparse.Namespace, params: Params, out: Path) -> None:
                           (TrajectoryNode, "trajectory_node"), (PlantNode, "plant_node")):
             # (lockstep=False: no nice for the recorder, it would nice the whole process)
             nodes.append(cls(cli_args=common + node_specific(
-                name, out, False, loop_priority(args, params.simulation.timing == "lockstep")),
+                name, out, False, loop_priority(args)),
                              use_global_arguments=False))
         plant, recorder = nodes[-1], nodes[0]
         by_name = {n.get_name(): n for n in nodes}
@@ -352,6 +381,7 @@ def cmd_run(args: argparse.Namespace) -> None:
         if layout_of(args) == "single":
             raise UsageError("--driver external: the driver is another process; use "
                              "--processes composed or separate")
+    placement_of(args)  # a bad --loop-cpus fails before anything starts
     out = prepare_out(args.out, args.force, ("summary.json", "bag"))
     if (out / "bag").exists():
         shutil.rmtree(out / "bag")  # --force was given

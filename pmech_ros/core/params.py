@@ -550,6 +550,15 @@ class RecorderNodeParams(NodeCommon):
         positive=True,
         high=60.0,
     )
+    take_period_s: float = _spec(
+        "float",
+        0.01,
+        "s",
+        "how often the recorder takes what has arrived: one wake-up a period, not one a "
+        "message (beside a realtime loop, each wake-up competes for its cores)",
+        positive=True,
+        high=0.1,
+    )
     nice: int = _spec(
         "int",
         0,

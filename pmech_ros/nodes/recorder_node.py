@@ -1,9 +1,12 @@
 """recorder_node: records every pmech topic, ``clock`` and ``/diagnostics`` to a bag directory.
 
-Messages are taken raw (serialized CDR) from the subscription and written as they are. A topic
-is registered in the bag at its first message, with the offered QoS and type hash of its
-publishers from the ROS graph, as rosbag2 does. The open chunk is flushed every 0.1 s, so a
-SIGKILL loses at most that; SIGINT/SIGTERM drain what is in flight and finalise the bag.
+Messages are taken raw (serialized CDR) and written as they are: every ``take_period_s``
+(10 ms), all that has arrived, in the order it arrived, each with its arrival time as the
+DDS reader stamped it as log time (nodes/batch.py: one wake-up a period, not one a message,
+beside a realtime loop). A topic is registered in the bag at its first message, with the
+offered QoS and type hash of its publishers from the ROS graph, as rosbag2 does. The open
+chunk is flushed every 0.1 s, so a SIGKILL loses at most that; SIGINT/SIGTERM drain what is
+in flight and finalise the bag.
 """
 
 from __future__ import annotations
@@ -23,11 +26,17 @@ from ..interfaces import cdr
 from ..interfaces.contract import (COVERING, EVERY_FEW_STEPS, PER_STEP, SIM_ONLY, full_name,
                                    resolved)
 from ..interfaces.stamps import step_of_ns
+from .batch import BatchedSubscription
 from .common import PmechNode, message_class, run_node
 from .qos import JOB_QOS, LOOP_QOS, RECORDER_QOS, VIEW_QOS
 
 
 QOS = RECORDER_QOS
+
+
+# samples taken from one subscription at a call: a backlog (a recorder stopped for a while)
+# is taken over several calls, so services and timers go on meanwhile
+TAKE_LIMIT = 2000
 
 
 class Frontier:
@@ -111,11 +120,12 @@ class RecorderNode(PmechNode):
         covering = {full_name(self.get_namespace(), t) for t in COVERING}
         self.covered = {name: -1 for name in covering}  # the newest step covered
         self.strided = {full_name(self.get_namespace(), t): Strided() for t in EVERY_FEW_STEPS}
-        for name, info in self.topics.items():
-            msgtype = message_class(info.type)
-            self.create_subscription(msgtype, name, self._callback(name, info.type,
-                                                                   name in per_step),
-                                     QOS[info.qos], raw=True)
+        # taken every take_period_s, not one executor dispatch a message (nodes/batch.py)
+        self.subscriptions_taken = [
+            (BatchedSubscription(self, message_class(info.type), name, QOS[info.qos]),
+             self._callback(name, info.type, name in per_step))
+            for name, info in self.topics.items()]
+        self.create_timer(own.take_period_s, self.take)
         self.create_timer(own.flush_period_s, self.bag.flush)
         # tell the plant when every loop topic has a publisher in the graph (with the
         # publishers' transient-local history, nothing of step 0 on is then missed)
@@ -162,8 +172,16 @@ class RecorderNode(PmechNode):
             self.get_logger().warn(f"progress held at step {k} for 2 s: (step, waiting, "
                                    f"first waiting) per topic {held}; covered {covered}")
 
+    def take(self) -> None:
+        """What has arrived on every topic, written in the order it arrived."""
+        batch = [(t, on_message, data) for sub, on_message in self.subscriptions_taken
+                 for t, data in sub.take(TAKE_LIMIT)]
+        batch.sort(key=lambda b: b[0])
+        for t, on_message, data in batch:
+            on_message(data, t)
+
     def _callback(self, name: str, msgtype: str, per_step: bool) -> Any:
-        def on_message(data: bytes) -> None:
+        def on_message(data: bytes, received_ns: int) -> None:
             if per_step:
                 stamp = cdr.stamp_ns(data)
                 if stamp is not None:
@@ -184,7 +202,7 @@ class RecorderNode(PmechNode):
                 infos = self.get_publishers_info_by_topic(name)
                 self.bag.add_topic(name, msgtype, qos_dicts([i.qos_profile for i in infos]),
                                    str(infos[0].topic_type_hash) if infos else "")
-            self.bag.write(name, data, time.time_ns())
+            self.bag.write(name, data, received_ns)
             self.received += 1
         return on_message
 
@@ -202,7 +220,14 @@ class RecorderNode(PmechNode):
             return response
         return call
 
+    def destroy_node(self) -> None:
+        for sub, _ in self.subscriptions_taken:  # not in the node's lists: not destroyed by it
+            sub.destroy()
+        self.subscriptions_taken = []
+        super().destroy_node()
+
     def finish(self) -> None:
+        self.take()  # the last that came in the drain
         # the run's parameters travel with the bag: plots and summaries need rate and geometry
         self.bag.close({"pmech_params": json.dumps(self.params.flat())})
         self.get_logger().info(f"bag closed: {self.received} messages in {self.bag.directory}")

@@ -20,6 +20,18 @@ def cpu_s(pid: int | str) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def steal_s() -> float:
+    """CPU seconds the hypervisor has taken from this virtual machine since boot, all CPUs
+    (/proc/stat's steal column; 0 where there is none): a run whose loop stalled while it
+    grew did not stall by itself."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK") if len(fields) > 8 else 0.0
+    except (OSError, ValueError):
+        return 0.0
+
+
 def rss_mb(pid: int | str) -> float:
     """Resident memory of process ``pid`` in MB (OSError once it has ended)."""
     with open(f"/proc/{pid}/statm") as f:

@@ -1,0 +1,95 @@
+"""CPU affinity of a cell's processes: the loop's on CPUs of its own, the rest on the others.
+
+Why (a drive driver's cell, `pmech bench driver`, this 2-core machine, SCHED_FIFO 50, 5 runs
+each): with every process free to run anywhere, the round trip's p99 was 0.75-1.08 ms (median
+0.995), 2 of 5 runs over 1 ms; with the loop's process on CPU 1 and the recorder and the
+launcher on CPU 0 it was 0.71-0.90 ms (median 0.815). The loop no longer waits for a core
+that the recorder's wake-ups hold, and a FIFO loop confined to its CPUs can never take the
+others' (rt/fifo_guard.py tells of soaks where FIFO threads took both cores). The drive
+driver is not the cell's: its vendor places it.
+
+Linux only (``os.sched_setaffinity``); elsewhere nothing is pinned. No rclpy.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where the cell's processes run: ``loop`` for the process(es) of the loop's nodes,
+    ``rest`` for the recorder, the markers node and the launcher."""
+
+    loop: frozenset[int]
+    rest: frozenset[int]
+
+    def describe(self) -> str:
+        return f"loop on CPU {cpu_list(self.loop)}, the rest on CPU {cpu_list(self.rest)}"
+
+    def of(self, nodes: set[str] | frozenset[str], loop_nodes: tuple[str, ...]
+           ) -> frozenset[int]:
+        """The CPUs of a process holding ``nodes``: the loop's if it holds a loop node."""
+        return self.loop if set(nodes) & set(loop_nodes) else self.rest
+
+
+def cpu_list(cpus: frozenset[int]) -> str:
+    """As taskset -c takes it: ``0,2,3``."""
+    return ",".join(str(c) for c in sorted(cpus))
+
+
+def allowed() -> frozenset[int]:
+    """The CPUs this process may run on (empty where the OS cannot say)."""
+    try:
+        return frozenset(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return frozenset()
+
+
+def parse_cpus(text: str) -> frozenset[int]:
+    """A CPU list as taskset and cpusets write it: ``1``, ``0,2``, ``2-3``."""
+    cpus: set[int] = set()
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            raise ValueError(f"{text!r}: an empty item")
+        first, _, last = part.partition("-")
+        try:
+            lo, hi = int(first), int(last or first)
+        except ValueError:
+            raise ValueError(f"{text!r}: {part!r} is not a CPU number or range") from None
+        if lo < 0 or hi < lo:
+            raise ValueError(f"{text!r}: {part!r} is not a CPU range")
+        cpus.update(range(lo, hi + 1))
+    return frozenset(cpus)
+
+
+def placement(choice: str | None, by_default: bool,
+              cpus: frozenset[int] | None = None) -> Placement | None:
+    """Where to run, for ``--loop-cpus`` ``choice``: None or ``auto`` (the last CPU for the
+    loop if ``by_default`` and there are two or more, else no pinning), ``none``, or a CPU
+    list. ``cpus``: the CPUs there are (default: this process's). A list that names a CPU
+    this process may not use, or leaves none for the rest, is refused (ValueError)."""
+    cpus = allowed() if cpus is None else cpus
+    if choice in (None, "auto"):
+        if not by_default or len(cpus) < 2:
+            return None
+        last = max(cpus)
+        return Placement(frozenset({last}), cpus - {last})
+    if choice == "none":
+        return None
+    loop = parse_cpus(choice)
+    if not loop <= cpus:
+        raise ValueError(f"{choice!r}: CPU {cpu_list(loop - cpus)} is not one this process may "
+                         f"use ({cpu_list(cpus)})")
+    if not cpus - loop:
+        raise ValueError(f"{choice!r}: no CPU left for the recorder and the launcher "
+                         f"(there are {cpu_list(cpus)})")
+    return Placement(loop, cpus - loop)
+
+
+def pin(cpus: frozenset[int] | None) -> None:
+    """This process (its calling thread, and every thread it starts later) onto ``cpus``."""
+    if cpus:
+        os.sched_setaffinity(0, cpus)
