@@ -86,7 +86,7 @@ def loop_priority(args: argparse.Namespace) -> int:
     simulated cell holds both at ~90 %, and the kernel's fair server then stalls every FIFO
     task for up to 50 ms a second to run the starved normal ones: 600 s soaks faulted after
     112-459 s. Against a drive driver on normal scheduling a FIFO cell starves the driver
-    instead (p99 1.2-1.8 ms, 2-3 % of the steps missed). Opt-in (README, Scheduling)."""
+    instead (p99 1.2-2.1 ms, 1-4 % of the steps missed). Opt-in (README, Scheduling)."""
     chosen = getattr(args, "realtime_priority", None)
     if chosen is None:
         return 0
@@ -97,9 +97,12 @@ def loop_priority(args: argparse.Namespace) -> int:
 
 def placement_of(args: argparse.Namespace) -> Placement | None:
     """Where the cell's processes run (rt/affinity.py): ``--loop-cpus``, by default the last
-    CPU for the loop of a drive driver's cell and no pinning for a simulated one."""
+    CPU for the loop process of a drive driver's composed cell, and no pinning otherwise (a
+    simulated cell's loop and plant, or three separate loop processes, need more than one
+    core here)."""
+    by_default = driver_of(args) == "external" and layout_of(args) == "composed"
     try:
-        return placement(getattr(args, "loop_cpus", None), driver_of(args) == "external")
+        return placement(getattr(args, "loop_cpus", None), by_default)
     except ValueError as e:
         raise UsageError(f"--loop-cpus {e}") from None
 
