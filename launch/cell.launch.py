@@ -41,7 +41,7 @@ ARGUMENTS = {
     "driver": ("sim", "sim (plant_node) or external (a drive driver stands in for it)"),
     "driver_node": ("drive_driver", "driver:=external: the driver's node name"),
     "loop_cpus": ("auto", "CPUs of the loop's process(es) (taskset -c list; the others get "
-                  "the rest), none, or auto: the last CPU for a composed driver:=external"),
+                  "the rest); none or auto: not pinned (pmech run pins a FIFO loop)"),
 }
 
 
@@ -65,7 +65,7 @@ def nodes(context, *args, **kwargs):
     specs = cell(config, params, out, sets, arg("namespace"), layout=layout,
                  driver=arg("driver"))
     # as pmech run places them (pmech_ros/rt/affinity.py), with taskset as each one's prefix
-    where = placement(arg("loop_cpus"), external and layout == "composed")
+    where = placement(arg("loop_cpus"), False)  # (auto pins a FIFO loop: none here)
 
     def on(nodes):
         return {} if where is None else {"prefix": f"taskset -c {cpu_list(where.of(nodes, LOOP))}"}

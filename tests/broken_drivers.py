@@ -56,14 +56,20 @@ class ReliableOnly(DriverNode):
 
 
 class Late(DriverNode):
-    """Applies each command one period late (it holds it in its own queue a tick)."""
+    """Applies each command one period late: at each step, the newest command there was at
+    the step before. (It held the newest a timer call, not a step: a call that took no step,
+    as a timer late then early makes, undid the hold, and up to 1 in 10 commands came out on
+    time in a busy test run.)"""
+
+    held = None
 
     def tick(self) -> None:
-        held = getattr(self, "held", None)
-        self.held = self.inbox.newest
-        self.inbox.newest = held
-        super().tick()
+        arrived, k = self.inbox.newest, self.k
         self.inbox.newest = self.held
+        super().tick()
+        self.inbox.newest = arrived
+        if self.k != k:  # a step was taken: what has come so far is the next step's
+            self.held = arrived
 
 
 KINDS = {"wrong_order": WrongOrder, "wrong_units": WrongUnits, "wall_stamps": WallStamps,

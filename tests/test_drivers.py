@@ -155,9 +155,12 @@ def test_the_driver_goes_torque_free_when_the_loop_process_is_killed(tmp_path):
         stats, out, log = tmp_path / f"driver{i}.json", tmp_path / f"run{i}", tmp_path / f"d{i}"
         driver = start_driver(domain, "-p", "simulation.timing:=realtime", "-p",
                               "autostart:=false", "-p", f"stats_file:={stats}", log=log)
+        # the first run with the loop on a CPU of its own (pinned), the others as by default
+        cpus = os.sched_getaffinity(0)
+        pinned = ["--loop-cpus", str(max(cpus))] if i == 0 and len(cpus) >= 2 else []
         cell = subprocess.Popen([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
                                  CONFIG, "--mode", "realtime", "--driver", "external", "--out",
-                                 str(out), "--quiet", *MONITORS_OFF_SET], cwd=ROOT,
+                                 str(out), "--quiet", *MONITORS_OFF_SET, *pinned], cwd=ROOT,
                                 env=ros_env(domain), stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         try:
@@ -165,10 +168,11 @@ def test_the_driver_goes_torque_free_when_the_loop_process_is_killed(tmp_path):
                 log.read_text()
             time.sleep(rng.uniform(0.2, 2.0))
             pids = json.loads((out / "pids.json").read_text())
-            cpus = os.sched_getaffinity(0)
-            if len(cpus) >= 2:  # the loop's process on the last CPU, the recorder elsewhere
+            if pinned:  # the loop's process on the last CPU, the recorder on the others
                 assert os.sched_getaffinity(pids["loop_container"]) == {max(cpus)}
                 assert os.sched_getaffinity(pids["recorder_node"]) == cpus - {max(cpus)}
+            else:  # normal scheduling: not pinned by default
+                assert os.sched_getaffinity(pids["loop_container"]) == cpus
             os.kill(pids["loop_container"], signal.SIGKILL)  # by PID: the one we started
             _, err = cell.communicate(timeout=60)
             assert cell.returncode == 2 and "loop_container died" in err, err

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ..rt.affinity import allowed
 from ..rt.env import ros_env
 from ..rt.fifo_guard import fifo_allowed
 from ..rt.proc import steal_s
@@ -26,11 +27,11 @@ CONFIG = "config/paper.yaml"
 
 def start_driver(env: dict[str, str], stats: Path, *extra: str) -> subprocess.Popen[bytes]:
     """The template driver; its log beside ``stats`` (driver.log)."""
-    return subprocess.Popen([sys.executable, "-m", "pmech_ros.drivers.driver_node",
-                             "--ros-args", "--params-file", CONFIG, "-p",
-                             "simulation.timing:=realtime", "-p", f"stats_file:={stats}",
-                             *extra], env=env, stdout=open(stats.with_suffix(".log"), "wb"),
-                            stderr=subprocess.STDOUT)
+    with open(stats.with_suffix(".log"), "wb") as log:  # (the child has its own copy)
+        return subprocess.Popen([sys.executable, "-m", "pmech_ros.drivers.driver_node",
+                                 "--ros-args", "--params-file", CONFIG, "-p",
+                                 "simulation.timing:=realtime", "-p", f"stats_file:={stats}",
+                                 *extra], env=env, stdout=log, stderr=subprocess.STDOUT)
 
 
 def end(proc: subprocess.Popen[bytes]) -> None:
@@ -127,11 +128,12 @@ def bench_driver(runs: int = 10, duration: float = 3.0) -> list[str]:
     env.setdefault("ROS_DOMAIN_ID", "93")
     lock = run_cell(env, "--duration", str(duration))
     lock_err, lock_hand = lock["max_tracking_error_m"], len(lock["handovers"])
-    # the loop pinned to its own CPU (the default, rt/affinity.py) against unpinned
-    ways = [("normal scheduling, unpinned", 0, "none"), ("normal scheduling", 0, "auto")]
+    # the loop pinned to a CPU of its own (rt/affinity.py; the default with FIFO) or not
+    last = str(max(allowed(), default=0))
+    ways = [("normal scheduling", 0, "auto"), ("normal scheduling, pinned", 0, last)]
     if fifo_allowed():
         ways += [("SCHED_FIFO 50 (cell and driver), unpinned", 50, "none"),
-                 ("SCHED_FIFO 50 (cell and driver)", 50, "auto")]
+                 ("SCHED_FIFO 50 (cell and driver), pinned", 50, "auto")]
     got: dict[str, list[dict[str, Any]]] = {w: [] for w, _, _ in ways}
     floors = []
     kept = Path(tempfile.mkdtemp(prefix="pmech_bench_driver_"))  # the runs not ok
@@ -139,13 +141,15 @@ def bench_driver(runs: int = 10, duration: float = 3.0) -> list[str]:
         for j, (way, fifo, cpus) in enumerate(ways):
             got[way].append(one_run(env, fifo, duration, cpus, kept / f"run{i}_way{j}"))
         floors.append(floor_run(env, duration))
+    if not any(kept.iterdir()):
+        kept.rmdir()  # every run ended ok: nothing to keep
     lines = [f"## drive driver: the cell against the template driver in its own process, "
              f"realtime 1 kHz, {duration:g} s runs, {runs} of each, interleaved",
              f"- lockstep (composed, plant_node) reference: max tracking error "
              f"{lock_err * 1e6:.2f} um, {lock_hand} handovers",
              "- round trip = the driver's: its state out to that step's command in",
-             "- pinned (the default): the loop's process on the last CPU, the recorder and "
-             "the launcher on the others; the driver is free", "",
+             "- pinned: the loop's process on the last CPU, the recorder and the launcher "
+             "on the others, the driver free (`--loop-cpus`; by default only with FIFO)", "",
              "| way | round trip p99 ms, median (min-max) | p50 ms | late, median (min-max) | "
              "missed, median (max) | tracking um, median (min-max) | lockstep's handovers | "
              "result ok | hypervisor steal ms, median (max) |",

@@ -264,8 +264,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--loop-cpus", metavar="LIST",
                     help="CPUs for the loop's process(es), as taskset writes them (1, 0,2, "
                     "2-3); the recorder and the launcher run on the others. 'none': no "
-                    "pinning; default 'auto': the last CPU with --driver external "
-                    "(composed), none otherwise")
+                    "pinning; default 'auto': the last CPU for --driver external with "
+                    "--realtime-priority, none otherwise")
     sp.add_argument("--plot", action="store_true", help="also draw the figures")
     sp.add_argument("--force", action="store_true", help="overwrite an existing output")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -97,10 +97,13 @@ def loop_priority(args: argparse.Namespace) -> int:
 
 def placement_of(args: argparse.Namespace) -> Placement | None:
     """Where the cell's processes run (rt/affinity.py): ``--loop-cpus``, by default the last
-    CPU for the loop process of a drive driver's composed cell, and no pinning otherwise (a
-    simulated cell's loop and plant, or three separate loop processes, need more than one
-    core here)."""
-    by_default = driver_of(args) == "external" and layout_of(args) == "composed"
+    CPU for the loop process of a drive driver's composed cell on SCHED_FIFO, and no pinning
+    otherwise. A simulated cell's loop and plant, or three separate loop processes, need
+    more than one core here; and at normal scheduling a pinned loop shares its one CPU with
+    whatever else runs there: beside a CPU hog per core it missed 13-87 % of the steps and
+    once could not even stop under control, against 12-43 % unpinned."""
+    by_default = driver_of(args) == "external" and layout_of(args) == "composed" and \
+        loop_priority(args) > 0
     try:
         return placement(getattr(args, "loop_cpus", None), by_default)
     except ValueError as e:
