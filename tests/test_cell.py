@@ -280,10 +280,12 @@ def test_running_nodes_match_the_topic_contract(graph_node, tmp_path):
                 out[name] = ({t: ty for t, ty in pubs}, {t: ty for t, ty in subs})
             return out
 
-        def complete():
-            g = graph()
+        def complete():  # every endpoint the contract names, publishers and subscriptions
+            g = graph()        # (a subscription can show in the graph after the publishers)
             return g is not None and all(
-                topic in g[p][0] for topic, info in want.items() for p in info.publishers)
+                topic in g[p][0] for topic, info in want.items() for p in info.publishers) \
+                and all(topic in g[s][1] for topic, info in want.items()
+                        for s in info.subscribers)
 
         assert spin_until(node, complete, 30), graph()
         g = graph()
