@@ -510,3 +510,41 @@ def test_a_realtime_run_that_ends_as_planned_ends_without_a_fault(tmp_path):
     assert "run complete" in log and "FAULT" not in log, log
     summary = json.loads((out / "summary.json").read_text())
     assert summary["cell"]["supervisor_faults"] == []
+
+
+def test_lockstep_held_back_at_its_last_step_still_ends_with_every_step_recorded():
+    """The plant one step before the end, with the recorder more than the back-pressure's
+    lag behind: the last state is held, and goes out once the recorder has caught up; the
+    run then ends when the record has it. (The end waited for a record of a state never
+    sent: 10 s, then a bag without the last step; found in a two-cell run whose /clock
+    repair held the recorder's progress.)"""
+    from std_msgs.msg import Int64
+
+    from pmech_ros.nodes.plant_node import RECORDER_MAX_LAG, PlantNode
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=new_domain())
+    try:
+        plant = PlantNode(context=context, cli_args=[
+            "--ros-args", "--params-file", str(PAPER), "-p", "simulation.duration_s:=0.6",
+            "-p", "wait_for_recorder:=true", "-p", "autostart:=false"],
+            use_global_arguments=False)
+        assert plant.trigger_configure().name == "SUCCESS"
+        assert plant.trigger_activate().name == "SUCCESS"
+        sent = []
+        publish = plant.publish_state
+        plant.publish_state = lambda: (sent.append(plant.k), publish())
+        n = plant.n_steps
+        plant.started, plant.started_at = True, time.monotonic()
+        plant.k, plant.follow_recorder = n - 1, True
+        plant.on_recorder_progress(Int64(data=n - 2 - RECORDER_MAX_LAG))
+        plant.advance((0.0, 0.0, 0.0, 0.0))  # step n: too far ahead of the record
+        assert plant.k == n and sent == [] and plant.state_held
+        plant.on_recorder_progress(Int64(data=n - 10))  # caught up: step n goes out
+        assert sent == [n] and not plant.state_held and not plant.finished
+        plant.advance((0.0, 0.0, 0.0, 0.0))  # its command: the end waits for its record
+        assert not plant.finished and plant.waiting_for_recorder
+        plant.on_recorder_progress(Int64(data=n))
+        assert plant.finished
+        plant.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)

@@ -92,6 +92,9 @@ class PlantNode(ManagedNode):
         self.recorded_k = -1  # recorder/progress: newest step recorded on every loop topic
         self.recorder_moved_at = time.monotonic()
         self.waiting_for_recorder = False
+        # step k's state is held back until the recorder catches up (back-pressure), also at
+        # the last step: then the run's end waits for the record of a state not yet sent
+        self.state_held = False
         self.follow_recorder = not self.realtime and not self.recorder_ready
         self.recorder_waits = 0
         self.create_subscription(Int64, "recorder/progress", self.on_recorder_progress,
@@ -172,9 +175,10 @@ class PlantNode(ManagedNode):
             self.get_logger().warn(f"{why_not}: not waiting for it any more")
             self.follow_recorder = False
             self.waiting_for_recorder = False
-            if self.k >= self.n_steps:
+            if self.k >= self.n_steps and not self.state_held:
                 self.finish_run()
             else:
+                self.state_held = False
                 self.publish_state()
         why = self.guard.check(self.count_publishers("drive_command"), self.k, time.time())
         if why is not None:
@@ -191,13 +195,16 @@ class PlantNode(ManagedNode):
         if msg.data > self.recorded_k:
             self.recorded_k = msg.data
             self.recorder_moved_at = time.monotonic()
-        if self.waiting_for_recorder and self.k >= self.n_steps:
+        if self.state_held:
+            # (first: held at the last step, the state must go out before the end can come;
+            # the end waited for a record of it, 10 s, and the bag lacked the last step)
+            if not self.recorder_behind():
+                self.waiting_for_recorder = self.state_held = False
+                self.publish_state()
+        elif self.waiting_for_recorder and self.k >= self.n_steps:
             if self.recorded_k >= self.n_steps:
                 self.waiting_for_recorder = False
                 self.finish_run()
-        elif self.waiting_for_recorder and not self.recorder_behind():
-            self.waiting_for_recorder = False
-            self.publish_state()
 
     def ready(self) -> bool:
         want = self.own.start_subscribers
@@ -298,7 +305,7 @@ class PlantNode(ManagedNode):
         self.core.step(efforts[:2], efforts[2:], self.dt)
         self.k += 1
         if self.recorder_behind():
-            self.waiting_for_recorder = True  # on_recorder_progress publishes step k
+            self.waiting_for_recorder = self.state_held = True  # on_recorder_progress sends k
             self.recorder_waits += 1
         else:
             self.publish_state()
