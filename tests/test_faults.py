@@ -520,9 +520,16 @@ def test_lockstep_held_back_at_its_last_step_still_ends_with_every_step_recorded
     repair held the recorder's progress.)"""
     from std_msgs.msg import Int64
 
+    from pmech_ros.nodes.intra import INTRA, STEP_END
     from pmech_ros.nodes.plant_node import RECORDER_MAX_LAG, PlantNode
+    # the process's intra-process state, as it was: a plant made here registers its
+    # subscriptions and becomes the step's owner, which later in-process tests must not see
+    saved = ({t: list(v) for t, v in INTRA.subscribers.items()},
+             {t: list(v) for t, v in INTRA.shared.items()},
+             {t: list(v) for t, v in INTRA.dds.items()}, STEP_END.owner)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=new_domain())
+    plant = None
     try:
         plant = PlantNode(context=context, cli_args=[
             "--ros-args", "--params-file", str(PAPER), "-p", "simulation.duration_s:=0.6",
@@ -545,6 +552,10 @@ def test_lockstep_held_back_at_its_last_step_still_ends_with_every_step_recorded
         assert not plant.finished and plant.waiting_for_recorder
         plant.on_recorder_progress(Int64(data=n))
         assert plant.finished
-        plant.destroy_node()
     finally:
+        STEP_END.flush()  # what it deferred goes out while its publishers live
+        INTRA.subscribers, INTRA.shared, INTRA.dds, STEP_END.owner = saved
+        INTRA.queue.clear()
+        if plant is not None:
+            plant.destroy_node()
         rclpy.shutdown(context=context)
