@@ -37,7 +37,6 @@ class BatchedSubscription:
                                 SubscriptionEventCallbacks())
         for handler in self.sub.event_handlers:
             node.add_waitable(handler)
-        self.topic_name = topic
 
     def take(self, limit: int) -> list[tuple[int, bytes]]:
         """Up to ``limit`` samples that have arrived, oldest first: (received time ns, system
@@ -51,9 +50,6 @@ class BatchedSubscription:
                 data, info = got
                 out.append((int(info.get("received_timestamp") or time.time_ns()), data))
         return out
-
-    def get_publisher_count(self) -> int:
-        return int(self.sub.get_publisher_count())
 
     def destroy(self) -> None:
         for handler in self.sub.event_handlers:

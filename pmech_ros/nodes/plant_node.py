@@ -92,8 +92,8 @@ class PlantNode(ManagedNode):
         self.recorded_k = -1  # recorder/progress: newest step recorded on every loop topic
         self.recorder_moved_at = time.monotonic()
         self.waiting_for_recorder = False
-        # step k's state is held back until the recorder catches up (back-pressure), also at
-        # the last step: then the run's end waits for the record of a state not yet sent
+        # step k's state is held back until the recorder catches up (back-pressure); held at
+        # the last step, it must go out before the end can wait for its record
         self.state_held = False
         self.follow_recorder = not self.realtime and not self.recorder_ready
         self.recorder_waits = 0
