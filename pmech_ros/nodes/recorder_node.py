@@ -83,7 +83,8 @@ class Strided:
         if k <= self.newest:
             return  # a repeat
         if self.newest >= 0:
-            self.stride = min(self.stride or k - self.newest, k - self.newest)
+            step = k - self.newest
+            self.stride = step if self.stride is None else min(self.stride, step)
         self.newest = k
 
     @property
