@@ -77,3 +77,23 @@ def test_the_command_inbox_counts_late_and_keeps_the_newest():
     assert not box.take(7, (9.0,), current_k=2, t=10.0027)  # never sent
     assert (box.received, box.late, box.newest) == (3, 1, (2, (3.0,)))
     assert box.latencies.quantile_ms(0.5) > 0
+
+
+def test_the_command_inbox_names_the_runs_of_missed_steps():
+    """Which steps never got a command, as runs: a start-up gap and a stall look different.
+    A step still within the window counts once it is older than ``before`` (its command may
+    still come); an evicted one (KEEP steps old) counts for good, also after ``clear``."""
+    from pmech_ros.rt.inbox import CommandInbox
+    box = CommandInbox()
+    box.KEEP = 10
+    answered = set(range(3, 20)) - {8, 9, 10, 12, 15}
+    for k in [k for k in range(25) if k != 12]:  # 12: a period the driver skipped
+        box.state_sent(k, k * 1e-3)
+        if k in answered:
+            assert box.take(k, (0.0,), current_k=k, t=k * 1e-3 + 2e-4)
+    assert box.missed_runs(before=20) == [[0, 2], [8, 10], [15, 15]]
+    assert box.missed_runs(before=16) == [[0, 2], [8, 10], [15, 15]]
+    assert box.missed_runs(before=12) == [[0, 2], [8, 10]]  # 0-14 evicted: counted anyway
+    box.clear()  # the run ends: 20-23 never answered, 24 (the newest) may still be
+    assert box.missed_runs(before=0) == [[0, 2], [8, 10], [15, 15], [20, 23]]
+    assert box.received == len(answered)

@@ -230,6 +230,7 @@ class DriverNode(ManagedNode):
         return {"steps": self.steps, "latency_ms": box.latency_ms(),
                 "late_fraction": box.late / n,
                 "missed_fraction": max(0, self.steps - self.skipped - box.received) / n,
+                "missed_runs": box.missed_runs(self.k),
                 "skipped_fraction": self.skipped / n,
                 "rejected": dict(self.rejected), "fault": self.guard.latch.reason,
                 "watchdog": self.stale_events, "peak_torque_nm": list(self.peak),

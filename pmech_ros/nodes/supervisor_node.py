@@ -288,19 +288,24 @@ class SupervisorNode(ManagedNode):
         if self.core.fault is not None:
             self.last_k = k
             return  # FAULT: zero torque goes out per joint state until re-armed
-        if request.lost_control and self.active and self.stop is None:
-            self.begin_stop("loss of control: the controller's following-error window",
-                            lost_control=True)  # and this request is the stop's first step
-        if self.stop is not None and not self.realtime and self.core.fault is None:
-            m = request.measured  # lockstep stop: answered here (see begin_stop)
+        began = self.active and self.stop is None and (
+            request.lost_control or (self.echo is not None and k > self.final_step))
+        if began:
+            # a drive driver's cell past the job's last step: the driver goes on after the
+            # job, the mechanism must not (the plant ends with its last step): stop and hold,
+            # as a deactivate does
+            self.begin_stop("loss of control: the controller's following-error window"
+                            if request.lost_control else "job done",
+                            lost_control=request.lost_control)
+        if self.stop is not None and self.core.fault is None and (began or not self.realtime):
+            # the stop's first step, and every step of lockstep's (see begin_stop): answered
+            # here from the request's measurement. Realtime's first one too: its state has
+            # gone by, and a step without a command is a step the drives coast
+            m = request.measured
             self.last_k = k
             self.last_msgs = self.publish(k, self.stop_command(k, m.q, m.q_dot, m.phi,
                                                                m.phi_dot))
             return
-        if self.echo is not None and k > self.final_step and self.active and self.stop is None:
-            # a drive driver's cell: the driver goes on after the job, the mechanism must not
-            # (the plant ends with its last step): stop and hold, as a deactivate does
-            self.begin_stop("job done", lost_control=False)
         if not self.active or self.stop is not None:
             self.last_k = k  # unconfigured, inactive, realtime stop: the states are answered
             return
