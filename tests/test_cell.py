@@ -93,9 +93,12 @@ def test_bag_is_readable_by_rosbags_anyreader(lockstep_run):
         # the reference, streamed 100 ms ahead, topped up every 10 steps
         assert steps / 12 <= counts["/reference_horizon"] <= steps / 8 + 2
         conn = [c for c in r.connections if c.topic == "/reference_horizon"]
-        horizon = r.deserialize(next(r.messages(connections=conn))[2], conn[0].msgtype)
+        horizons = [r.deserialize(raw, conn[0].msgtype) for _, _, raw in r.messages(conn)]
+        horizon = horizons[0]
         assert list(horizon.joint_names) == ["q1", "q2", "phi1", "phi2", "x", "y"]
-        assert len(horizon.points) == 101 and horizon.points[1].time_from_start.nanosec == 10**6
+        # a chunk first, then at most two a step (no step waits for 100 points' compute)
+        assert len(horizon.points) == 10 and horizon.points[1].time_from_start.nanosec == 10**6
+        assert max(len(h.points) for h in horizons) == 20
         assert counts["/clock"] == pytest.approx(steps / 10, abs=2)  # 100 Hz of sim time
         assert "/clock" in counts and "/diagnostics" in counts and "/markers" in counts
         conn = [c for c in r.connections if c.topic == "/joint_states"]

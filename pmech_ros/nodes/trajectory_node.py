@@ -3,7 +3,8 @@
 Driven by the plant's ``joint_states``: on the state of step k it makes sure the controller
 holds the reference up to step k + ``trajectory.horizon_s`` / dt: once ``trajectory.chunk_s``
 of it has been used, it sends the rest in one ``reference_horizon`` message (trajectory_msgs/
-JointTrajectory, one point per step). So the reference is not a per-step hop through this
+JointTrajectory, one point per step). It starts with one chunk and fills the horizon with two
+a step: no step waits for more than a chunk's compute. So the reference is not a per-step hop through this
 process: a slow or busy trajectory node delays nothing until the controller's horizon runs
 dry (then the controller stops under control). A job sequencer sends a new cutting
 contour on ``path`` (std_msgs/String, the path syntax of ``core.trajectory``); it is checked
@@ -62,6 +63,10 @@ class TrajectoryNode(PmechNode):
                            2)
         self.chunk = min(max(int(round(float(self.params.trajectory.chunk_s) * self.rate_hz)),
                              1), self.horizon)
+        # the first horizon computed now (~1.5 ms), not in the first steps: they carry
+        # the horizon's fill besides their own command
+        self.ready = {k: traj.reference(self.model, self.law, k * self.dt)
+                      for k in range(self.horizon + 2 * self.chunk)}
         self.pub = self.loop_publisher(JointTrajectory, "reference_horizon")
         self.status = self.create_publisher(String, "path_status", JOB_QOS)
         # raw: only the stamp is needed, read from the CDR bytes (no deserialisation). Keep
@@ -82,7 +87,7 @@ class TrajectoryNode(PmechNode):
 
     def publish_horizon(self, first: int, last: int) -> None:
         """Steps first..last in one message."""
-        refs = tuple(traj.reference(self.model, self.law, k * self.dt)
+        refs = tuple(self.ready.pop(k, None) or traj.reference(self.model, self.law, k * self.dt)
                      for k in range(first, last + 1))
         self.pub.publish(ReferenceHorizon(first, refs).encode(self.rate_hz))
         self.sent = max(self.sent, last)
@@ -102,9 +107,19 @@ class TrajectoryNode(PmechNode):
             first, last = k, max(self.sent, k + self.horizon)
             STEP_END.defer(lambda: self.publish_horizon(first, last))
         elif self.sent - k <= self.horizon - self.chunk:
-            first, last = max(self.sent + 1, k), k + self.horizon
+            # a chunk at first, two a step after until the horizon is full: the whole first
+            # horizon (100 points: ~3 ms to compute, encode and decode in the loop's process)
+            # held back the first step's command, and the next 3-7 steps got none
+            first = max(self.sent + 1, k)
+            last = min(k + self.horizon, first + self.chunk * (1 if self.sent < 0 else 2) - 1)
             self.sent = max(self.sent, last)  # (a deferred publish: this state decided it)
-            STEP_END.defer(lambda: self.publish_horizon(first, last))
+            if first <= k:
+                # this step's own reference is in it (the first state, or the horizon ran
+                # short): the controller waits for it, so at once. Deferred, it waited for
+                # the step's command (a drive driver's cell: 5 ms, the supervisor's flush)
+                self.publish_horizon(first, last)
+            else:
+                STEP_END.defer(lambda: self.publish_horizon(first, last))
         self.last_state = k
 
     def on_path(self, msg: String) -> None:
@@ -122,6 +137,7 @@ class TrajectoryNode(PmechNode):
             self.status.publish(String(data=json.dumps({"accepted": False, "reason": str(e)})))
             return
         self.law = Shifted(self.law, new, t0)
+        self.ready.clear()  # (computed from the law before)
         self.status.publish(String(data=json.dumps({
             "accepted": True, "starts_at_s": t0, "duration_s": new.duration,
             "singular_crossings": report["singular_crossings"]})))
