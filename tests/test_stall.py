@@ -100,3 +100,42 @@ def test_a_lost_trajectory_brakes_from_the_last_reference_and_reanchors_where_it
     finally:
         node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+STALLING_NODE = """
+import time, rclpy
+from pmech_ros.nodes.common import spin
+rclpy.init()
+node = rclpy.create_node("pmech_stalling")
+calls = []
+def tick():
+    calls.append(1)
+    if len(calls) == 20:
+        time.sleep(0.35)  # the executor stuck: the dump must name this line's function
+node.create_timer(0.01, tick)
+spin([node], done=lambda: len(calls) > 40)
+print("spun", len(calls), flush=True)
+"""
+
+
+@pytest.mark.parametrize("wanted", [True, False])
+def test_a_stalled_executor_dumps_every_threads_stack_when_asked(wanted):
+    """PMECH_DUMP_STALL=1 (rt/stall_dump.py): a process whose executor stops for longer than
+    STALL_S gets its threads' stacks in its log, naming where it is stuck; without the
+    variable, nothing."""
+    import subprocess
+    import sys
+
+    from tests.rosutil import ros_env
+    env = ros_env(new_domain())
+    env.pop("PMECH_DUMP_STALL", None)
+    if wanted:
+        env["PMECH_DUMP_STALL"] = "1"
+    out = subprocess.run([sys.executable, "-c", STALLING_NODE], env=env, capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0 and "spun" in out.stdout, out.stderr
+    if wanted:
+        assert "most recent call first" in out.stderr and 'in tick' in out.stderr, out.stderr
+        assert out.stderr.count("most recent call first") <= 8  # 3-4: while stuck only
+    else:
+        assert "most recent call first" not in out.stderr, out.stderr

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import functools
 import json
-import os
 import time
 from collections.abc import Callable
 from typing import Any
@@ -46,9 +45,6 @@ from .simulated import SimulatedDrives
 
 NAME = "drive_driver"
 ZERO = (0.0, 0.0, 0.0, 0.0)
-# diagnosis: with PMECH_DUMP_STALL set, every thread's stack goes to the log when no period
-# has been taken for 0.3 s (faulthandler's own thread: no GIL needed)
-DUMP_STALL = bool(os.environ.get("PMECH_DUMP_STALL"))
 MAX_CATCH_UP = 100  # periods integrated at most in one call (a stall longer than 0.1 s)
 
 
@@ -141,9 +137,6 @@ class DriverNode(ManagedNode):
         if self.hw is None or self.k < 0:
             return  # not started (configure, activate)
         now = time.monotonic()
-        if DUMP_STALL:
-            import faulthandler  # (diagnosis: every thread's stack if no tick for 0.3 s)
-            faulthandler.dump_traceback_later(0.3, exit=False)
         if self.started_at is None:
             self.started_at = now - self.k / self.rate_hz - self.dt
         # rounded: a call up to half a period early or late is the step it was meant for

@@ -35,6 +35,7 @@ from ..core.trajectory import PathError
 from ..interfaces.cdr import JointStateData
 from ..interfaces.layouts import BadMessage, decode_joint_state
 from ..interfaces.stamps import ns_of_step, split_ns, step_of_ns
+from ..rt import stall_dump
 from ..rt.env import TRANSPORTS, tame_gc
 from ..rt.fifo_guard import DROPPED, FifoGuard
 from ..rt.proc import thread_ids
@@ -503,6 +504,8 @@ def spin(nodes: Sequence[Node], done: Callable[[], bool] | None = None,
             wake.set_result(True)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    if stall_dump.wanted() and nodes:  # diagnosis: the stacks when the executor stops
+        nodes[0].create_timer(stall_dump.REARM_S, stall_dump.rearm)
     tame_gc()
     try:
         while rclpy.ok():
@@ -517,6 +520,7 @@ def spin(nodes: Sequence[Node], done: Callable[[], bool] | None = None,
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+        stall_dump.cancel()
         executor.shutdown()
 
 

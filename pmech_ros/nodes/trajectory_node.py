@@ -3,13 +3,14 @@
 Driven by the plant's ``joint_states``: on the state of step k it makes sure the controller
 holds the reference up to step k + ``trajectory.horizon_s`` / dt: once ``trajectory.chunk_s``
 of it has been used, it sends the rest in one ``reference_horizon`` message (trajectory_msgs/
-JointTrajectory, one point per step). It starts with one chunk and fills the horizon with two
-a step: no step waits for more than a chunk's compute. So the reference is not a per-step hop through this
-process: a slow or busy trajectory node delays nothing until the controller's horizon runs
-dry (then the controller stops under control). A job sequencer sends a new cutting
-contour on ``path`` (std_msgs/String, the path syntax of ``core.trajectory``); it is checked
-against the workspace and either queued behind the current motion (after the steps already
-sent) or rejected with the reason on ``path_status`` (JSON), keeping the current motion.
+JointTrajectory, one point per step). It starts with one chunk and fills the horizon with
+two a step: no step waits for more than a chunk's compute. So the reference is not a
+per-step hop through this process: a slow or busy trajectory node delays nothing until the
+controller's horizon runs dry (then the controller stops under control). A job sequencer
+sends a new cutting contour on ``path`` (std_msgs/String, the path syntax of
+``core.trajectory``); it is checked against the workspace and either queued behind the
+current motion (after the steps already sent) or rejected with the reason on
+``path_status`` (JSON), keeping the current motion.
 """
 
 from __future__ import annotations

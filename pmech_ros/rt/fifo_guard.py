@@ -98,19 +98,26 @@ class FifoGuard(threading.Thread):
             pass  # then it relies on the kernel's real-time throttling to get to run
         self._canary.start()
         me = {threading.get_native_id(), self._canary.native_id}
-        before, t_before = thread_cpu_s(self.pids, self.labels), time.monotonic()
+        # the threads' CPU is read only once the canary has starved: reading it for every
+        # thread (~0.5 ms with this process's GIL) each window held the loop's thread, at
+        # FIFO 99, once a second
+        before: dict[int, tuple[str, float]] | None = None
+        t_before = time.monotonic()
         strikes = 0
         while not self.stopped.wait(self.window_s):
             t = time.monotonic()
             gap = max(self._worst_gap, t - self._beat)
             self._worst_gap = 0.0
+            if gap <= self.starved_s:
+                strikes, before = 0, None
+                continue
             now = thread_cpu_s(self.pids, self.labels)
-            span, t_before = max(t - t_before, 1e-3), t  # (throttled, it may wake late)
-            busy = {tid: (name, (cpu - before[tid][1]) / span)
-                    for tid, (name, cpu) in now.items()
-                    if tid in before and tid not in me and is_fifo(tid)}
-            before = now
-            strikes = strikes + 1 if busy and gap > self.starved_s else 0
+            fifo = {tid for tid in now if tid not in me and is_fifo(tid)}
+            span = max(t - t_before, 1e-3)  # (throttled, it may wake late)
+            busy = {tid: (name, (cpu - before[tid][1]) / span if before and tid in before
+                          else 0.0) for tid, (name, cpu) in now.items() if tid in fifo}
+            before, t_before = now, t
+            strikes = strikes + 1 if fifo else 0
             if strikes >= self.windows:
                 demote_all(self.pids)
                 top = sorted(busy.values(), key=lambda nf: -nf[1])[:4]
