@@ -121,7 +121,7 @@ print("spun", len(calls), flush=True)
 @pytest.mark.parametrize("wanted", [True, False])
 def test_a_stalled_executor_dumps_every_threads_stack_when_asked(wanted):
     """PMECH_DUMP_STALL=1 (rt/stall_dump.py): a process whose executor stops for longer than
-    STALL_S gets its threads' stacks in its log, naming where it is stuck; without the
+    STALL_S gets its threads' stacks in its log once, naming where it is stuck; without the
     variable, nothing."""
     import subprocess
     import sys
@@ -136,6 +136,6 @@ def test_a_stalled_executor_dumps_every_threads_stack_when_asked(wanted):
     assert out.returncode == 0 and "spun" in out.stdout, out.stderr
     if wanted:
         assert "most recent call first" in out.stderr and 'in tick' in out.stderr, out.stderr
-        assert out.stderr.count("most recent call first") <= 8  # 3-4: while stuck only
+        assert out.stderr.count("most recent call first") == 1  # once per stall
     else:
         assert "most recent call first" not in out.stderr, out.stderr
