@@ -120,6 +120,25 @@ def test_the_summary_takes_the_stop_that_carried_the_mechanism():
     assert stop_summary([]) is None
 
 
+def test_the_result_names_the_stop_that_caused_the_others():
+    """summary.json's result: the supervisor's stop that only followed the controller's
+    request is never the cause, in whichever order the two reports came; a stop of the
+    deadline monitor 9 ms before the following error its braking caused is."""
+    from pmech_ros.core.simulation import FOLLOWS_CONTROLLER, first_cause
+    window = {"node": "controller_node", "t_s": 1.1551, "reason": "following error 0.121 mm",
+              "lost_control": True}
+    followed = {"node": "supervisor_node", "t_s": 1.1550, "lost_control": True,
+                "reason": f"{FOLLOWS_CONTROLLER} following-error window"}
+    deadline = {"node": "supervisor_node", "t_s": 1.146, "lost_control": True,
+                "reason": "deadline: 101 of the last 200 steps without their command in time"}
+    commanded = {"node": "supervisor_node", "t_s": 0.5, "reason": "deactivated (lifecycle)",
+                 "lost_control": False}
+    assert first_cause([followed, window]) is window
+    assert first_cause([window, followed]) is window
+    assert first_cause([commanded, deadline, followed, window]) is deadline
+    assert first_cause([commanded]) is None and first_cause([]) is None
+
+
 def test_a_stop_track_keeps_time_distance_peak_and_drift():
     """Synthetic steps: the figures are what the steps say (rest on step 12, 3 mm from the
     start, the largest |torque| seen, the farthest point from the rest pose while held)."""

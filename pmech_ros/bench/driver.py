@@ -7,6 +7,7 @@ in the same run. The driver measures the round trip (state out to its command in
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import signal
 import subprocess
@@ -150,10 +151,14 @@ def bench_driver(runs: int = 10, duration: float = 3.0) -> list[str]:
              "- round trip = the driver's: its state out to that step's command in",
              "- pinned: the loop's process on the last CPU, the recorder and the launcher "
              "on the others, the driver free (`--loop-cpus`; by default only with FIFO)", "",
+             "- missed in a row: the longest run of steps without a command (the driver's "
+             "`missed_runs`; the floor's are its start: its driver steps before it has "
+             "matched the answerer); tracking: of the runs that ended ok (a stopped run's "
+             "error is the stop's, off the path)", "",
              "| way | round trip p99 ms, median (min-max) | p50 ms | late, median (min-max) | "
-             "missed, median (max) | tracking um, median (min-max) | lockstep's handovers | "
-             "result ok | hypervisor steal ms, median (max) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "missed, median (max) | missed in a row, max | tracking um, median (min-max) | "
+             "lockstep's handovers | result ok | hypervisor steal ms, median (max) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     reasons: list[str] = []  # the runs that did not end ok, and why (a median hides them)
     for way, results in [*got.items(), ("floor: template driver + trivial answerer", [])]:
         stats = [r["driver_stats"] for r in results] if results else floors
@@ -161,9 +166,11 @@ def bench_driver(runs: int = 10, duration: float = 3.0) -> list[str]:
         row = (f"| {way} | {_spread([s['latency_ms']['p99'] for s in stats])} | "
                f"{_spread([s['latency_ms']['p50'] for s in stats])} | "
                f"{_spread([s['late_fraction'] for s in stats], digits=3)} | "
-               f"{_spread(missed, digits=3).split(' (')[0]} ({max(missed):.3f}) |")
+               f"{_spread(missed, digits=3).split(' (')[0]} ({max(missed):.3f}) | "
+               f"{max((b - a + 1 for s in stats for a, b in s['missed_runs']), default=0)} |")
         if results:
-            err = [r["max_tracking_error_m"] for r in results]
+            err = [r["max_tracking_error_m"] for r in results if r["result"] == "ok"] or \
+                [math.nan]
             hand = sum(len(r["handovers"]) == lock_hand for r in results)
             ok = sum(r["result"] == "ok" for r in results)
             steal = [r["steal_ms"] for r in results]

@@ -475,13 +475,10 @@ def cmd_run(args: argparse.Namespace) -> None:
                            "stop at rest": str(plant_stop["at_rest_step"] is not None)}
     summary["cell"]["stops"] = stops
     summary["stop"] = sim.stop_summary(stops)
-    # loss of control is never a normal result: the reason, in summary.json and the exit code
-    # the cause first: the supervisor's lost-control stop follows the controller's window
-    # (composed, both reports reach the recorder in the same millisecond, in either order)
-    lost = sorted((s for s in stops if s["lost_control"]),
-                  key=lambda s: (s["node"] == "supervisor_node", s["t_s"]))
-    if lost:
-        summary["result"] = f"stopped: {lost[0]['node']}: {lost[0]['reason']}"
+    # loss of control is never a normal result: its cause, in summary.json and the exit code
+    cause = sim.first_cause(stops)
+    if cause is not None:
+        summary["result"] = f"stopped: {cause['node']}: {cause['reason']}"
     elif faults:
         summary["result"] = faults[0]["reason"]  # "FAULT: why"
     elif ended:

@@ -189,6 +189,21 @@ def stop_summary(stops: list[dict[str, Any]]) -> dict[str, Any] | None:
             "peak_torque_nm": number("stop peak torque N m")}
 
 
+# the supervisor's stop when the controller asked for it (supervisor_node.on_request)
+FOLLOWS_CONTROLLER = "loss of control: the controller's"
+
+
+def first_cause(stops: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The lost-control stop that caused the others, for summary.json's result: the first
+    one, except the supervisor's that only followed the controller's request (composed, both
+    reports reach the recorder in the same millisecond, in either order). A stop of the
+    deadline monitor comes before the following error its braking causes."""
+    lost = [s for s in stops if s["lost_control"]]
+    return min(lost, key=lambda s: (s["node"] == "supervisor_node" and
+                                    s["reason"].startswith(FOLLOWS_CONTROLLER), s["t_s"]),
+               default=None)
+
+
 def result_of(max_error_m: float, window_m: float) -> str:
     """"ok", or why the run lost control (the following-error window's rule)."""
     if not max_error_m <= window_m:
