@@ -136,20 +136,30 @@ class SupervisorNode(ManagedNode):
             return
         self.begin_stop("deactivated (lifecycle)", lost_control=False)
 
-    def begin_stop(self, reason: str, lost_control: bool) -> None:
-        """The controlled stop: from the next joint state on, every drive brakes its joint."""
+    def begin_stop(self, reason: str, lost_control: bool, in_step: bool = False) -> None:
+        """The controlled stop: from the next joint state on, every drive brakes its joint.
+        ``in_step``: begun by a step's request, which is answered first (the announcement
+        waits for that command)."""
         self.brake.reset()
         self.stop = StopTrack(reason, lost_control, self.last_k, self.position)
-        self.get_logger().warn(f"controlled stop from step {self.last_k} ({reason}): requests "
-                               "not obeyed, every drive damps its joint until at rest, then "
-                               "holds")
+        k = self.last_k
+
+        def announce() -> None:  # in a step, after its command: the log and the report
+            # took ~1 ms before it, and the job's end went without the next step's command
+            self.get_logger().warn(f"controlled stop from step {k} ({reason}): requests not "
+                                   "obeyed, every drive damps its joint until at rest, then "
+                                   "holds")
+            self.diagnose()
         # realtime: from the plant's joint states (one hop, no controller needed). Lockstep:
         # from the requests' measurement, so the plant still waits for the controller and the
         # run stays deterministic (answering the states directly let the plant run ahead of
         # the controller, whose dropped steps then held the recorder's progress: a deadlock)
         if self.realtime:
             self.listen_to_states()
-        self.diagnose()
+        if in_step:
+            STEP_END.defer(announce)
+        else:
+            announce()
 
     def error_node(self, reason: str) -> None:
         if self.core.latch.trip(reason, self.last_k, time.time()):
@@ -296,7 +306,7 @@ class SupervisorNode(ManagedNode):
             # as a deactivate does
             self.begin_stop("loss of control: the controller's following-error window"
                             if request.lost_control else "job done",
-                            lost_control=request.lost_control)
+                            lost_control=request.lost_control, in_step=True)
         if self.stop is not None and self.core.fault is None and (began or not self.realtime):
             # the stop's first step, and every step of lockstep's (see begin_stop): answered
             # here from the request's measurement. Realtime's first one too: its state has

@@ -3,13 +3,13 @@
 Driven by the plant's ``joint_states``: on the state of step k it makes sure the controller
 holds the reference up to step k + ``trajectory.horizon_s`` / dt: once ``trajectory.chunk_s``
 of it has been used, it sends the rest in one ``reference_horizon`` message (trajectory_msgs/
-JointTrajectory, one point per step). It starts with one chunk and fills the horizon with
-two a step: no step waits for more than a chunk's compute. So the reference is not a
-per-step hop through this process: a slow or busy trajectory node delays nothing until the
-controller's horizon runs dry (then the controller stops under control). A job sequencer
-sends a new cutting contour on ``path`` (std_msgs/String, the path syntax of
-``core.trajectory``); it is checked against the workspace and either queued behind the
-current motion (after the steps already sent) or rejected with the reason on
+JointTrajectory, one point per step; a catch-up at most two chunks a message). A controller
+composed in this process gets the first horizon before the run (``preroll``). So the
+reference is not a per-step hop through this process: a slow or busy trajectory node
+delays nothing until the controller's horizon runs dry (then the controller stops under
+control). A job sequencer sends a new cutting contour on ``path`` (std_msgs/String, the path
+syntax of ``core.trajectory``); it is checked against the workspace and either queued
+behind the current motion (after the steps already sent) or rejected with the reason on
 ``path_status`` (JSON), keeping the current motion.
 """
 
@@ -31,6 +31,7 @@ from ..interfaces import cdr
 from ..interfaces.layouts import ReferenceHorizon
 from ..interfaces.stamps import step_of_ns
 from .common import STEP_END, PmechNode, run_node
+from .intra import INTRA
 from .qos import JOB_QOS
 
 
@@ -64,11 +65,11 @@ class TrajectoryNode(PmechNode):
                            2)
         self.chunk = min(max(int(round(float(self.params.trajectory.chunk_s) * self.rate_hz)),
                              1), self.horizon)
-        # the first horizon computed now (~1.5 ms), not in the first steps: they carry
-        # the horizon's fill besides their own command
+        # the first horizon computed now (~1.5 ms), not on the first step's path
         self.ready = {k: traj.reference(self.model, self.law, k * self.dt)
-                      for k in range(self.horizon + 2 * self.chunk)}
+                      for k in range(self.horizon + 1)}
         self.pub = self.loop_publisher(JointTrajectory, "reference_horizon")
+        self.preroll_timer = self.create_timer(0.01, self.preroll)
         self.status = self.create_publisher(String, "path_status", JOB_QOS)
         # raw: only the stamp is needed, read from the CDR bytes (no deserialisation). Keep
         # the newest one only: the horizon is paced on where the plant is now, and a node
@@ -93,6 +94,18 @@ class TrajectoryNode(PmechNode):
         self.pub.publish(ReferenceHorizon(first, refs).encode(self.rate_hz))
         self.sent = max(self.sent, last)
 
+    def preroll(self) -> None:
+        """The first horizon before the run, to a controller in this process (a composed
+        cell; none is there at once when it has just come up): the first state then finds
+        its reference in hand, and the decode of 100 points (~1 ms) is off its path. Sent at
+        the first state instead, 100 points held that step's command 3 ms, and 3-7 steps got
+        none; one chunk first, a stall of 12 ms at the start left the controller dry."""
+        if self.sent >= 0 or self.last_state >= 0:
+            self.preroll_timer.cancel()  # the run has begun (or a state came first)
+        elif INTRA.has_subscribers(self.pub.topic):
+            self.publish_horizon(0, self.horizon)
+            self.preroll_timer.cancel()
+
     def on_state(self, data: bytes) -> None:
         stamp = cdr.stamp_ns(data)
         if stamp is None:
@@ -108,11 +121,12 @@ class TrajectoryNode(PmechNode):
             first, last = k, max(self.sent, k + self.horizon)
             STEP_END.defer(lambda: self.publish_horizon(first, last))
         elif self.sent - k <= self.horizon - self.chunk:
-            # a chunk at first, two a step after until the horizon is full: the whole first
-            # horizon (100 points: ~3 ms to compute, encode and decode in the loop's process)
-            # held back the first step's command, and the next 3-7 steps got none
+            # the whole horizon at first (no preroll: the controller is in another process),
+            # then at most two chunks a message: a catch-up after a stall costs no step more
+            # than ~0.5 ms
             first = max(self.sent + 1, k)
-            last = min(k + self.horizon, first + self.chunk * (1 if self.sent < 0 else 2) - 1)
+            last = min(k + self.horizon, first + 2 * self.chunk - 1 if self.sent >= 0 else
+                       k + self.horizon)
             self.sent = max(self.sent, last)  # (a deferred publish: this state decided it)
             if first <= k:
                 # this step's own reference is in it (the first state, or the horizon ran
