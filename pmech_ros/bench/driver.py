@@ -150,7 +150,7 @@ def bench_driver(runs: int = 10, duration: float = 3.0) -> list[str]:
              f"{lock_err * 1e6:.2f} um, {lock_hand} handovers",
              "- round trip = the driver's: its state out to that step's command in",
              "- pinned: the loop's process on the last CPU, the recorder and the launcher "
-             "on the others, the driver free (`--loop-cpus`; by default only with FIFO)", "",
+             "on the others, the driver free (`--loop-cpus`; by default only with FIFO)",
              "- missed in a row: the longest run of steps without a command (the driver's "
              "`missed_runs`; the floor's are its start: its driver steps before it has "
              "matched the answerer); tracking: of the runs that ended ok (a stopped run's "
