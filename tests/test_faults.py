@@ -559,3 +559,46 @@ def test_lockstep_held_back_at_its_last_step_still_ends_with_every_step_recorded
         if plant is not None:
             plant.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def test_a_composed_controller_has_the_first_horizon_before_the_run():
+    """The trajectory node's preroll: with the controller in this process, the whole first
+    horizon goes to it before any joint state (sent at the first state, its 100 points held
+    that step's command ~3 ms; a run lost steps 1-7). Alone, it sends nothing yet (a
+    controller elsewhere would not get it: its subscription is volatile)."""
+    from pmech_ros.core import trajectory as traj
+    from pmech_ros.core.scalar import Model
+    from pmech_ros.nodes.controller_node import ControllerNode
+    from pmech_ros.nodes.intra import INTRA, STEP_END
+    from pmech_ros.nodes.trajectory_node import TrajectoryNode
+    saved = ({t: list(v) for t, v in INTRA.subscribers.items()},
+             {t: list(v) for t, v in INTRA.shared.items()},
+             {t: list(v) for t, v in INTRA.dds.items()}, STEP_END.owner)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=new_domain())
+    args = ["--ros-args", "--params-file", str(PAPER), "-p", "simulation.timing:=realtime"]
+    nodes = []
+    try:
+        INTRA.subscribers.pop("/reference_horizon", None)  # (none left by another test)
+        trajectory = TrajectoryNode(context=context, cli_args=args, use_global_arguments=False)
+        nodes.append(trajectory)
+        trajectory.preroll()
+        assert trajectory.sent == -1  # no controller here: nothing yet
+        controller = ControllerNode(context=context, cli_args=args, use_global_arguments=False)
+        nodes.append(controller)
+        trajectory.preroll()
+        assert trajectory.sent == trajectory.horizon == 100
+        assert sorted(controller.refs) == list(range(101)) and controller.streamed
+        want = traj.reference(Model(controller.params), traj.from_params(controller.params),
+                              0.05)
+        assert controller.refs[50].x == pytest.approx(want.x, abs=1e-12)
+        assert controller.refs[50].q_ddot == pytest.approx(want.q_ddot, rel=1e-9)
+        trajectory.preroll()  # once only
+        assert trajectory.sent == 100 and trajectory.preroll_timer.is_canceled()
+    finally:
+        STEP_END.flush()
+        INTRA.subscribers, INTRA.shared, INTRA.dds, STEP_END.owner = saved
+        INTRA.queue.clear()
+        for n in nodes:
+            n.destroy_node()
+        rclpy.shutdown(context=context)
