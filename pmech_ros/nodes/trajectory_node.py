@@ -89,7 +89,8 @@ class TrajectoryNode(PmechNode):
 
     def publish_horizon(self, first: int, last: int) -> None:
         """Steps first..last in one message."""
-        refs = tuple(self.ready.pop(k, None) or traj.reference(self.model, self.law, k * self.dt)
+        refs = tuple(self.ready.pop(k) if k in self.ready else
+                     traj.reference(self.model, self.law, k * self.dt)
                      for k in range(first, last + 1))
         self.pub.publish(ReferenceHorizon(first, refs).encode(self.rate_hz))
         self.sent = max(self.sent, last)

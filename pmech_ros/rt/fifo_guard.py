@@ -99,8 +99,8 @@ class FifoGuard(threading.Thread):
         self._canary.start()
         me = {threading.get_native_id(), self._canary.native_id}
         # the threads' CPU is read only once the canary has starved: reading it for every
-        # thread (~0.5 ms with this process's GIL) each window held the loop's thread, at
-        # FIFO 99, once a second
+        # thread (0.3-0.6 ms for 15 threads, with this process's GIL) each window held the
+        # loop's thread, at FIFO 99, once a second
         before: dict[int, tuple[str, float]] | None = None
         t_before = time.monotonic()
         strikes = 0

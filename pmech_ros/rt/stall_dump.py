@@ -6,7 +6,8 @@ a race (faulthandler's caveat), and a lockstep cell's loop process crashed (SIGS
 when its stacks were dumped every 0.1 s; once per stall of 0.25 s it has not.
 
 It is re-armed from a timer of the executor (every ``REARM_S``), not per step: re-arming
-starts a new watchdog thread, ~0.1 ms a time, which at 1 kHz slowed the loop it watched."""
+starts a new watchdog thread, ~56 us a time (measured), which at 1 kHz slowed the loop it
+watched."""
 
 from __future__ import annotations
 
