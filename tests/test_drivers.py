@@ -112,6 +112,7 @@ def test_the_cell_runs_against_an_external_driver(tmp_path):
     assert echo["on time"] > 0 and echo["unmatched"] == 0, echo
     assert "deactivated (drives torque-free) and cleaned up" in r.stderr, r.stderr
     assert "drives enabled at step 0" in log, log
+    assert "--driver external at normal scheduling" in r.stderr  # the advice: FIFO
     if s["result"] == "ok":
         assert r.returncode == 0, r.stderr
         # a step whose command was missed (realtime) has no complete record: the deadline

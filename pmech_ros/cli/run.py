@@ -387,6 +387,13 @@ def cmd_run(args: argparse.Namespace) -> None:
         if layout_of(args) == "single":
             raise UsageError("--driver external: the driver is another process; use "
                              "--processes composed or separate")
+        if loop_priority(args) == 0:  # (a warning: also with --quiet, which is the bar)
+            # measured (README, Drive drivers): at normal scheduling a 2-core machine's
+            # p99 was 1.4-2.7 ms, and the deadline monitor stopped up to half the runs
+            print("pmech run: --driver external at normal scheduling: commands may come late "
+                  "often enough for the deadline monitor to stop the job; --realtime-priority "
+                  "50, and the driver's realtime_priority, held 1 kHz here (README, Drive "
+                  "drivers)", file=sys.stderr, flush=True)
     placement_of(args)  # a bad --loop-cpus fails before anything starts
     out = prepare_out(args.out, args.force, ("summary.json", "bag"))
     if (out / "bag").exists():
