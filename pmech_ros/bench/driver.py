@@ -73,23 +73,31 @@ def one_run(env: dict[str, str], fifo: int, duration: float, cpus: str = "auto",
 
 
 def floor_run(env: dict[str, str], duration: float) -> dict[str, Any]:
-    """The template driver against a trivial answerer (two processes, nothing computed)."""
+    """The template driver against a trivial answerer (two processes, nothing computed). The
+    answerer activates the driver once the two have matched: the floor's step 0 has its
+    answer, as the cell's has (started on its own, the driver's first 10-40 steps went
+    unanswered while the answerer matched it)."""
     with tempfile.TemporaryDirectory() as d:
         stats = Path(d) / "driver.json"
+        driver = start_driver(env, stats, "-p", "simulation.start_at_rest:=true", "-p",
+                              "autostart:=false")
         echo = subprocess.Popen([sys.executable, "-m", "pmech_ros.bench.driver", "answer",
-                                 str(duration + 3.0)], env=env)
-        time.sleep(1.5)  # its node up and discovered (0.5 s: once 99.6 % missed)
-        driver = start_driver(env, stats, "-p", "simulation.start_at_rest:=true")
-        time.sleep(duration)
-        end(driver)
-        end(echo)
+                                 str(duration)], env=env)
+        try:  # it ends once it has cleaned the driver up, ``duration`` after activating it
+            echo.wait(duration + 60.0)
+        finally:
+            end(echo)
+            end(driver)
         return dict(json.loads(stats.read_text()))
 
 
 def answer(seconds: float) -> None:
     """The trivial answerer: zero torque for each joint state, at once (raw CDR, EventsExecutor,
-    as the cell's nodes)."""
+    as the cell's nodes); it configures and activates the driver once both directions have
+    matched, and ends ``seconds`` after that."""
     import rclpy
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
     from rclpy.executors import ExternalShutdownException
     from sensor_msgs.msg import JointState
 
@@ -109,12 +117,32 @@ def answer(seconds: float) -> None:
             pub.publish(DriveCommand(k, (0.0, 0.0), (0.0, 0.0)).encode(1000.0))
     node.create_subscription(JointState, "joint_states", on_state, LOOP_SUB_QOS_NEWEST,
                              raw=True)
+    change = node.create_client(ChangeState, "drive_driver/change_state")
+    # up, then (``seconds`` after) down as the cell's manager does: answered to the end
+    steps = [Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE, None,
+             Transition.TRANSITION_DEACTIVATE, Transition.TRANSITION_CLEANUP]
+    pending: list[Any] = []
     executor = make_executor()
     executor.add_node(node)
-    end_at = time.monotonic() + seconds
+    give_up = time.monotonic() + 60.0
+    run_until = math.inf
     try:
-        while time.monotonic() < end_at and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+        while steps and time.monotonic() < give_up and rclpy.ok():
+            executor.spin_once(timeout_sec=0.02)
+            if pending and pending[0].done():
+                pending.clear()
+            if steps[0] is None:  # active: the floor runs
+                if run_until == math.inf:
+                    run_until, give_up = time.monotonic() + seconds, math.inf
+                if time.monotonic() >= run_until:
+                    steps.pop(0)
+            elif not pending and change.service_is_ready() and \
+                    pub.get_subscription_count() and node.count_publishers("joint_states"):
+                request = ChangeState.Request()
+                request.transition.id = steps.pop(0)
+                pending.append(change.call_async(request))
+        while pending and not pending[0].done() and rclpy.ok():  # the cleanup's answer
+            executor.spin_once(timeout_sec=0.02)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass  # SIGINT: rclpy's handler has shut the context down already
     finally:
@@ -152,9 +180,8 @@ def bench_driver(runs: int = 10, duration: float = 3.0) -> list[str]:
              "- pinned: the loop's process on the last CPU, the recorder and the launcher "
              "on the others, the driver free (`--loop-cpus`; by default only with FIFO)",
              "- missed in a row: the longest run of steps without a command (the driver's "
-             "`missed_runs`; the floor's are its start: its driver steps before it has "
-             "matched the answerer); tracking: of the runs that ended ok (a stopped run's "
-             "error is the stop's, off the path)", "",
+             "`missed_runs`); tracking: of the runs that ended ok (a stopped run's error is "
+             "the stop's, off the path)", "",
              "| way | round trip p99 ms, median (min-max) | p50 ms | late, median (min-max) | "
              "missed, median (max) | missed in a row, max | tracking um, median (min-max) | "
              "lockstep's handovers | result ok | hypervisor steal ms, median (max) |",
