@@ -96,11 +96,10 @@ def test_bag_is_readable_by_rosbags_anyreader(lockstep_run):
         horizons = [r.deserialize(raw, conn[0].msgtype) for _, _, raw in r.messages(conn)]
         horizon = horizons[0]
         assert list(horizon.joint_names) == ["q1", "q2", "phi1", "phi2", "x", "y"]
-        # the whole horizon before the run (composed: the preroll), then a chunk at a time,
-        # a catch-up at most two (no step carries more than ~0.5 ms of it)
+        # the whole horizon before the run (composed: the preroll), then a chunk at a time
         assert len(horizon.points) == 101 and horizon.points[1].time_from_start.nanosec == 10**6
         assert horizon.header.stamp.sec == horizon.header.stamp.nanosec == 0  # from step 0
-        assert 10 <= max(len(h.points) for h in horizons[1:]) <= 20
+        assert {len(h.points) for h in horizons[1:]} == {10}
         assert counts["/clock"] == pytest.approx(steps / 10, abs=2)  # 100 Hz of sim time
         assert "/clock" in counts and "/diagnostics" in counts and "/markers" in counts
         conn = [c for c in r.connections if c.topic == "/joint_states"]

@@ -3,14 +3,14 @@
 Driven by the plant's ``joint_states``: on the state of step k it makes sure the controller
 holds the reference up to step k + ``trajectory.horizon_s`` / dt: once ``trajectory.chunk_s``
 of it has been used, it sends the rest in one ``reference_horizon`` message (trajectory_msgs/
-JointTrajectory, one point per step; a catch-up at most two chunks a message). A controller
-composed in this process gets the first horizon before the run (``preroll``). So the
-reference is not a per-step hop through this process: a slow or busy trajectory node
-delays nothing until the controller's horizon runs dry (then the controller stops under
-control). A job sequencer sends a new cutting contour on ``path`` (std_msgs/String, the path
-syntax of ``core.trajectory``); it is checked against the workspace and either queued
-behind the current motion (after the steps already sent) or rejected with the reason on
-``path_status`` (JSON), keeping the current motion.
+JointTrajectory, one point per step). A controller composed in this process gets the
+first horizon before the run (``preroll``). So the reference is not a per-step hop through
+this process: a slow or busy trajectory node delays nothing until the controller's horizon
+runs dry (then the controller stops under control). A job sequencer sends a new cutting
+contour on ``path`` (std_msgs/String, the path syntax of ``core.trajectory``); it is
+checked against the workspace and either queued behind the current motion (after the
+steps already sent) or rejected with the reason on ``path_status`` (JSON), keeping the
+current motion.
 """
 
 from __future__ import annotations
@@ -122,12 +122,10 @@ class TrajectoryNode(PmechNode):
             first, last = k, max(self.sent, k + self.horizon)
             STEP_END.defer(lambda: self.publish_horizon(first, last))
         elif self.sent - k <= self.horizon - self.chunk:
-            # the whole horizon at first (no preroll: the controller is in another process),
-            # then at most two chunks a message: a catch-up after a stall costs no step more
-            # than ~0.5 ms
-            first = max(self.sent + 1, k)
-            last = min(k + self.horizon, first + 2 * self.chunk - 1 if self.sent >= 0 else
-                       k + self.horizon)
+            # all that is missing, also after a stall: capped at two chunks a message, a
+            # trajectory node of its own beside a CPU hog (taking one state in five) fell
+            # behind and the horizon ran dry
+            first, last = max(self.sent + 1, k), k + self.horizon
             self.sent = max(self.sent, last)  # (a deferred publish: this state decided it)
             if first <= k:
                 # this step's own reference is in it (the first state, or the horizon ran
