@@ -122,9 +122,10 @@ class TrajectoryNode(PmechNode):
             first, last = k, max(self.sent, k + self.horizon)
             STEP_END.defer(lambda: self.publish_horizon(first, last))
         elif self.sent - k <= self.horizon - self.chunk:
-            # all that is missing, also after a stall: capped at two chunks a message, a
-            # trajectory node of its own beside a CPU hog (taking one state in five) fell
-            # behind and the horizon ran dry
+            # all that is missing, also after a stall. Capped at two chunks a message, a
+            # trajectory node of its own at 200 Hz (4 points) that takes only some of the
+            # states beside a CPU hog cannot keep up: the likely cause of one fresh-clone
+            # failure (the mechanism already at rest), not reproduced
             first, last = max(self.sent + 1, k), k + self.horizon
             self.sent = max(self.sent, last)  # (a deferred publish: this state decided it)
             if first <= k:
