@@ -78,14 +78,16 @@ def test_missed_deadlines_make_the_drives_stop_by_themselves(tmp_path):
         code, out = finish(plant, 60)
     finally:
         procs["supervisor_node"].send_signal(signal.SIGCONT)
-        for p in procs.values():
-            stop(p)
+        logs = {n: stop(p) for n, p in procs.items()}
+    # what the other nodes warned of (a mechanism already held when the stop began: why)
+    why = {n: [ln for ln in log.splitlines() if "WARN" in ln or "ERROR" in ln][:6]
+           for n, log in logs.items()}
     assert code == 0, out
     s = json.loads(stats.read_text())["stop"]
     assert s is not None and s["reason"].startswith("deadline: "), s
     assert "never within" not in s["reason"]  # it was keeping its deadlines before
-    assert s["at_rest_step"] is not None and s["time_s"] < 1.0
-    assert 0 < s["distance_m"] < 0.1 and s["peak_torque_nm"] <= 20.0
+    assert s["at_rest_step"] is not None and s["time_s"] < 1.0, (s, why)
+    assert 0 < s["distance_m"] < 0.1 and s["peak_torque_nm"] <= 20.0, (s, why)
     assert s["drift_m"] < 1e-4
     assert "STOP: deadline" in out and "at rest at step" in out
 
