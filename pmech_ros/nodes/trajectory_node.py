@@ -65,9 +65,6 @@ class TrajectoryNode(PmechNode):
                            2)
         self.chunk = min(max(int(round(float(self.params.trajectory.chunk_s) * self.rate_hz)),
                              1), self.horizon)
-        # the first horizon computed now (~1.5 ms), not on the first step's path
-        self.ready = {k: traj.reference(self.model, self.law, k * self.dt)
-                      for k in range(self.horizon + 1)}
         self.pub = self.loop_publisher(JointTrajectory, "reference_horizon")
         self.preroll_timer = self.create_timer(0.01, self.preroll)
         self.status = self.create_publisher(String, "path_status", JOB_QOS)
@@ -89,8 +86,7 @@ class TrajectoryNode(PmechNode):
 
     def publish_horizon(self, first: int, last: int) -> None:
         """Steps first..last in one message."""
-        refs = tuple(self.ready.pop(k) if k in self.ready else
-                     traj.reference(self.model, self.law, k * self.dt)
+        refs = tuple(traj.reference(self.model, self.law, k * self.dt)
                      for k in range(first, last + 1))
         self.pub.publish(ReferenceHorizon(first, refs).encode(self.rate_hz))
         self.sent = max(self.sent, last)
@@ -122,19 +118,9 @@ class TrajectoryNode(PmechNode):
             first, last = k, max(self.sent, k + self.horizon)
             STEP_END.defer(lambda: self.publish_horizon(first, last))
         elif self.sent - k <= self.horizon - self.chunk:
-            # all that is missing, also after a stall. Capped at two chunks a message, a
-            # trajectory node of its own at 200 Hz (4 points) that takes only some of the
-            # states beside a CPU hog cannot keep up: the likely cause of one fresh-clone
-            # failure (the mechanism already at rest), not reproduced
             first, last = max(self.sent + 1, k), k + self.horizon
             self.sent = max(self.sent, last)  # (a deferred publish: this state decided it)
-            if first <= k:
-                # this step's own reference is in it (the first state, or the horizon ran
-                # short): the controller waits for it, so at once. Deferred, it waited for
-                # the step's command (a drive driver's cell: 5 ms, the supervisor's flush)
-                self.publish_horizon(first, last)
-            else:
-                STEP_END.defer(lambda: self.publish_horizon(first, last))
+            STEP_END.defer(lambda: self.publish_horizon(first, last))
         self.last_state = k
 
     def on_path(self, msg: String) -> None:
@@ -152,7 +138,6 @@ class TrajectoryNode(PmechNode):
             self.status.publish(String(data=json.dumps({"accepted": False, "reason": str(e)})))
             return
         self.law = Shifted(self.law, new, t0)
-        self.ready.clear()  # (computed from the law before)
         self.status.publish(String(data=json.dumps({
             "accepted": True, "starts_at_s": t0, "duration_s": new.duration,
             "singular_crossings": report["singular_crossings"]})))
