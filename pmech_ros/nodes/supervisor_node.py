@@ -301,10 +301,11 @@ class SupervisorNode(ManagedNode):
         began = self.active and self.stop is None and (
             request.lost_control or (self.echo is not None and k > self.final_step))
         if began:
-            # a drive driver's cell past the job's last step: the driver goes on after the
-            # job, the mechanism must not (the plant ends with its last step): stop and hold,
-            # as a deactivate does
-            self.begin_stop("loss of control: the controller's following-error window"
+            # the controller's window (the reason summary.json's result looks past:
+            # sim.first_cause), or a drive driver's cell past the job's last step: the driver
+            # goes on after the job, the mechanism must not (the plant ends with its last
+            # step): stop and hold, as a deactivate does
+            self.begin_stop(f"{sim.FOLLOWS_CONTROLLER} following-error window"
                             if request.lost_control else "job done",
                             lost_control=request.lost_control, in_step=True)
         if self.stop is not None and self.core.fault is None and (began or not self.realtime):
