@@ -512,7 +512,29 @@ def test_a_realtime_run_that_ends_as_planned_ends_without_a_fault(tmp_path):
     assert summary["cell"]["supervisor_faults"] == []
 
 
-def test_lockstep_held_back_at_its_last_step_still_ends_with_every_step_recorded():
+@pytest.fixture
+def in_process():
+    """(context, nodes) for nodes built in this process. Afterwards: what they deferred goes
+    out while their publishers live, the process's intra-process state is as it was (a node
+    made here registers its subscriptions, a plant becomes the step's owner: later
+    in-process tests must not see them), and the nodes are destroyed."""
+    from pmech_ros.nodes.intra import INTRA, STEP_END
+    saved = ({t: list(v) for t, v in INTRA.subscribers.items()},
+             {t: list(v) for t, v in INTRA.shared.items()},
+             {t: list(v) for t, v in INTRA.dds.items()}, STEP_END.owner)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=new_domain())
+    nodes: list = []
+    yield context, nodes
+    STEP_END.flush()
+    INTRA.subscribers, INTRA.shared, INTRA.dds, STEP_END.owner = saved
+    INTRA.queue.clear()
+    for n in nodes:
+        n.destroy_node()
+    rclpy.shutdown(context=context)
+
+
+def test_lockstep_held_back_at_its_last_step_still_ends_with_every_step_recorded(in_process):
     """The plant one step before the end, with the recorder more than the back-pressure's
     lag behind: the last state is held, and goes out once the recorder has caught up; the
     run then ends when the record has it. (The end waited for a record of a state never
@@ -520,48 +542,33 @@ def test_lockstep_held_back_at_its_last_step_still_ends_with_every_step_recorded
     repair held the recorder's progress.)"""
     from std_msgs.msg import Int64
 
-    from pmech_ros.nodes.intra import INTRA, STEP_END
     from pmech_ros.nodes.plant_node import RECORDER_MAX_LAG, PlantNode
-    # the process's intra-process state, as it was: a plant made here registers its
-    # subscriptions and becomes the step's owner, which later in-process tests must not see
-    saved = ({t: list(v) for t, v in INTRA.subscribers.items()},
-             {t: list(v) for t, v in INTRA.shared.items()},
-             {t: list(v) for t, v in INTRA.dds.items()}, STEP_END.owner)
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=new_domain())
-    plant = None
-    try:
-        plant = PlantNode(context=context, cli_args=[
-            "--ros-args", "--params-file", str(PAPER), "-p", "simulation.duration_s:=0.6",
-            "-p", "wait_for_recorder:=true", "-p", "autostart:=false"],
-            use_global_arguments=False)
-        assert plant.trigger_configure().name == "SUCCESS"
-        assert plant.trigger_activate().name == "SUCCESS"
-        sent = []
-        publish = plant.publish_state
-        plant.publish_state = lambda: (sent.append(plant.k), publish())
-        n = plant.n_steps
-        plant.started, plant.started_at = True, time.monotonic()
-        plant.k, plant.follow_recorder = n - 1, True
-        plant.on_recorder_progress(Int64(data=n - 2 - RECORDER_MAX_LAG))
-        plant.advance((0.0, 0.0, 0.0, 0.0))  # step n: too far ahead of the record
-        assert plant.k == n and sent == [] and plant.state_held
-        plant.on_recorder_progress(Int64(data=n - 10))  # caught up: step n goes out
-        assert sent == [n] and not plant.state_held and not plant.finished
-        plant.advance((0.0, 0.0, 0.0, 0.0))  # its command: the end waits for its record
-        assert not plant.finished and plant.waiting_for_recorder
-        plant.on_recorder_progress(Int64(data=n))
-        assert plant.finished
-    finally:
-        STEP_END.flush()  # what it deferred goes out while its publishers live
-        INTRA.subscribers, INTRA.shared, INTRA.dds, STEP_END.owner = saved
-        INTRA.queue.clear()
-        if plant is not None:
-            plant.destroy_node()
-        rclpy.shutdown(context=context)
+    context, nodes = in_process
+    plant = PlantNode(context=context, cli_args=[
+        "--ros-args", "--params-file", str(PAPER), "-p", "simulation.duration_s:=0.6",
+        "-p", "wait_for_recorder:=true", "-p", "autostart:=false"],
+        use_global_arguments=False)
+    nodes.append(plant)
+    assert plant.trigger_configure().name == "SUCCESS"
+    assert plant.trigger_activate().name == "SUCCESS"
+    sent = []
+    publish = plant.publish_state
+    plant.publish_state = lambda: (sent.append(plant.k), publish())
+    n = plant.n_steps
+    plant.started, plant.started_at = True, time.monotonic()
+    plant.k, plant.follow_recorder = n - 1, True
+    plant.on_recorder_progress(Int64(data=n - 2 - RECORDER_MAX_LAG))
+    plant.advance((0.0, 0.0, 0.0, 0.0))  # step n: too far ahead of the record
+    assert plant.k == n and sent == [] and plant.state_held
+    plant.on_recorder_progress(Int64(data=n - 10))  # caught up: step n goes out
+    assert sent == [n] and not plant.state_held and not plant.finished
+    plant.advance((0.0, 0.0, 0.0, 0.0))  # its command: the end waits for its record
+    assert not plant.finished and plant.waiting_for_recorder
+    plant.on_recorder_progress(Int64(data=n))
+    assert plant.finished
 
 
-def test_a_composed_controller_has_the_first_horizon_before_the_run():
+def test_a_composed_controller_has_the_first_horizon_before_the_run(in_process):
     """The trajectory node's preroll: with the controller in this process, the whole first
     horizon goes to it before any joint state (sent at the first state, its 100 points held
     that step's command ~3 ms; a run lost steps 1-7). Alone, it sends nothing yet (a
@@ -569,36 +576,23 @@ def test_a_composed_controller_has_the_first_horizon_before_the_run():
     from pmech_ros.core import trajectory as traj
     from pmech_ros.core.scalar import Model
     from pmech_ros.nodes.controller_node import ControllerNode
-    from pmech_ros.nodes.intra import INTRA, STEP_END
+    from pmech_ros.nodes.intra import INTRA
     from pmech_ros.nodes.trajectory_node import TrajectoryNode
-    saved = ({t: list(v) for t, v in INTRA.subscribers.items()},
-             {t: list(v) for t, v in INTRA.shared.items()},
-             {t: list(v) for t, v in INTRA.dds.items()}, STEP_END.owner)
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=new_domain())
+    context, nodes = in_process
     args = ["--ros-args", "--params-file", str(PAPER), "-p", "simulation.timing:=realtime"]
-    nodes = []
-    try:
-        INTRA.subscribers.pop("/reference_horizon", None)  # (none left by another test)
-        trajectory = TrajectoryNode(context=context, cli_args=args, use_global_arguments=False)
-        nodes.append(trajectory)
-        trajectory.preroll()
-        assert trajectory.sent == -1  # no controller here: nothing yet
-        controller = ControllerNode(context=context, cli_args=args, use_global_arguments=False)
-        nodes.append(controller)
-        trajectory.preroll()
-        assert trajectory.sent == trajectory.horizon == 100
-        assert sorted(controller.refs) == list(range(101)) and controller.streamed
-        want = traj.reference(Model(controller.params), traj.from_params(controller.params),
-                              0.05)
-        assert controller.refs[50].x == pytest.approx(want.x, abs=1e-12)
-        assert controller.refs[50].q_ddot == pytest.approx(want.q_ddot, rel=1e-9)
-        trajectory.preroll()  # once only
-        assert trajectory.sent == 100 and trajectory.preroll_timer.is_canceled()
-    finally:
-        STEP_END.flush()
-        INTRA.subscribers, INTRA.shared, INTRA.dds, STEP_END.owner = saved
-        INTRA.queue.clear()
-        for n in nodes:
-            n.destroy_node()
-        rclpy.shutdown(context=context)
+    INTRA.subscribers.pop("/reference_horizon", None)  # (none left by another test)
+    trajectory = TrajectoryNode(context=context, cli_args=args, use_global_arguments=False)
+    nodes.append(trajectory)
+    trajectory.preroll()
+    assert trajectory.sent == -1  # no controller here: nothing yet
+    controller = ControllerNode(context=context, cli_args=args, use_global_arguments=False)
+    nodes.append(controller)
+    trajectory.preroll()
+    assert trajectory.sent == trajectory.horizon == 100
+    assert sorted(controller.refs) == list(range(101)) and controller.streamed
+    want = traj.reference(Model(controller.params), traj.from_params(controller.params),
+                          0.05)
+    assert controller.refs[50].x == pytest.approx(want.x, abs=1e-12)
+    assert controller.refs[50].q_ddot == pytest.approx(want.q_ddot, rel=1e-9)
+    trajectory.preroll()  # once only
+    assert trajectory.sent == 100 and trajectory.preroll_timer.is_canceled()
