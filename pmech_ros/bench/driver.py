@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import select
 import shutil
 import signal
 import subprocess
@@ -17,6 +18,9 @@ import time
 from pathlib import Path
 from typing import Any
 
+from lifecycle_msgs.msg import Transition
+
+from ..drivers.driver_node import NAME
 from ..rt.affinity import allowed
 from ..rt.env import ros_env
 from ..rt.fifo_guard import fifo_allowed
@@ -73,19 +77,30 @@ def one_run(env: dict[str, str], fifo: int, duration: float, cpus: str = "auto",
 
 
 def floor_run(env: dict[str, str], duration: float) -> dict[str, Any]:
-    """The template driver against a trivial answerer (two processes, nothing computed). The
-    answerer activates the driver once the two have matched: the floor's step 0 has its
-    answer, as the cell's has (started on its own, the driver's first 10-40 steps went
-    unanswered while the answerer matched it)."""
+    """The template driver against a trivial answerer (two processes, nothing computed),
+    brought up and down as the cell's manager does (nodes/manager.py), once the answerer has
+    matched the driver both ways: the floor's step 0 has its answer, as the cell's has
+    (started on its own, the driver's first 10-40 steps went unanswered while the answerer
+    matched it)."""
+    from ..nodes.manager import Manager
     with tempfile.TemporaryDirectory() as d:
         stats = Path(d) / "driver.json"
         driver = start_driver(env, stats, "-p", "simulation.start_at_rest:=true", "-p",
                               "autostart:=false")
         echo = subprocess.Popen([sys.executable, "-m", "pmech_ros.bench.driver", "answer",
-                                 str(duration)], env=env)
-        try:  # it ends once it has cleaned the driver up, ``duration`` after activating it
-            echo.wait(duration + 60.0)
+                                 str(duration + 60.0)], env=env, stdout=subprocess.PIPE)
+        manager = Manager(names=(), domain_id=int(env["ROS_DOMAIN_ID"]))
+        try:
+            assert echo.stdout is not None
+            if not select.select([echo.stdout], [], [], 60.0)[0] or \
+                    echo.stdout.readline().strip() != b"matched":
+                raise RuntimeError("bench driver: the floor's answerer matched no driver")
+            manager.prepare_driver(NAME, 30.0, lambda: driver.poll() is None)
+            manager.transition(NAME, Transition.TRANSITION_ACTIVATE, "activate")
+            time.sleep(duration)
+            manager.release_driver(NAME)  # answered to the end, as the cell's is
         finally:
+            manager.close()
             end(echo)
             end(driver)
         return dict(json.loads(stats.read_text()))
@@ -93,11 +108,9 @@ def floor_run(env: dict[str, str], duration: float) -> dict[str, Any]:
 
 def answer(seconds: float) -> None:
     """The trivial answerer: zero torque for each joint state, at once (raw CDR, EventsExecutor,
-    as the cell's nodes); it configures and activates the driver once both directions have
-    matched, and ends ``seconds`` after that."""
+    as the cell's nodes); says ``matched`` on stdout once it has matched a driver both ways,
+    and ends after ``seconds`` or on SIGINT."""
     import rclpy
-    from lifecycle_msgs.msg import Transition
-    from lifecycle_msgs.srv import ChangeState
     from rclpy.executors import ExternalShutdownException
     from sensor_msgs.msg import JointState
 
@@ -115,34 +128,20 @@ def answer(seconds: float) -> None:
         if stamp is not None:
             k = step_of_ns(stamp, 1000.0)
             pub.publish(DriveCommand(k, (0.0, 0.0), (0.0, 0.0)).encode(1000.0))
-    node.create_subscription(JointState, "joint_states", on_state, LOOP_SUB_QOS_NEWEST,
-                             raw=True)
-    change = node.create_client(ChangeState, "drive_driver/change_state")
-    # up, then (``seconds`` after) down as the cell's manager does: answered to the end
-    steps = [Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE, None,
-             Transition.TRANSITION_DEACTIVATE, Transition.TRANSITION_CLEANUP]
-    pending: list[Any] = []
+    sub = node.create_subscription(JointState, "joint_states", on_state, LOOP_SUB_QOS_NEWEST,
+                                   raw=True)
     executor = make_executor()
     executor.add_node(node)
-    give_up = time.monotonic() + 60.0
-    run_until = math.inf
+    end_at = time.monotonic() + seconds
+    matched = False
     try:
-        while steps and time.monotonic() < give_up and rclpy.ok():
+        while time.monotonic() < end_at and rclpy.ok():
             executor.spin_once(timeout_sec=0.02)
-            if pending and pending[0].done():
-                pending.clear()
-            if steps[0] is None:  # active: the floor runs
-                if run_until == math.inf:
-                    run_until, give_up = time.monotonic() + seconds, math.inf
-                if time.monotonic() >= run_until:
-                    steps.pop(0)
-            elif not pending and change.service_is_ready() and \
-                    pub.get_subscription_count() and node.count_publishers("joint_states"):
-                request = ChangeState.Request()
-                request.transition.id = steps.pop(0)
-                pending.append(change.call_async(request))
-        while pending and not pending[0].done() and rclpy.ok():  # the cleanup's answer
-            executor.spin_once(timeout_sec=0.02)
+            # matched, not only seen in the graph (a run whose answerer had only seen the
+            # driver's publisher lost its first 52 steps)
+            if not matched and pub.get_subscription_count() and sub.get_publisher_count():
+                matched = True
+                print("matched", flush=True)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass  # SIGINT: rclpy's handler has shut the context down already
     finally:
