@@ -596,3 +596,96 @@ def test_a_composed_controller_has_the_first_horizon_before_the_run(in_process):
     assert controller.refs[50].q_ddot == pytest.approx(want.q_ddot, rel=1e-9)
     trajectory.preroll()  # once only
     assert trajectory.sent == 100 and trajectory.preroll_timer.is_canceled()
+
+
+def test_a_horizon_that_reaches_nobody_is_sent_again(in_process):
+    """Before the trajectory node's publisher has matched a controller (the plant may start
+    stepping first), a horizon would be lost for good (the controller's subscription is
+    volatile): not counted as sent, the next state sends it, from its own step."""
+    from rclpy.executors import SingleThreadedExecutor
+    from trajectory_msgs.msg import JointTrajectory
+
+    from pmech_ros.interfaces.layouts import JointStates
+    from pmech_ros.nodes.intra import INTRA, STEP_END
+    from pmech_ros.nodes.qos import LOOP_SUB_QOS
+    from pmech_ros.nodes.trajectory_node import TrajectoryNode
+    context, nodes = in_process
+    args = ["--ros-args", "--params-file", str(PAPER), "-p", "simulation.timing:=realtime"]
+    INTRA.subscribers.pop("/reference_horizon", None)
+    trajectory = TrajectoryNode(context=context, cli_args=args, use_global_arguments=False)
+    nodes.append(trajectory)
+    zero = (0.0, 0.0)
+    trajectory.on_state(JointStates(3, zero, zero, zero, zero).encode(1000.0))
+    assert trajectory.sent == -1
+    listener = Node("horizon_listener", context=context)
+    nodes.append(listener)
+    got: list = []
+    listener.create_subscription(JointTrajectory, "reference_horizon", got.append, LOOP_SUB_QOS)
+    assert wait_for(lambda: trajectory.pub.get_subscription_count() > 0, 10.0)
+    trajectory.on_state(JointStates(4, zero, zero, zero, zero).encode(1000.0))
+    assert trajectory.sent == 4 + trajectory.horizon  # from the state's own step
+    STEP_END.flush()
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(listener)
+    try:
+        assert wait_for(lambda: executor.spin_once(timeout_sec=0.05) or bool(got), 10.0)
+    finally:
+        executor.shutdown()
+    assert got[0].header.stamp.nanosec == 4_000_000 and len(got[0].points) == 101
+
+
+def test_a_late_first_horizon_starts_the_run_at_the_present_step(in_process):
+    """Separate processes, realtime: the plant starts stepping while discovery between the
+    trajectory and controller nodes is still under way, so their first horizon comes late
+    (its writer's first match is repaired ~120 ms on) and in a burst. The controller then
+    answers the present step, not the backlog; the states that waited are dropped; and its
+    watchdog neither stops on them nor from a reference never tracked (it latched a stop
+    from one a horizon ahead, ~100 mm off, before the run had begun: CI, issue 16)."""
+    from pmech_ros.core import trajectory as traj
+    from pmech_ros.core.scalar import Model
+    from pmech_ros.interfaces import cdr
+    from pmech_ros.interfaces.layouts import JointStates, ReferenceHorizon
+    from pmech_ros.nodes.controller_node import ControllerNode
+    from pmech_ros.nodes.intra import INTRA
+    context, nodes = in_process
+    args = ["--ros-args", "--params-file", str(PAPER), "-p", "simulation.timing:=realtime",
+            "-p", "simulation.rate_hz:=200.0"]
+    INTRA.subscribers.pop("/reference_horizon", None)  # (none left by another test)
+    controller = ControllerNode(context=context, cli_args=args, use_global_arguments=False)
+    nodes.append(controller)
+    model, law, dt = Model(controller.params), traj.from_params(controller.params), 0.005
+    answered: list[int] = []
+    publish = controller.pub.publish
+    controller.pub.publish = lambda data: (answered.append(round(cdr.stamp_ns(data) * 1e-9
+                                                                 / dt)), publish(data))
+    rest = traj.reference(model, law, 0.0)  # the mechanism at its start, at rest
+
+    def state(k):
+        controller.on_state(cdr.decode(JointStates(k, rest.q, (0.0, 0.0), rest.phi,
+                                                   (0.0, 0.0)).encode(200.0)))
+
+    def horizon(first, last):
+        controller.on_horizon(ReferenceHorizon(first, tuple(
+            traj.reference(model, law, k * dt) for k in range(first, last + 1))).encode(200.0))
+
+    for k in range(2, 31):
+        state(k)  # no reference yet: they wait
+    assert answered == [] and sorted(controller.states) == list(range(2, 31))
+    for k in controller.state_wait:
+        controller.state_wait[k] -= 1.0  # they have waited far past the watchdog
+    controller.watchdog()
+    assert controller.holding is None and answered == []  # nothing tracked: no stop
+    horizon(6, 26)  # the burst's first message
+    assert answered == [26] and sorted(controller.states) == [27, 28, 29, 30]
+    for k in controller.state_wait:
+        controller.state_wait[k] -= 1.0
+    controller.watchdog()  # between two messages of the burst: the trajectory lives
+    assert controller.holding is None and answered == [26]
+    horizon(27, 46)
+    assert answered == [26, 30] and controller.states == {}
+    state(31)
+    assert answered == [26, 30, 31] and controller.holding is None
+    controller.last_ref_wall -= 1.0  # now the trajectory node has gone quiet
+    state(47)  # past the horizon: it ran dry; the stop starts from the last step tracked
+    assert controller.holding is not None
+    assert controller.holding.t == pytest.approx(31 * dt) and answered[-1] == 47

@@ -145,7 +145,10 @@ class ControllerNode(PmechNode):
         self.streamed = True
         self._fresh_reference()
         self._trim(self.refs, self.max_refs)
-        for k in sorted(k for k in self.states if k in self.refs):
+        ready = sorted(k for k in self.states if k in self.refs)
+        if self.realtime and ready:
+            ready = ready[-1:]  # came late (its first match): the present step, not a backlog
+        for k in ready:
             self.try_step(k)
 
     def on_reference(self, msg: JointStateData) -> None:
@@ -264,18 +267,25 @@ class ControllerNode(PmechNode):
             return Reference(k * self.dt, h.x, z, z, h.q, z, z, h.phi, z, z)
 
     def watchdog(self) -> None:
-        """A state waiting for its reference longer than the stale time: hold position."""
+        """A state waiting for its reference longer than the stale time, with no reference
+        meanwhile: hold position. (A reference that came counts: the trajectory node lives.
+        A late first horizon, its writer's first match repaired 120 ms on, comes in a burst
+        of several messages, and this timer can run between two of them.)"""
         now = time.monotonic()
         waiting = [k for k in self.states if k not in self.refs]
+        if not waiting:
+            return
+        since = max(self.state_wait.get(min(waiting), now), self.last_ref_wall or 0.0)
         topic = self.horizon_topic if self.streamed else self.ref_topic
-        if not waiting or not peer_gone(self, topic, self.params,
-                                        now - self.state_wait.get(min(waiting), now)):
+        if not peer_gone(self, topic, self.params, now - since):
             return
         if self.holding is None:
-            newest = self.refs[max(self.refs)] if self.refs else self.last_ref
-            if newest is None:
-                return  # never had a reference: nothing to hold
-            self.holding = newest
+            # the stop starts from the last reference tracked: never from one in the buffer,
+            # a point the mechanism has not reached (the newest, a horizon ahead, was
+            # ~100 mm from it, and the stop was latched before the run had begun)
+            if self.last_ref is None:
+                return  # nothing tracked yet: nothing to stop from (no command goes out)
+            self.holding = self.last_ref
             self.get_logger().warn("reference stale: braking to a stop, then holding")
         for k in sorted(waiting):
             self.refs[k] = self.hold_at(k)
@@ -343,6 +353,11 @@ class ControllerNode(PmechNode):
         for old in [r for r in self.refs if r < k]:
             del self.refs[old]
             self.unchecked.discard(old)
+        # states older than this one are never answered (realtime has moved on): left, they
+        # waited for good and the watchdog took them for a reference gone stale
+        for old in [s for s in self.states if s < k]:
+            del self.states[old]
+            self.state_wait.pop(old, None)
         self.stand_ins = {s for s in self.stand_ins if s > k}
 
     def ahead_of(self, k: int) -> Reference | None:

@@ -117,11 +117,19 @@ class TrajectoryNode(PmechNode):
         if k == self.last_state:  # the plant's heartbeat: something was lost, send again
             first, last = k, max(self.sent, k + self.horizon)
             STEP_END.defer(lambda: self.publish_horizon(first, last))
-        elif self.sent - k <= self.horizon - self.chunk:
+        elif self.sent - k <= self.horizon - self.chunk and self.reaches_anyone():
             first, last = max(self.sent + 1, k), k + self.horizon
             self.sent = max(self.sent, last)  # (a deferred publish: this state decided it)
             STEP_END.defer(lambda: self.publish_horizon(first, last))
         self.last_state = k
+
+    def reaches_anyone(self) -> bool:
+        """Would a horizon reach a controller now? Before the publisher has matched one
+        (discovery still under way as the plant starts) it would be lost for good: the
+        controller's subscription is volatile. Not counted as sent, the next state sends it
+        again from where the plant is then (one run's first 6 states sent steps 0-26 to
+        nobody). A recorder counts as well."""
+        return INTRA.has_subscribers(self.pub.topic) or self.pub.get_subscription_count() > 0
 
     def on_path(self, msg: String) -> None:
         """A new contour: starts where and when the current motion ends."""
