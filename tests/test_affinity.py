@@ -59,3 +59,49 @@ def test_pmech_run_pins_by_default_only_a_fifo_loop_against_a_drive_driver():
     assert where(realtime_priority=None) is None  # normal scheduling: a hog could share it
     assert where(processes="separate") is None and where(driver="sim") is None
     assert where(realtime_priority=None, loop_cpus=str(min(cpus))).loop == {min(cpus)}
+
+
+def test_a_cpu_list_parameter_takes_what_ros_args_give_it():
+    """``-p cpu_affinity:=0`` reaches the node as an integer, ``[0,1]`` as a list: both are
+    CPU lists, as the taskset text is; anything else names the key."""
+    from pmech_ros.core import params as P
+    spec = {s.name: s for s in P.node_specs("drive_driver")}["cpu_affinity"]
+    assert P.check_value(spec, 0) == "0" and P.check_value(spec, [0, 1]) == "0,1"
+    assert P.check_value(spec, "2-3") == "2-3" and P.check_value(spec, "") == ""
+    for bad in (1.5, True, [0, "a"]):
+        with pytest.raises(P.ConfigError, match="'cpu_affinity'"):
+            P.check_value(spec, bad)
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="needs Linux")
+def test_a_node_with_cpu_affinity_has_every_thread_there_and_a_bad_list_fails_at_start():
+    """The drive driver beside a cell whose loop is pinned (its CPU shared, the round trip's
+    p99 was 1.8-2.9 ms and one of two runs was stopped by the deadline monitor): every
+    thread of the process, Fast DDS's too, on the CPUs asked for."""
+    from pmech_ros.rt.proc import thread_ids
+    from tests.rosutil import finish, new_domain, start_node, stop, wait_for
+    cpus = sorted(os.sched_getaffinity(0))
+    proc = start_node(new_domain(), "trajectory_node", "--params-file", "config/paper.yaml",
+                      "-p", f"cpu_affinity:={cpus[0]}")
+
+    def where() -> set:
+        places = set()
+        for t in thread_ids(proc.pid):
+            try:
+                places.add(frozenset(os.sched_getaffinity(t)))
+            except OSError:
+                pass  # a thread that has just ended
+        return places
+    try:
+        # (Fast DDS's threads start with rclpy, before the node pins them)
+        pinned = wait_for(lambda: len(thread_ids(proc.pid)) >= 5 and
+                          where() == {frozenset({cpus[0]})}, 30.0)
+    finally:
+        out = stop(proc)
+    assert pinned, (where(), out)
+    assert f"process on CPU {cpus[0]} (cpu_affinity)" in out
+    proc = start_node(new_domain(), "trajectory_node", "--params-file", "config/paper.yaml",
+                      "-p", "cpu_affinity:=999")
+    code, out = finish(proc, 30)
+    assert code == 2, out
+    assert "'cpu_affinity' = '999': CPU 999 is not one this process may use" in out

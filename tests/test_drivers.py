@@ -126,10 +126,18 @@ def test_the_cell_runs_against_an_external_driver(tmp_path):
 
 def test_a_driver_too_slow_is_stopped_by_the_deadline_monitor(tmp_path):
     """Every command applied a period late (the 'late' driver): the supervisor sees it in the
-    effort echo, and the job stops under control with that reason."""
+    effort echo, and the job stops under control with that reason. (The loop pinned here:
+    the cell then says where a driver on this host belongs.)"""
+    import os
     domain = new_domain()
-    r, log, s = run_external(domain, tmp_path / "run", driver_kind="late")
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    pinned = ("--loop-cpus", str(cpus[-1])) if len(cpus) >= 2 else ()
+    r, log, s = run_external(domain, tmp_path / "run", *pinned, driver_kind="late")
     assert r.returncode == 3, r.stderr
+    if pinned:
+        rest = ",".join(map(str, cpus[:-1]))
+        assert f"a drive driver on this host belongs on CPU {rest} (its cpu_affinity" \
+            in r.stderr, r.stderr
     stops = s["cell"]["stops"]
     first = next(x for x in stops if x["lost_control"])
     assert first["node"] in ("supervisor_node", "controller_node"), stops

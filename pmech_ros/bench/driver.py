@@ -21,7 +21,7 @@ from typing import Any
 from lifecycle_msgs.msg import Transition
 
 from ..drivers.driver_node import NAME
-from ..rt.affinity import allowed
+from ..rt.affinity import allowed, cpu_list, placement
 from ..rt.env import ros_env
 from ..rt.fifo_guard import fifo_allowed
 from ..rt.proc import steal_s
@@ -53,12 +53,18 @@ def end(proc: subprocess.Popen[bytes]) -> None:
 def one_run(env: dict[str, str], fifo: int, duration: float, cpus: str = "auto",
             keep: Path | None = None) -> dict[str, Any]:
     """The template driver (unconfigured) and the external cell (``--loop-cpus cpus``); the
-    summary with the driver's statistics in it. A run that does not end ok is kept in
-    ``keep`` with the driver's log and statistics."""
+    summary with the driver's statistics in it. Where the loop is pinned, the driver runs on
+    the other CPUs (its ``cpu_affinity``), as README's how-to places it: left free, it was
+    seen on the loop's CPU, where two FIFO processes take turns (p99 1.8-2.9 ms, and
+    deadline stops). A run that does not end ok is kept in ``keep`` with the driver's log
+    and statistics."""
+    where = placement(cpus, by_default=fifo > 0)
     with tempfile.TemporaryDirectory() as d:
         stats = Path(d) / "driver.json"
         driver = start_driver(env, stats, "-p", "autostart:=false",
-                              *(["-p", f"realtime_priority:={fifo}"] if fifo else []))
+                              *(["-p", f"realtime_priority:={fifo}"] if fifo else []),
+                              *(["-p", f"cpu_affinity:={cpu_list(where.rest)}"] if where
+                                else []))
         try:
             time.sleep(0.5)
             steal = steal_s()
@@ -76,19 +82,21 @@ def one_run(env: dict[str, str], fifo: int, duration: float, cpus: str = "auto",
         return summary
 
 
-def floor_run(env: dict[str, str], duration: float) -> dict[str, Any]:
-    """The template driver against a trivial answerer (two processes, nothing computed),
-    brought up and down as the cell's manager does (nodes/manager.py), once the answerer has
-    matched the driver both ways: the floor's step 0 has its answer, as the cell's has
-    (started on its own, the driver's first 10-40 steps went unanswered while the answerer
-    matched it)."""
+def floor_run(env: dict[str, str], duration: float, fifo: int = 0) -> dict[str, Any]:
+    """The template driver against a trivial answerer (two processes, nothing computed; both
+    on SCHED_FIFO ``fifo`` if not 0, as a FIFO way's cell and driver are), brought up and
+    down as the cell's manager does (nodes/manager.py), once the answerer has matched the
+    driver both ways: the floor's step 0 has its answer, as the cell's has (started on its
+    own, the driver's first 10-40 steps went unanswered while the answerer matched it)."""
     from ..nodes.manager import Manager
     with tempfile.TemporaryDirectory() as d:
         stats = Path(d) / "driver.json"
         driver = start_driver(env, stats, "-p", "simulation.start_at_rest:=true", "-p",
-                              "autostart:=false")
+                              "autostart:=false",
+                              *(["-p", f"realtime_priority:={fifo}"] if fifo else []))
         echo = subprocess.Popen([sys.executable, "-m", "pmech_ros.bench.driver", "answer",
-                                 str(duration + 60.0)], env=env, stdout=subprocess.PIPE)
+                                 str(duration + 60.0), str(fifo)], env=env,
+                                stdout=subprocess.PIPE)
         manager = Manager(names=(), domain_id=int(env["ROS_DOMAIN_ID"]))
         try:
             assert echo.stdout is not None
@@ -106,10 +114,11 @@ def floor_run(env: dict[str, str], duration: float) -> dict[str, Any]:
         return dict(json.loads(stats.read_text()))
 
 
-def answer(seconds: float) -> None:
+def answer(seconds: float, fifo: int = 0) -> None:
     """The trivial answerer: zero torque for each joint state, at once (raw CDR, EventsExecutor,
-    as the cell's nodes); says ``matched`` on stdout once it has matched a driver both ways,
-    and ends after ``seconds`` or on SIGINT."""
+    as the cell's nodes; every thread on SCHED_FIFO ``fifo`` if not 0, as the cell's loop);
+    says ``matched`` on stdout once it has matched a driver both ways, and ends after
+    ``seconds`` or on SIGINT."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from sensor_msgs.msg import JointState
@@ -117,7 +126,7 @@ def answer(seconds: float) -> None:
     from ..interfaces import cdr
     from ..interfaces.layouts import DriveCommand
     from ..interfaces.stamps import step_of_ns
-    from ..nodes.common import make_executor
+    from ..nodes.common import make_executor, raise_priority
     from ..nodes.qos import LOOP_QOS, LOOP_SUB_QOS_NEWEST
     rclpy.init()
     node = rclpy.create_node("pmech_answerer")
@@ -132,6 +141,10 @@ def answer(seconds: float) -> None:
                                    raw=True)
     executor = make_executor()
     executor.add_node(node)
+    if fifo:
+        why = raise_priority(fifo)
+        if why:
+            print(f"answerer: SCHED_FIFO {fifo} not applied: {why}", file=sys.stderr)
     end_at = time.monotonic() + seconds
     matched = False
     try:
@@ -163,12 +176,18 @@ def bench_driver(runs: int = 10, duration: float = 3.0) -> list[str]:
         ways += [("SCHED_FIFO 50 (cell and driver), unpinned", 50, "none"),
                  ("SCHED_FIFO 50 (cell and driver), pinned", 50, "auto")]
     got: dict[str, list[dict[str, Any]]] = {w: [] for w, _, _ in ways}
-    floors = []
+    # the floor as each way's scheduling has it (a floor at normal scheduling missed 0.1-0.4 %
+    # of the steps, one on FIFO none in 4 of 6 runs: it is no floor for the FIFO ways)
+    floor_ways = {0: "floor: template driver + trivial answerer, normal scheduling"}
+    if fifo_allowed():
+        floor_ways[50] = "floor: template driver + trivial answerer, SCHED_FIFO 50"
+    floors: dict[str, list[dict[str, Any]]] = {w: [] for w in floor_ways.values()}
     kept = Path(tempfile.mkdtemp(prefix="pmech_bench_driver_"))  # the runs not ok
     for i in range(runs):  # interleaved: a drift of the machine touches every way alike
         for j, (way, fifo, cpus) in enumerate(ways):
             got[way].append(one_run(env, fifo, duration, cpus, kept / f"run{i}_way{j}"))
-        floors.append(floor_run(env, duration))
+        for fifo, way in floor_ways.items():
+            floors[way].append(floor_run(env, duration, fifo))
     if not any(kept.iterdir()):
         kept.rmdir()  # every run ended ok: nothing to keep
     lines = [f"## drive driver: the cell against the template driver in its own process, "
@@ -176,24 +195,30 @@ def bench_driver(runs: int = 10, duration: float = 3.0) -> list[str]:
              f"- lockstep (composed, plant_node) reference: max tracking error "
              f"{lock_err * 1e6:.2f} um, {lock_hand} handovers",
              "- round trip = the driver's: its state out to that step's command in",
-             "- pinned: the loop's process on the last CPU, the recorder and the launcher "
-             "on the others, the driver free (`--loop-cpus`; by default only with FIFO)",
+             "- pinned: the loop's process on the last CPU, the recorder, the launcher and "
+             "the driver on the others (`--loop-cpus`, by default only with FIFO; the "
+             "driver's `cpu_affinity`)",
              "- missed in a row: the longest run of steps without a command (the driver's "
              "`missed_runs`); tracking: of the runs that ended ok (a stopped run's error is "
-             "the stop's, off the path)", "",
+             "the stop's, off the path)",
+             "- driver skipped: periods its own timer came too late for (no state sent; the "
+             "cell's effort echo counts each as a step without its command)", "",
              "| way | round trip p99 ms, median (min-max) | p50 ms | late, median (min-max) | "
-             "missed, median (max) | missed in a row, max | tracking um, median (min-max) | "
-             "lockstep's handovers | result ok | hypervisor steal ms, median (max) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "missed, median (max) | missed in a row, max | driver skipped, median (max) | "
+             "tracking um, median (min-max) | lockstep's handovers | result ok | "
+             "hypervisor steal ms, median (max) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     reasons: list[str] = []  # the runs that did not end ok, and why (a median hides them)
-    for way, results in [*got.items(), ("floor: template driver + trivial answerer", [])]:
-        stats = [r["driver_stats"] for r in results] if results else floors
+    for way, results in [*got.items(), *((w, []) for w in floors)]:
+        stats = [r["driver_stats"] for r in results] if results else floors[way]
         missed = [s["missed_fraction"] for s in stats]
+        skipped = [s["skipped_fraction"] for s in stats]
         row = (f"| {way} | {_spread([s['latency_ms']['p99'] for s in stats])} | "
                f"{_spread([s['latency_ms']['p50'] for s in stats])} | "
                f"{_spread([s['late_fraction'] for s in stats], digits=3)} | "
                f"{_spread(missed, digits=3).split(' (')[0]} ({max(missed):.3f}) | "
-               f"{max((b - a + 1 for s in stats for a, b in s['missed_runs']), default=0)} |")
+               f"{max((b - a + 1 for s in stats for a, b in s['missed_runs']), default=0)} | "
+               f"{_spread(skipped, digits=3).split(' (')[0]} ({max(skipped):.3f}) |")
         if results:
             err = [r["max_tracking_error_m"] for r in results if r["result"] == "ok"] or \
                 [math.nan]
@@ -217,4 +242,4 @@ def bench_driver(runs: int = 10, duration: float = 3.0) -> list[str]:
 
 if __name__ == "__main__":
     if sys.argv[1:2] == ["answer"]:
-        answer(float(sys.argv[2]))
+        answer(float(sys.argv[2]), int(sys.argv[3]) if len(sys.argv) > 3 else 0)

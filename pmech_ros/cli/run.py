@@ -36,7 +36,7 @@ from ..core.kinematics import Geometry
 from ..core.params import Params
 from ..nodes import TEARDOWN_MARK
 from ..rt.env import ros_env
-from ..rt.affinity import Placement, allowed, pin, placement
+from ..rt.affinity import Placement, allowed, cpu_list, pin, placement
 from ..rt.fifo_guard import DROPPED, FifoGuard
 from ..rt.proc import cpu_s, progress_of, rss_mb
 
@@ -205,6 +205,11 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
     if cell.priority or cell.placement:
         how = f"SCHED_FIFO {cell.priority}" if cell.priority else "normal scheduling"
         where = f", {cell.placement.describe()}" if cell.placement else ""
+        if cell.placement and cell.plant is None:
+            # the driver is not ours to place; on the loop's CPU, two FIFO processes take
+            # turns there: p99 1.8-2.9 ms, and a deadline stop in one of two runs
+            where += (f"; a drive driver on this host belongs on CPU "
+                      f"{cpu_list(cell.placement.rest)} (its cpu_affinity parameter)")
         print(f"pmech run: {how}{where}", file=sys.stderr, flush=True)
     guard = None
     if cell.priority:

@@ -27,7 +27,8 @@ class ConfigError(ValueError):
 
 @dataclass(frozen=True)
 class Spec:
-    """One parameter: ``kind`` is float, int, str, bool, float_array; ``size`` for arrays."""
+    """One parameter: ``kind`` is float, int, str, bool, float_array, cpus (a CPU list, kept
+    as taskset's text); ``size`` for arrays."""
 
     name: str
     kind: str
@@ -497,6 +498,15 @@ class NodeCommon:
         low=0,
         high=98,
     )
+    cpu_affinity: str = _spec(
+        "cpus",
+        "",
+        "",
+        "CPUs for this node's process, every thread (taskset -c syntax: 0, 0,2, 2-3); "
+        "empty: wherever the kernel runs it (read at start; as ros2_control_node's "
+        "cpu_affinity). A drive driver on the host of a cell whose loop is pinned belongs "
+        "on the other CPUs",
+    )
 
 
 @dataclass(frozen=True)
@@ -670,6 +680,15 @@ def check_value(spec: Spec, value: Any) -> Any:
             raise fail(f"expected a string, got {type(value).__name__}")
         if spec.choices is not None and value not in spec.choices:
             raise fail(f"must be one of {', '.join(spec.choices)}")
+        return value
+    if spec.kind == "cpus":  # as taskset -c writes it; one CPU or a list of them as well
+        if isinstance(value, int) and not isinstance(value, bool):
+            return str(value)
+        if isinstance(value, (list, tuple)) and all(
+                isinstance(v, int) and not isinstance(v, bool) for v in value):
+            return ",".join(map(str, value))
+        if not isinstance(value, str):
+            raise fail(f"expected a CPU list (1, [0, 2] or '2-3'), got {type(value).__name__}")
         return value
     if spec.kind == "float_array":
         if not isinstance(value, (list, tuple)):

@@ -36,6 +36,7 @@ from ..interfaces.cdr import JointStateData
 from ..interfaces.layouts import BadMessage, decode_joint_state
 from ..interfaces.stamps import ns_of_step, split_ns, step_of_ns
 from ..rt import stall_dump
+from ..rt.affinity import cpu_list, pin_process
 from ..rt.env import TRANSPORTS, tame_gc
 from ..rt.fifo_guard import DROPPED, FifoGuard
 from ..rt.proc import thread_ids
@@ -150,6 +151,13 @@ class PmechNode(Node):
             self.declare_parameter(spec.name, spec.default, descriptor(spec))
         self.node_params = P.resolve_node(own, {s.name: self._value(s.name)
                                                 for s in P.node_specs(name)})
+        cpus = self.node_params.cpu_affinity
+        if cpus:
+            try:
+                pinned = pin_process(cpus)
+            except ValueError as e:
+                raise P.ConfigError(f"node parameter 'cpu_affinity' = {e}") from None
+            self.get_logger().info(f"process on CPU {cpu_list(pinned)} (cpu_affinity)")
         priority = self.node_params.realtime_priority
         if priority:
             why = raise_priority(priority, lambda reason: self.get_logger().error(

@@ -16,6 +16,8 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
+from .proc import thread_ids
+
 
 @dataclass(frozen=True)
 class Placement:
@@ -87,6 +89,23 @@ def placement(choice: str | None, by_default: bool,
         raise ValueError(f"{choice!r}: no CPU left for the recorder and the launcher "
                          f"(there are {cpu_list(cpus)})")
     return Placement(loop, cpus - loop)
+
+
+def pin_process(text: str, cpus: frozenset[int] | None = None) -> frozenset[int]:
+    """Every thread of this process (Fast DDS's, started before, too) onto the CPU list
+    ``text``; the CPUs. ValueError for a list that does not parse or names a CPU this
+    process may not use (``cpus``: those it may; default: its own)."""
+    chosen = parse_cpus(text)
+    cpus = allowed() if cpus is None else cpus
+    if cpus and not chosen <= cpus:
+        raise ValueError(f"{text!r}: CPU {cpu_list(chosen - cpus)} is not one this process "
+                         f"may use ({cpu_list(cpus)})")
+    for tid in thread_ids("self"):
+        try:
+            os.sched_setaffinity(tid, chosen)
+        except ProcessLookupError:
+            pass  # a thread that has just ended
+    return chosen
 
 
 def pin(cpus: frozenset[int] | None) -> None:
