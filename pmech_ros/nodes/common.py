@@ -157,7 +157,11 @@ class PmechNode(Node):
                 pinned = pin_process(cpus)
             except ValueError as e:
                 raise P.ConfigError(f"node parameter 'cpu_affinity' = {e}") from None
-            self.get_logger().info(f"process on CPU {cpu_list(pinned)} (cpu_affinity)")
+            if pinned:
+                self.get_logger().info(f"process on CPU {cpu_list(pinned)} (cpu_affinity)")
+            else:
+                self.get_logger().warn(f"cpu_affinity {cpus} not applied: no CPU affinity "
+                                       "on this platform")
         priority = self.node_params.realtime_priority
         if priority:
             why = raise_priority(priority, lambda reason: self.get_logger().error(

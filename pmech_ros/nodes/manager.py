@@ -99,10 +99,11 @@ class Manager:
         return future.result()
 
     def wait_for(self, timeout: float, alive: Callable[[], bool] = lambda: True) -> None:
-        """Until every managed node offers its services (the nodes start in ~0.4 s each)."""
+        """Until every managed node offers its services, both (the nodes start in ~0.4 s
+        each; a request to a service not yet matched is lost)."""
         end = time.monotonic() + timeout
         for n in self.names:
-            while not self.change[n].service_is_ready():
+            while not (self.change[n].service_is_ready() and self.get[n].service_is_ready()):
                 if not alive():
                     raise LifecycleError(f"{n}: a process of the cell died during start-up")
                 if time.monotonic() > end:
@@ -131,8 +132,18 @@ class Manager:
                 raise LifecycleError(f"{name}: no answer to '{label}' within {timeout:g} s")
 
     def state(self, name: str, timeout: float = 5.0) -> str:
-        response = self._call(self.get[name], GetState.Request(), timeout)
-        return "unknown" if response is None else str(response.current_state.label)
+        """The node's lifecycle state; "unknown" if it has not answered within ``timeout``.
+        An unanswered request is sent again each second: its answer can be lost as a
+        transition's can (a suite beside a CPU hog once read "unknown" right after
+        start-up), and asking is harmless."""
+        end = time.monotonic() + timeout
+        while True:
+            left = end - time.monotonic()
+            response = self._call(self.get[name], GetState.Request(), min(1.0, max(left, 0.1)))
+            if response is not None:
+                return str(response.current_state.label)
+            if time.monotonic() >= end:
+                return "unknown"
 
     def bring_up(self, timeout: float = 30.0, alive: Callable[[], bool] = lambda: True,
                  before_activate: Callable[[], None] = lambda: None) -> None:

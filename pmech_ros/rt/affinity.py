@@ -94,8 +94,11 @@ def placement(choice: str | None, by_default: bool,
 def pin_process(text: str, cpus: frozenset[int] | None = None) -> frozenset[int]:
     """Every thread of this process (Fast DDS's, started before, too) onto the CPU list
     ``text``; the CPUs. ValueError for a list that does not parse or names a CPU this
-    process may not use (``cpus``: those it may; default: its own)."""
+    process may not use (``cpus``: those it may; default: its own). Where the OS has no
+    affinity call: nothing pinned, an empty set."""
     chosen = parse_cpus(text)
+    if not hasattr(os, "sched_setaffinity"):
+        return frozenset()
     cpus = allowed() if cpus is None else cpus
     if cpus and not chosen <= cpus:
         raise ValueError(f"{text!r}: CPU {cpu_list(chosen - cpus)} is not one this process "
