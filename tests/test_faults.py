@@ -522,6 +522,7 @@ def in_process():
     saved = ({t: list(v) for t, v in INTRA.subscribers.items()},
              {t: list(v) for t, v in INTRA.shared.items()},
              {t: list(v) for t, v in INTRA.dds.items()}, STEP_END.owner)
+    INTRA.subscribers.pop("/reference_horizon", None)  # (none left by another test)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=new_domain())
     nodes: list = []
@@ -576,11 +577,9 @@ def test_a_composed_controller_has_the_first_horizon_before_the_run(in_process):
     from pmech_ros.core import trajectory as traj
     from pmech_ros.core.scalar import Model
     from pmech_ros.nodes.controller_node import ControllerNode
-    from pmech_ros.nodes.intra import INTRA
     from pmech_ros.nodes.trajectory_node import TrajectoryNode
     context, nodes = in_process
     args = ["--ros-args", "--params-file", str(PAPER), "-p", "simulation.timing:=realtime"]
-    INTRA.subscribers.pop("/reference_horizon", None)  # (none left by another test)
     trajectory = TrajectoryNode(context=context, cli_args=args, use_global_arguments=False)
     nodes.append(trajectory)
     trajectory.preroll()
@@ -606,12 +605,11 @@ def test_a_horizon_that_reaches_nobody_is_sent_again(in_process):
     from trajectory_msgs.msg import JointTrajectory
 
     from pmech_ros.interfaces.layouts import JointStates
-    from pmech_ros.nodes.intra import INTRA, STEP_END
+    from pmech_ros.nodes.intra import STEP_END
     from pmech_ros.nodes.qos import LOOP_SUB_QOS
     from pmech_ros.nodes.trajectory_node import TrajectoryNode
     context, nodes = in_process
     args = ["--ros-args", "--params-file", str(PAPER), "-p", "simulation.timing:=realtime"]
-    INTRA.subscribers.pop("/reference_horizon", None)
     trajectory = TrajectoryNode(context=context, cli_args=args, use_global_arguments=False)
     nodes.append(trajectory)
     zero = (0.0, 0.0)
@@ -646,11 +644,9 @@ def test_a_late_first_horizon_starts_the_run_at_the_present_step(in_process):
     from pmech_ros.interfaces import cdr
     from pmech_ros.interfaces.layouts import JointStates, ReferenceHorizon
     from pmech_ros.nodes.controller_node import ControllerNode
-    from pmech_ros.nodes.intra import INTRA
     context, nodes = in_process
     args = ["--ros-args", "--params-file", str(PAPER), "-p", "simulation.timing:=realtime",
             "-p", "simulation.rate_hz:=200.0"]
-    INTRA.subscribers.pop("/reference_horizon", None)  # (none left by another test)
     controller = ControllerNode(context=context, cli_args=args, use_global_arguments=False)
     nodes.append(controller)
     model, law, dt = Model(controller.params), traj.from_params(controller.params), 0.005

@@ -30,12 +30,16 @@ from .cell import _spread, run_cell
 CONFIG = "config/paper.yaml"
 
 
-def start_driver(env: dict[str, str], stats: Path, *extra: str) -> subprocess.Popen[bytes]:
-    """The template driver; its log beside ``stats`` (driver.log)."""
+def start_driver(env: dict[str, str], stats: Path, fifo: int, *extra: str
+                 ) -> subprocess.Popen[bytes]:
+    """The template driver, unconfigured (a manager brings it up), on SCHED_FIFO ``fifo`` if
+    not 0; its log beside ``stats`` (driver.log)."""
     with open(stats.with_suffix(".log"), "wb") as log:  # (the child has its own copy)
         return subprocess.Popen([sys.executable, "-m", "pmech_ros.drivers.driver_node",
                                  "--ros-args", "--params-file", CONFIG, "-p",
                                  "simulation.timing:=realtime", "-p", f"stats_file:={stats}",
+                                 "-p", "autostart:=false",
+                                 *(["-p", f"realtime_priority:={fifo}"] if fifo else []),
                                  *extra], env=env, stdout=log, stderr=subprocess.STDOUT)
 
 
@@ -61,8 +65,7 @@ def one_run(env: dict[str, str], fifo: int, duration: float, cpus: str = "auto",
     where = placement(cpus, by_default=fifo > 0)
     with tempfile.TemporaryDirectory() as d:
         stats = Path(d) / "driver.json"
-        driver = start_driver(env, stats, "-p", "autostart:=false",
-                              *(["-p", f"realtime_priority:={fifo}"] if fifo else []),
+        driver = start_driver(env, stats, fifo,
                               *(["-p", f"cpu_affinity:={cpu_list(where.rest)}"] if where
                                 else []))
         try:
@@ -91,9 +94,7 @@ def floor_run(env: dict[str, str], duration: float, fifo: int = 0) -> dict[str, 
     from ..nodes.manager import Manager
     with tempfile.TemporaryDirectory() as d:
         stats = Path(d) / "driver.json"
-        driver = start_driver(env, stats, "-p", "simulation.start_at_rest:=true", "-p",
-                              "autostart:=false",
-                              *(["-p", f"realtime_priority:={fifo}"] if fifo else []))
+        driver = start_driver(env, stats, fifo, "-p", "simulation.start_at_rest:=true")
         echo = subprocess.Popen([sys.executable, "-m", "pmech_ros.bench.driver", "answer",
                                  str(duration + 60.0), str(fifo)], env=env,
                                 stdout=subprocess.PIPE)

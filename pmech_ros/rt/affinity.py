@@ -67,6 +67,15 @@ def parse_cpus(text: str) -> frozenset[int]:
     return frozenset(cpus)
 
 
+def usable(text: str, cpus: frozenset[int]) -> frozenset[int]:
+    """The CPU list ``text``, all of them among ``cpus`` (ValueError if not)."""
+    chosen = parse_cpus(text)
+    if not chosen <= cpus:
+        raise ValueError(f"{text!r}: CPU {cpu_list(chosen - cpus)} is not one this process may "
+                         f"use ({cpu_list(cpus)})")
+    return chosen
+
+
 def placement(choice: str | None, by_default: bool,
               cpus: frozenset[int] | None = None) -> Placement | None:
     """Where to run, for ``--loop-cpus`` ``choice``: None or ``auto`` (the last CPU for the
@@ -81,10 +90,7 @@ def placement(choice: str | None, by_default: bool,
         return Placement(frozenset({last}), cpus - {last})
     if choice == "none":
         return None
-    loop = parse_cpus(choice)
-    if not loop <= cpus:
-        raise ValueError(f"{choice!r}: CPU {cpu_list(loop - cpus)} is not one this process may "
-                         f"use ({cpu_list(cpus)})")
+    loop = usable(choice, cpus)
     if not cpus - loop:
         raise ValueError(f"{choice!r}: no CPU left for the recorder and the launcher "
                          f"(there are {cpu_list(cpus)})")
@@ -96,13 +102,10 @@ def pin_process(text: str, cpus: frozenset[int] | None = None) -> frozenset[int]
     ``text``; the CPUs. ValueError for a list that does not parse or names a CPU this
     process may not use (``cpus``: those it may; default: its own). Where the OS has no
     affinity call: nothing pinned, an empty set."""
-    chosen = parse_cpus(text)
+    cpus = allowed() if cpus is None else cpus
+    chosen = usable(text, cpus) if cpus else parse_cpus(text)
     if not hasattr(os, "sched_setaffinity"):
         return frozenset()
-    cpus = allowed() if cpus is None else cpus
-    if cpus and not chosen <= cpus:
-        raise ValueError(f"{text!r}: CPU {cpu_list(chosen - cpus)} is not one this process "
-                         f"may use ({cpu_list(cpus)})")
     for tid in thread_ids("self"):
         try:
             os.sched_setaffinity(tid, chosen)
