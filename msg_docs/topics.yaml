@@ -140,6 +140,16 @@ topics:
     publishers:
     - plant_node
     subscribers: []
+  stops:
+    type: diagnostic_msgs/msg/DiagnosticArray
+    qos: job
+    publishers:
+    - controller_node
+    - supervisor_node
+    - plant_node
+    subscribers: []
+    drive_driver: publishes its drives' own quick stop the same way (optional; the cell's summary then
+      names it)
   /diagnostics:
     type: diagnostic_msgs/msg/DiagnosticArray
     qos: view

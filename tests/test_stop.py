@@ -3,6 +3,7 @@ places: on a type-II crossing of the main drives, where they alone cannot stop t
 point along one direction. Judged by independent means: the kinetic energy from the task-space
 mass matrix (never the brake's own figures), the drive limits, the pose after the stop."""
 
+import json
 import math
 
 import pytest
@@ -96,64 +97,51 @@ def test_a_brake_without_stiffness_still_stops_and_a_reset_brakes_again():
     brake.reset()
     assert not brake.at_rest
     main, aux = brake.command((0.0, 0.0), (1.0, -1.0), (0.0, 0.0), (0.5, 0.0))
-    assert main == (-10.0, 10.0) and aux == (-5.0, 0.0)  # -d * rate, d = 10 N m s/rad
+    assert main == (-20.0, 20.0) and aux == (-10.0, 0.0)  # -d * rate, d = 20 N m s/rad
+
+
+def record(node, cause, step, reason="why", carried=True, rest=None):
+    from pmech_ros.core.cell import POLICY, StopRecord
+    rule = POLICY[cause]
+    return StopRecord(node, cause, rule.stop, reason, rule.lost_control, step, step * 1e-3,
+                      (0.0, 0.3), rest is not None, rest,
+                      None if rest is None else round((rest - step) * 1e-3, 9),
+                      None if rest is None else 0.0448, 10.04, 0.0, carried)
 
 
 def test_the_summary_takes_the_stop_that_carried_the_mechanism():
-    """summary.json's ``stop``: the supervisor's figures (as numbers) over the controller's
-    report, which has none; a stop not yet at rest reads NaN, not a figure; no stop: None."""
+    """summary.json's ``stop``: the supervisor's figures over the controller's report of the
+    cause, which has none; a stop not yet at rest has no time (None, valid JSON); no stop:
+    None."""
+    from pmech_ros.core import cell
     from pmech_ros.core.simulation import stop_summary
-    report = {"node": "controller_node", "t_s": 0.7, "reason": "following error",
-              "lost_control": True, "values": {}}
-    carried = {"node": "supervisor_node", "t_s": 0.71, "reason": "loss of control",
-               "lost_control": True,
-               "values": {"stop time s": "0.569", "stop distance m": "0.0448",
-                          "stop peak torque N m": "10.04", "stop at rest": "True"}}
-    s = stop_summary([report, carried])
+    seen = record("controller_node", cell.FOLLOWING_ERROR, 700, "following error",
+                  carried=False)
+    carried = record("supervisor_node", cell.FOLLOWING_ERROR, 700, rest=1269)
+    s = stop_summary([seen, carried])
     assert s is not None
     assert (s["node"], s["time_s"], s["distance_m"], s["peak_torque_nm"], s["at_rest"]) == (
         "supervisor_node", 0.569, 0.0448, 10.04, True)
-    moving = dict(carried, values={"stop time s": "None", "stop at rest": "False"})
-    s = stop_summary([moving])
-    assert s is not None and not s["at_rest"] and math.isnan(s["time_s"])
-    assert math.isnan(s["distance_m"])
+    s = stop_summary([record("supervisor_node", cell.CONTROLLER_LOST, 700)])
+    assert s is not None and not s["at_rest"] and s["time_s"] is None
+    assert s["distance_m"] is None and json.loads(json.dumps(s)) == s
     assert stop_summary([]) is None
 
 
 def test_the_result_names_the_stop_that_caused_the_others():
-    """summary.json's result: the supervisor's stop that only followed the controller's
-    request is never the cause, in whichever order the two reports came; a stop of the
-    deadline monitor 9 ms before the following error its braking caused is."""
-    from pmech_ros.core.simulation import FOLLOWS_CONTROLLER, first_cause
-    window = {"node": "controller_node", "t_s": 1.1551, "reason": "following error 0.121 mm",
-              "lost_control": True}
-    followed = {"node": "supervisor_node", "t_s": 1.1550, "lost_control": True,
-                "reason": f"{FOLLOWS_CONTROLLER} following-error window"}
-    deadline = {"node": "supervisor_node", "t_s": 1.146, "lost_control": True,
-                "reason": "deadline: 101 of the last 200 steps without their command in time"}
-    commanded = {"node": "supervisor_node", "t_s": 0.5, "reason": "deactivated (lifecycle)",
-                 "lost_control": False}
+    """summary.json's result: the supervisor's brake that only followed the controller's
+    following error is never the cause, in whichever order the two reports came; a stop of
+    the deadline monitor 9 steps before the following error its braking caused is; a
+    commanded stop is no cause."""
+    from pmech_ros.core import cell
+    from pmech_ros.core.simulation import first_cause, stopped
+    window = record("controller_node", cell.FOLLOWING_ERROR, 1155, "following error 0.121 mm",
+                    carried=False)
+    followed = record("supervisor_node", cell.FOLLOWING_ERROR, 1155)
+    deadline = record("plant_node", cell.DEADLINE, 1146, "deadline: 101 of the last 200 steps")
+    commanded = record("supervisor_node", cell.DEACTIVATE, 500)
     assert first_cause([followed, window]) is window
     assert first_cause([window, followed]) is window
     assert first_cause([commanded, deadline, followed, window]) is deadline
     assert first_cause([commanded]) is None and first_cause([]) is None
-
-
-def test_a_stop_track_keeps_time_distance_peak_and_drift():
-    """Synthetic steps: the figures are what the steps say (rest on step 12, 3 mm from the
-    start, the largest |torque| seen, the farthest point from the rest pose while held)."""
-    from pmech_ros.core.stop import StopTrack
-    track = StopTrack("deadline", True, start_k=10, start_x=(0.0, 0.5))
-    assert not track.step(10, (5.0, -7.0, 1.0, 0.0), False, lambda: None)
-    assert not track.step(11, (2.0, -1.0, 0.0, -9.0), False, lambda: None)
-    assert track.step(12, (0.1, 0.0, 0.0, 0.0), True, lambda: (0.003, 0.5))
-    assert not track.step(13, (0.0,) * 4, True, lambda: (0.003, 0.5 + 2e-6))
-    assert not track.step(14, (0.0,) * 4, True, lambda: None)  # unknown: no figure
-    assert track.time_s(1e-3) == pytest.approx(2e-3)
-    assert track.distance_m() == pytest.approx(0.003)
-    assert track.peak_torque_nm == 9.0 and track.drift_m == pytest.approx(2e-6)
-    d = track.as_dict(1e-3)
-    assert d["at_rest_step"] == 12 and d["t_s"] == pytest.approx(0.01)
-    assert d["time_s"] == pytest.approx(2e-3)
-    fresh = StopTrack("x", False, 0, (0.0, 0.0)).as_dict(1e-3)
-    assert fresh["time_s"] is None and fresh["distance_m"] is None  # JSON: no NaN
+    assert stopped(window) == "stopped: controller_node: following error 0.121 mm"

@@ -26,9 +26,10 @@ from ..core.simulation import AUTHORITY_CODE
 from ..interfaces import cdr
 from ..interfaces.cdr import JointStateData
 from ..interfaces.contract import PER_STEP, namespace_prefix
-from ..interfaces.layouts import (ERROR, BadMessage, DriveCommand, JointStates, LaserCommand,
-                                  ReferenceHorizon, ReferenceSample, SupervisorState,
-                                  TorqueRequest, decode_joint_state)
+from ..core.cell import StopRecord
+from ..interfaces.layouts import (BadMessage, DriveCommand, JointStates, LaserCommand,
+                                  ReferenceHorizon, ReferenceSample, StopReport,
+                                  SupervisorState, TorqueRequest, decode_joint_state)
 from ..interfaces.stamps import step_of_ns
 
 
@@ -122,22 +123,20 @@ def faults_from_bag(bag: str | Path, namespace: str = "") -> list[dict[str, Any]
     return out
 
 
-def stops_from_bag(bag: str | Path, namespace: str = "") -> list[dict[str, Any]]:
-    """Each controlled stop a node reported on /diagnostics (``STOP: reason``): which node,
-    when, why, whether control was lost (the status level: ERROR; a commanded stop, a
-    deactivate, is WARN), and the figures of its last report (the stop's distance, time and
-    peak torque once at rest)."""
-    prefix = f"pmech: {namespace_prefix(namespace)}/"
-    stops: dict[str, dict[str, Any]] = {}
-    for t_s, st in statuses_from_bag(bag):
-        node = st.name[len(prefix):]
-        if not st.name.startswith(prefix) or "/" in node or not st.message.startswith("STOP: "):
+def stops_from_bag(bag: str | Path, rate_hz: float, namespace: str = "") -> list[StopRecord]:
+    """Each stop a node reported on ``stops`` (typed: interfaces/layouts.StopReport; a stop is
+    reported when it begins and again at rest): the last report of each (node, first step),
+    in the order of their first steps. A report that does not decode is left out (a bag
+    this project did not write may carry anything there)."""
+    topic = f"{namespace_prefix(namespace)}/stops"
+    last: dict[tuple[str, int], StopRecord] = {}
+    for _, _, _, data in iter_raw(bag, {topic}):
+        try:
+            r = StopReport.decode(data, rate_hz).record
+        except BadMessage:
             continue
-        entry = stops.setdefault(node, {"node": node, "t_s": t_s, "reason": st.message[6:],
-                                        "lost_control": False})
-        entry["lost_control"] = entry["lost_control"] or st.level >= ERROR
-        entry["values"] = {k: v for k, v in st.values if k.startswith("stop")}
-    return sorted(stops.values(), key=lambda e: e["t_s"])
+        last[(r.node, r.step)] = r
+    return sorted(last.values(), key=lambda r: (r.step, r.node))
 
 
 def node_values_from_bag(bag: str | Path, node: str, namespace: str = "",

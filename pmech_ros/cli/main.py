@@ -130,6 +130,15 @@ def cmd_accuracy(args: argparse.Namespace) -> None:
     _emit(args, r, "\n".join(lines))
 
 
+def _fault(text: str) -> Any:
+    """``--fault KIND@T[+SPAN]`` (argparse type; the core says what is wrong)."""
+    from ..core.faults import Fault
+    try:
+        return Fault.parse(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def cmd_simulate(args: argparse.Namespace) -> None:
     from . import offline
     offline.simulate(args)
@@ -221,6 +230,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--duration", type=POSITIVE, help="run length, s")
     sp.add_argument("--rate", type=POSITIVE, help="loop rate, Hz")
     sp.add_argument("--plot", action="store_true", help="also draw the figures")
+    sp.add_argument("--fault", action="append", type=_fault,
+                    metavar="KIND@T[+SPAN]",
+                    help="inject a fault at T s: trajectory, controller or supervisor lost; "
+                    "late@T+SPAN (commands a period late), stall@T+SPAN (the loop computes "
+                    "nothing); the realtime cell's stop follows (docs/cell.md); repeatable")
     sp.add_argument("--bag", action="store_true", help="also write joint_states and "
                     "output_point as a bag (out/bag), as the cell's recorder does")
     sp.add_argument("--force", action="store_true", help="overwrite an existing output")

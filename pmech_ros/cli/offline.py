@@ -68,9 +68,15 @@ def simulate(args: argparse.Namespace) -> None:
     writer = None
     if getattr(args, "bag", False):
         writer = joint_states_bag(out / "bag", p)
+    faults = getattr(args, "fault", None) or []
     try:
-        summary, series = sim.simulate(p, Progress("simulate", args.quiet),
-                                       writer.sample if writer else None)
+        if faults:  # the realtime cell's rules on a virtual clock (core/faults.py)
+            from ..core import faults as F
+            summary, series = F.simulate(p, faults, Progress("simulate", args.quiet),
+                                         on_sample=writer.sample if writer else None)
+        else:
+            summary, series = sim.simulate(p, Progress("simulate", args.quiet),
+                                           writer.sample if writer else None)
     finally:
         if writer is not None:
             writer.close()
@@ -80,6 +86,9 @@ def simulate(args: argparse.Namespace) -> None:
         from . import plots
         plots.run_figures(series, summary, out)
     report(args, summary, "simulate", out)
+    if faults and summary["result"] != "ok":  # as `pmech run`: a stop is no normal result
+        from .common import LostControl
+        raise LostControl(f"the run did not end as planned: {summary['result']}")
 
 
 class joint_states_bag:  # noqa: N801 (used as a function: a writer for simulate's steps)

@@ -30,9 +30,11 @@ from .cell_spec import (LOOP, MANAGED, NodeSpec, cell, common_ros_args, joint_st
                         node_specific)
 from .common import Interrupted, LostControl, UsageError, config_paths
 from .offline import Progress, prepare_out, report, sim_params
+from ..core import cell as stops_policy
 from ..core import simulation as sim
 from ..core import trajectory as traj
 from ..core.kinematics import Geometry
+from ..core.cell import StopRecord
 from ..core.params import Params
 from ..nodes import TEARDOWN_MARK
 from ..rt.env import ros_env
@@ -388,6 +390,17 @@ def run_single(args: argparse.Namespace, params: Params, out: Path) -> None:
         rclpy.shutdown()
 
 
+def plant_stop_record(stop: dict[str, Any]) -> StopRecord:
+    """The plant's stats file's ``stop`` as a typed record."""
+    cause = stop.get("cause", stops_policy.DEADLINE)
+    return StopRecord("plant_node", cause, stops_policy.POLICY[cause].stop, stop["reason"],
+                      bool(stop["lost_control"]), int(stop["step"]), float(stop["t_s"]),
+                      (float(stop["start_x"][0]), float(stop["start_x"][1])),
+                      stop["at_rest_step"] is not None, stop["at_rest_step"], stop["time_s"],
+                      stop["distance_m"], float(stop["peak_torque_nm"]),
+                      float(stop["drift_m"]))
+
+
 def _sigterm(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt  # stop the cell cleanly, as on Ctrl-C
 
@@ -483,28 +496,20 @@ def cmd_run(args: argparse.Namespace) -> None:
     stats = out / "plant_stats.json"
     if stats.exists():
         summary["cell"]["plant"] = json.loads(stats.read_text())
-    stops = stops_from_bag(out / "bag", args.namespace)
+    stops = stops_from_bag(out / "bag", float(params.simulation.rate_hz), args.namespace)
     plant_stop = summary["cell"].get("plant", {}).get("stop")
     if plant_stop:
-        # the drives' own quick stop (the deadline monitor: always a loss of control). Its
-        # figures are in the stats file, which, unlike a last /diagnostics report, the end
-        # of the run cannot lose
-        entry = next((s for s in stops if s["node"] == "plant_node"), None)
-        if entry is None:
-            entry = {"node": "plant_node", "t_s": plant_stop["t_s"],
-                     "reason": plant_stop["reason"]}
-            stops = sorted([*stops, entry], key=lambda e: e["t_s"])
-        entry["lost_control"] = True
-        entry["values"] = {"stop time s": str(plant_stop["time_s"]),
-                           "stop distance m": str(plant_stop["distance_m"]),
-                           "stop peak torque N m": str(plant_stop["peak_torque_nm"]),
-                           "stop at rest": str(plant_stop["at_rest_step"] is not None)}
-    summary["cell"]["stops"] = stops
+        # the drives' own quick stop: its figures from the stats file, which, unlike a last
+        # report on the wire, the end of the run cannot lose
+        final = plant_stop_record(plant_stop)
+        stops = sorted([s for s in stops if (s.node, s.step) != (final.node, final.step)]
+                       + [final], key=lambda r: (r.step, r.node))
+    summary["cell"]["stops"] = [s.as_dict() for s in stops]
     summary["stop"] = sim.stop_summary(stops)
     # loss of control is never a normal result: its cause, in summary.json and the exit code
     cause = sim.first_cause(stops)
     if cause is not None:
-        summary["result"] = f"stopped: {cause['node']}: {cause['reason']}"
+        summary["result"] = sim.stopped(cause)
     elif faults:
         summary["result"] = faults[0]["reason"]  # "FAULT: why"
     elif ended:

@@ -256,11 +256,12 @@ class SupervisorParams:
     watchdog_s: float = _spec(
         "float", 0.05, "s", "torque request older than this: safe state", positive=True, high=10.0
     )
-    # a braking stop from 0.7 m/s (the paper's peak speed) takes 0.35 s and 0.12 m; the
-    # torque it needs at the paper's mass is ~14 N m, far inside the drives' limits
+    # a braking stop from 0.7 m/s (the paper's peak speed) takes 0.23 s and 82 mm; with the
+    # horizon in hand before it (0.1 s) it is at rest within the 0.4 s every stop keeps
+    # (core/cell.py); the torque it needs at the paper's mass is ~21 N m, inside the limits
     stop_deceleration_m_s2: float = _spec(
-        "float", 2.0, "m/s^2", "controlled stop (trajectory lost): deceleration of the output "
-        "point along its path until at rest, then hold", positive=True, high=1000.0)
+        "float", 3.0, "m/s^2", "the path stop (trajectory lost, a job stopped): deceleration "
+        "of the output point along its path until at rest, then hold", positive=True, high=1000.0)
     # Loss of control (core/monitors.py). 0.1 mm: 50x the realtime single-process tracking
     # (2 um), 5x the realistic plant's calibrated tracking (20 um), and the size of a laser
     # cut's tolerance; a cell too slow for its rate loses control by millimetres or more
@@ -281,11 +282,13 @@ class SupervisorParams:
         "bool", False, "", "realtime: the supervisor checks each joint_states effort against "
         "the command it sent for that step (msg_docs: the effort echo); late, torque-free "
         "and missing ones feed the deadline monitor (pmech run --driver external: on)")
-    # joint damping on all four drives (core/stop.py): a stop from the paper's speed at its
-    # out-out type-II crossing (0.5 m/s) is at rest in 0.54 s within 41 mm, peak 10 N m
+    # joint damping on all four drives (core/stop.py): from the paper's peak speed (0.7 m/s,
+    # t = 0) at rest in 0.24 s within 22 mm, peak 33 N m; with the 50 ms watchdog before it
+    # 0.29 s after a peer is lost (`pmech simulate --fault controller@0`). 10 took 0.51 s
     stop_damping_nms: float = _spec(
-        "float", 10.0, "N m s/rad", "controlled stop by the supervisor (lifecycle deactivate): "
-        "damping on each drive until at rest", positive=True, high=1e4)
+        "float", 20.0, "N m s/rad", "the joint brake (a lost controller, a following error, a "
+        "deactivate; the drives' own quick stop): damping on each drive until at rest",
+        positive=True, high=1e4)
     hold_stiffness_nm_rad: float = _spec(
         "float", 50.0, "N m/rad", "after that stop: stiffness of the hold at the rest pose, "
         "each drive", low=0.0, high=1e6)

@@ -14,10 +14,11 @@ comes back ramped by at most ``max_step_nm`` per step on any drive (bumpless).
 Who trips what:
 
 * ``Watchdog`` (supervisor side): a second publisher on ``drive_command`` (two commanders
-  would mix torques); torque requests stale while the plant is still there (the controller is
-  gone). Stale means older than ``watchdog_s``; in lockstep a slow peer moves nothing, so
-  only a peer that has also left the ROS graph counts (decisions never depend on load there).
-  Requests that stop at the run's last step end the run: not a fault.
+  would mix torques: FAULT); torque requests stale while the plant is still there (the
+  controller is gone: core/cell.py's policy brakes every joint, not FAULT). Stale means older
+  than ``watchdog_s``; in lockstep a slow peer moves nothing, so only a peer that has also
+  left the ROS graph counts (decisions never depend on load there). Requests that stop at
+  the run's last step end the run: not a fault.
 * ``DriveGuard`` (drive side, the plant or a drive driver): a second publisher on
   ``drive_command``; a command older than the watchdog is not applied (torque-free).
 """
@@ -26,6 +27,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
+
+from .cell import CONTROLLER_LOST, SECOND_COMMANDER
 
 ARMED, FAULT, RAMP = "armed", "fault", "ramp"
 
@@ -82,6 +86,11 @@ class SafetyLatch:
             self.state, self.scale_now = RAMP, 0.0
         return True, why
 
+    def ramp_in(self) -> None:
+        """Torque back from zero at the ramp (after a stop the drives held, not a FAULT)."""
+        if self.state != FAULT and self.max_step_nm is not None:
+            self.state, self.scale_now = RAMP, 0.0
+
     def scale(self, torques: tuple[float, ...]) -> tuple[float, ...]:
         """The torques the drives may apply now: zero in FAULT, ramped in RAMP."""
         if self.state == FAULT:
@@ -121,8 +130,15 @@ class GraphView:
     plant_publishers: int  # on joint_states (the plant or drive driver)
 
 
+class Trip(NamedTuple):
+    """What a watchdog saw: the cause (core/cell.py's policy decides the stop) and why."""
+
+    cause: str
+    reason: str
+
+
 class Watchdog:
-    """The supervisor's FAULT decisions, from the last request's step and age."""
+    """The supervisor's watchdog decisions, from the last request's step and age."""
 
     def __init__(self, watchdog_s: float, realtime: bool, final_step: int | None):
         self.watchdog_s = watchdog_s
@@ -138,16 +154,17 @@ class Watchdog:
         return peer_stale(age_s, self.watchdog_s, self.realtime, lambda: publishers)
 
     def check(self, graph: GraphView, last_k: int, request_age_s: float | None
-              ) -> str | None:
-        """The reason to enter FAULT now, or None."""
+              ) -> Trip | None:
+        """What to stop for now, or None."""
         why = second_publisher(graph.drive_command_publishers)
         if why is not None:
-            return why
+            return Trip(SECOND_COMMANDER, why)
         if self.run_complete(last_k):
             return None
         if (request_age_s is not None and graph.plant_publishers > 0
                 and self.stale(request_age_s, graph.request_publishers)):
-            return f"torque requests stale for {request_age_s * 1e3:.0f} ms (controller gone?)"
+            return Trip(CONTROLLER_LOST, f"torque requests stale for {request_age_s * 1e3:.0f} "
+                        "ms (controller gone?)")
         return None
 
     def rearm_blockers(self, graph: GraphView, request_age_s: float | None) -> list[str]:

@@ -13,7 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from . import cell
 from . import trajectory as traj
+from .cell import StopRecord
 from .control import Controller, Reference, Requests, gains, measured_from_joints
 from .kinematics import Array, Geometry
 from .params import Params
@@ -167,41 +169,26 @@ def summarize(params: Params, series: Array, crossings: list[dict[str, Any]]
     }
 
 
-def stop_summary(stops: list[dict[str, Any]]) -> dict[str, Any] | None:
-    """summary.json's ``stop``: the first stop that carried the mechanism (the supervisor's,
-    else the drives' own), with its figures as numbers (NaN: not at rest when the run ended).
-    ``stops`` as `bag.reader.stops_from_bag` gives them (values as /diagnostics strings)."""
-    carried = [s for s in stops if "stop time s" in s.get("values", {})] or stops
-    if not carried:
-        return None
-    first = carried[0]
-    values = first.get("values", {})
-
-    def number(key: str) -> float:
-        try:
-            return float(values[key])
-        except (KeyError, ValueError):
-            return math.nan
-    return {"node": first["node"], "reason": first["reason"],
-            "lost_control": bool(first["lost_control"]), "t_s": float(first["t_s"]),
-            "at_rest": values.get("stop at rest") == "True",
-            "time_s": number("stop time s"), "distance_m": number("stop distance m"),
-            "peak_torque_nm": number("stop peak torque N m")}
+def stop_summary(stops: list[StopRecord]) -> dict[str, Any] | None:
+    """summary.json's ``stop``: the first stop that carried the mechanism (the supervisor's
+    joint brake, the drives' own, the controller's path stop), typed (core/cell.py)."""
+    carried = [s for s in stops if s.carried] or stops
+    return carried[0].as_dict() if carried else None
 
 
-# the supervisor's stop when the controller asked for it (supervisor_node.on_request)
-FOLLOWS_CONTROLLER = "loss of control: the controller's"
-
-
-def first_cause(stops: list[dict[str, Any]]) -> dict[str, Any] | None:
+def first_cause(stops: list[StopRecord]) -> StopRecord | None:
     """The lost-control stop that caused the others, for summary.json's result: the first
-    one, except the supervisor's that only followed the controller's request (composed, both
-    reports reach the recorder in the same millisecond, in either order). A stop of the
-    deadline monitor comes before the following error its braking causes."""
-    lost = [s for s in stops if s["lost_control"]]
-    return min(lost, key=lambda s: (s["node"] == "supervisor_node" and
-                                    s["reason"].startswith(FOLLOWS_CONTROLLER), s["t_s"]),
-               default=None)
+    one by loop step, except the supervisor's brake that only followed the controller's
+    following error (both name the same step when the request carries the flag). A stop of
+    the deadline monitor comes before the following error its braking causes."""
+    lost = [s for s in stops if s.lost_control]
+    return min(lost, key=lambda s: (s.node == "supervisor_node" and
+                                    s.cause == cell.FOLLOWING_ERROR, s.step), default=None)
+
+
+def stopped(cause: StopRecord) -> str:
+    """summary.json's result after a lost-control stop."""
+    return f"stopped: {cause.node}: {cause.reason}"
 
 
 def result_of(max_error_m: float, window_m: float) -> str:

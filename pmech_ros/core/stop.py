@@ -10,8 +10,9 @@ there) and the auxiliary drives carry the stop. Once every rate is below ``rest_
 is frozen and a spring pulls back to it; kinetic plus spring energy still only falls, and its
 minimum is the frozen pose, so the hold does not drift.
 
-The supervisor uses it on a lifecycle deactivate (the job is stopped, the controller's requests
-are no longer obeyed); the deceleration is bounded through the torque bound.
+The supervisor carries it on a lost controller, a following error and a lifecycle deactivate
+(the controller's requests are no longer obeyed), and the drives on a lost command stream
+(core/cell.py's policy); the deceleration is bounded through the torque bound.
 """
 
 from __future__ import annotations
@@ -102,8 +103,8 @@ class StopTrack:
         return math.nan if self.rest_x is None else math.dist(self.start_x, self.rest_x)
 
     def values(self, dt: float) -> dict[str, Any]:
-        """For /diagnostics (`bag.reader.stops_from_bag` and summary.json's ``stop`` read
-        these keys)."""
+        """For /diagnostics, which a person reads (programs read the typed stop report:
+        core/cell.py's StopRecord)."""
         return {"stop step": self.start_k, "stop at rest": self.rest_k is not None,
                 "stop time s": self.time_s(dt), "stop distance m": self.distance_m(),
                 "stop peak torque N m": self.peak_torque_nm, "stop drift m": self.drift_m}

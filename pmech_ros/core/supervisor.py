@@ -28,7 +28,8 @@ from .control import Measured, Requests, Vec2
 from .kinematics import Array
 from .params import Params
 from .plant import saturate
-from .safety import GraphView, SafetyLatch, Watchdog
+from . import cell
+from .safety import GraphView, SafetyLatch, Trip, Watchdog
 from .scalar import Model
 
 MAIN, AUX, REDUNDANT = "main", "aux", "redundant"
@@ -93,6 +94,8 @@ class Supervisor:
         self.latch = SafetyLatch(self.max_step)
         self.watchdog = Watchdog(float(params.supervisor.watchdog_s), params.realtime,
                                  final_step)
+        self.params = params
+        self.stop: cell.BrakeStop | None = None  # the joint brake in progress, or holding
 
     # -- safety (safety.py decides; this keeps the authority's side of it) -------------------
     @property
@@ -101,18 +104,54 @@ class Supervisor:
         return self.latch.reason if self.latch.faulted else None
 
     def watch(self, graph: GraphView, last_k: int, request_age_s: float | None,
-              t_wall: float) -> str | None:
-        """A watchdog tick: the reason if FAULT was entered now."""
-        why = self.watchdog.check(graph, last_k, request_age_s)
-        if why is not None and self.latch.trip(why, last_k, t_wall):
-            return why
-        return None
+              t_wall: float) -> Trip | None:
+        """A watchdog tick: what was seen, newly (None: nothing new). Its stop is the
+        policy's (core/cell.py): a torque-free cause enters FAULT here; a joint brake is
+        begun by ``begin_stop`` from the step's position, which the caller has."""
+        trip = self.watchdog.check(graph, last_k, request_age_s)
+        if trip is None:
+            return None
+        if cell.POLICY[trip.cause].stop == cell.TORQUE_FREE:
+            return trip if self.latch.trip(trip.reason, last_k, t_wall) else None
+        return None if self.stop is not None or self.latch.faulted else trip
+
+    def begin_stop(self, cause: str, reason: str, k: int, x: tuple[float, float]
+                   ) -> cell.BrakeStop:
+        """The joint brake from step k at x (a new one: a stop in progress is replaced)."""
+        self.stop = cell.BrakeStop(self.params, "supervisor_node", cause, reason, k, x)
+        return self.stop
+
+    def stop_command(self, k: int, q: Vec2, q_dot: Vec2, phi: Vec2, phi_dot: Vec2
+                     ) -> tuple[Command, bool]:
+        """Step k of the joint brake, from that step's joint state; and whether the
+        mechanism came to rest now (the output point from both encoder sets)."""
+        stop = self.stop
+        assert stop is not None, "no stop in progress"
+        x0 = stop.track.start_x
+
+        def point() -> tuple[float, float] | None:
+            try:
+                return self.model.estimate_point(*self.model.true_angles(q), *phi, *x0)
+            except (ValueError, ZeroDivisionError):
+                return None
+        main, aux, came = stop.command(k, q, q_dot, phi, phi_dot, point)
+        return Command(k * stop.dt, main, aux, HOLD if stop.at_rest else STOP, 0.0, 0.0,
+                       0.0), came
 
     def rearm(self, graph: GraphView, request_age_s: float | None) -> tuple[bool, str]:
-        """Leave FAULT if requests are fresh and one commander speaks; torque then ramps."""
-        if not self.latch.faulted:
-            return False, "not in FAULT: nothing to re-arm"
-        return self.latch.rearm(self.watchdog.rearm_blockers(graph, request_age_s))
+        """Leave FAULT, or the stop of a lost controller, if requests are fresh and one
+        commander speaks; torque then ramps in."""
+        if self.latch.faulted:
+            return self.latch.rearm(self.watchdog.rearm_blockers(graph, request_age_s))
+        if self.stop is not None and self.stop.cause == cell.CONTROLLER_LOST:
+            blockers = self.watchdog.rearm_blockers(graph, request_age_s)
+            if blockers:
+                return False, "re-arm refused: " + ", ".join(blockers)
+            why = f"re-armed after the stop ({self.stop.reason})"
+            self.stop = None
+            self.latch.ramp_in()
+            return True, why
+        return False, "not in FAULT: nothing to re-arm"
 
     @staticmethod
     def fault_command(t: float) -> Command:

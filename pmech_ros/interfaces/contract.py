@@ -98,6 +98,12 @@ TOPICS: dict[str, Topic] = {
                                               ("supervisor_node",), ()),
     "plant_node/transition_event": Topic("lifecycle_msgs/msg/TransitionEvent", "view",
                                          ("plant_node",), ()),
+    # each stop's typed record (interfaces/layouts.StopReport), when it begins and at rest:
+    # what summary.json's stop and result are made of (nothing reads diagnostic text back)
+    "stops": Topic("diagnostic_msgs/msg/DiagnosticArray", "job",
+                   ("controller_node", "supervisor_node", "plant_node"), (),
+                   drive_driver="publishes its drives' own quick stop the same way (optional; "
+                   "the cell's summary then names it)"),
     "/diagnostics": Topic("diagnostic_msgs/msg/DiagnosticArray", "view",
                           ("trajectory_node", "controller_node", "supervisor_node",
                            "plant_node"), ()),

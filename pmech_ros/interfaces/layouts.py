@@ -24,6 +24,10 @@ torque_request     sensor_msgs/JointState       ``TorqueRequest``: q1 q2 phi1 ph
 drive_command      sensor_msgs/JointState       ``DriveCommand``: q1 q2 phi1 phi2; effort
 supervisor/state   diagnostic_msgs/Diagnostic-  ``SupervisorState``: one status, message =
                    Array                        authority; values blend, main_sigma, aux_sigma
+stops              diagnostic_msgs/Diagnostic-  ``StopReport``: one status, name = the node,
+                   Array                        message = the cause; values the fields of
+                                                ``core.cell.StopRecord`` (stamp: the stop's
+                                                first step)
 =================  ===========================  =============================================
 
 A decode takes the joint names in any order and raises ``BadMessage`` on missing, unknown or
@@ -37,6 +41,7 @@ import operator
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from ..core.cell import POLICY, StopRecord
 from ..core.control import Measured, Reference, Requests, Vec2
 from . import cdr
 from .cdr import JointStateData
@@ -353,3 +358,70 @@ class SupervisorState:
             raise BadMessage(f"supervisor state values {values}: {e}") from None
         return cls(step_of_ns(stamp, rate_hz), st.message, blend, main_sigma, aux_sigma,
                    st.level)
+
+
+# a stop report's value keys and their types; "none": a figure that does not exist (yet)
+_STOP_FIELDS: tuple[tuple[str, type], ...] = (
+    ("stop", str), ("reason", str), ("lost_control", bool), ("carried", bool),
+    ("t_s", float), ("start_x", float), ("start_y", float), ("at_rest", bool),
+    ("at_rest_step", int), ("time_s", float), ("distance_m", float),
+    ("peak_torque_nm", float), ("drift_m", float))
+_OPTIONAL = {"at_rest_step", "time_s", "distance_m"}
+
+
+def _text(value: object) -> str:
+    if value is None:
+        return "none"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return value if isinstance(value, str) else repr(value)
+
+
+def _typed(key: str, kind: type, text: str) -> object:
+    if text == "none" and key in _OPTIONAL:
+        return None
+    if kind is bool:
+        if text not in ("true", "false"):
+            raise ValueError(f"{key} = {text!r}: not true or false")
+        return text == "true"
+    if kind is str:
+        return text
+    value = kind(text)
+    if kind is float and not math.isfinite(value):
+        raise ValueError(f"{key} = {text!r}: not finite")
+    return value
+
+
+@dataclass(frozen=True)
+class StopReport:
+    """``stops``: one stop's typed record (core/cell.py), sent when it begins and again when
+    the mechanism is at rest (the last report of a stop has its figures)."""
+
+    record: StopRecord
+
+    def encode(self, rate_hz: float) -> bytes:
+        r = self.record
+        fields = {**r.as_dict(), "start_x": r.start_x[0], "start_y": r.start_x[1]}
+        return cdr.encode_status(ns_of_step(r.step, rate_hz), ERROR if r.lost_control else WARN,
+                                 r.node, r.cause, HARDWARE_ID,
+                                 tuple((key, _text(fields[key])) for key, _ in _STOP_FIELDS))
+
+    @classmethod
+    def decode(cls, data: bytes, rate_hz: float) -> StopReport:
+        try:
+            stamp, statuses = cdr.decode_status(data)
+        except ValueError as e:
+            raise BadMessage(f"malformed stop report: {e}") from None
+        if len(statuses) != 1:
+            raise BadMessage(f"stop report with {len(statuses)} statuses")
+        st = statuses[0]
+        if st.message not in POLICY:
+            raise BadMessage(f"stop report: unknown cause {st.message!r}")
+        values = dict(st.values)
+        try:
+            f = {key: _typed(key, kind, values[key]) for key, kind in _STOP_FIELDS}
+        except (KeyError, ValueError) as e:
+            raise BadMessage(f"stop report values {values}: {e}") from None
+        start = (float(f.pop("start_x")), float(f.pop("start_y")))  # type: ignore[arg-type]
+        return cls(StopRecord(node=st.name, cause=st.message, step=step_of_ns(stamp, rate_hz),
+                              start_x=start, **f))  # type: ignore[arg-type]

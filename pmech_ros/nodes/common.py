@@ -33,7 +33,8 @@ from ..core.safety import peer_stale
 from ..core.params import Params
 from ..core.trajectory import PathError
 from ..interfaces.cdr import JointStateData
-from ..interfaces.layouts import BadMessage, decode_joint_state
+from ..core.cell import StopRecord
+from ..interfaces.layouts import BadMessage, StopReport, decode_joint_state
 from ..interfaces.stamps import ns_of_step, split_ns, step_of_ns
 from ..rt import stall_dump
 from ..rt.affinity import cpu_list, pin_process
@@ -334,6 +335,14 @@ class PmechNode(Node):
             self._last_log[topic] = now
             self.get_logger().warn(f"rejected message on '{topic}' "
                                    f"({self.rejected[topic]} so far): {reason}")
+
+    def offer_stop_reports(self) -> None:
+        """The ``stops`` topic: each stop this node carries or sees, typed (core/cell.py's
+        StopRecord; interfaces/layouts.StopReport), when it begins and at rest."""
+        self._stops_pub = self.create_publisher(DiagnosticArray, "stops", JOB_QOS)
+
+    def report_stop(self, record: StopRecord) -> None:
+        self._stops_pub.publish(StopReport(record).encode(self.rate_hz))
 
     def publish_diagnostics(self, level: int, message: str, values: dict[str, Any]) -> None:
         st = DiagnosticStatus(level=bytes([level]),

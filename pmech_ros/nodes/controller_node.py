@@ -34,6 +34,9 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ..core import simulation as sim
 from ..core import trajectory as traj
+from ..core import cell
+from ..core.cell import REANCHOR_M, PathStop, StopRecord, record_of
+from ..core.stop import REST_RATE, StopTrack
 from ..core.control import Controller, Reference, measured_from_joints
 from ..core.kinematics import UnreachableError
 from ..core.monitors import FollowingErrorWindow
@@ -45,9 +48,6 @@ from .common import PmechNode, peer_gone, run_node, stale_after
 from .qos import LOOP_SUB_QOS, LOOP_SUB_QOS_NEWEST
 
 MAX_PENDING = 200  # bounded buffers: a flood or a stuck peer cannot grow memory
-# a stop whose measured point is this far from its path starts again from there: 5 mm is
-# far above what tracking gives (um) and far below a pull that would be dangerous
-REANCHOR_M = 0.005
 
 
 class ControllerNode(PmechNode):
@@ -68,8 +68,8 @@ class ControllerNode(PmechNode):
         self.missing_reference = 0
         self.holding: Reference | None = None
         self.aborted = False  # ~/stop: the job was stopped; references are no longer taken
-        self.brake: traj.BrakeLaw | None = None
-        self.brake_origin: float | None = None  # the last reference the stop started from
+        self.path_stop: PathStop | None = None  # from ``holding``
+        self.path_track: tuple[str, StopTrack] | None = None  # its cause and figures
         self.last_ref: Reference | None = None
         self.stale_s = stale_after(self.params)
         self.last_ref_wall = self.last_state_wall = None
@@ -89,6 +89,7 @@ class ControllerNode(PmechNode):
         self.subscribe_joints("joint_states", self.on_state,
                               LOOP_SUB_QOS_NEWEST if self.realtime else None)
         self.create_service(Trigger, "~/stop", self.on_stop)
+        self.offer_stop_reports()
         self.create_timer(0.5, self.diagnose)
         self.create_timer(0.005, self.watchdog)
 
@@ -186,6 +187,7 @@ class ControllerNode(PmechNode):
         self.aborted = True
         if self.holding is None:
             self.holding = h
+            self.note_path_stop(cell.JOB_STOPPED, "job stopped (~/stop)")
         for k in [r for r in self.refs if r > self.last_k]:
             del self.refs[k]
             self.unchecked.discard(k)
@@ -202,7 +204,7 @@ class ControllerNode(PmechNode):
         self.last_ref_wall = time.monotonic()
         if self.holding is not None and not self.aborted:
             self.get_logger().info("reference back: tracking again")
-            self.holding = None
+            self.holding = self.path_track = None
 
     def on_state(self, msg: JointStateData) -> None:
         try:
@@ -232,6 +234,8 @@ class ControllerNode(PmechNode):
             if self.holding is None:
                 self.holding = self.last_ref
                 if self.holding is not None:
+                    self.note_path_stop(cell.TRAJECTORY_LOST,
+                                        f"reference horizon ran dry at step {k}")
                     self.get_logger().warn("reference horizon ran dry: braking to a stop, "
                                            "then holding")
             if self.holding is not None:
@@ -244,6 +248,8 @@ class ControllerNode(PmechNode):
                 if age > self.stale_s:  # the trajectory is gone: hold, do not extrapolate
                     if self.holding is None:
                         self.holding = self.refs[newest]
+                        self.note_path_stop(cell.TRAJECTORY_LOST, f"reference stale for "
+                                            f"{age * 1e3:.0f} ms")
                         self.get_logger().warn("reference stale: braking to a stop, then "
                                                "holding")
                     self.refs[k] = self.hold_at(k)
@@ -253,30 +259,31 @@ class ControllerNode(PmechNode):
         self.try_step(k)
 
     def hold_at(self, k: int) -> Reference:
-        """Step k of the controlled stop from ``holding`` (the last reference)."""
+        """Step k of the path stop from ``holding`` (the last reference; core/cell.py)."""
         h = self.holding
         assert h is not None
-        if self.brake is None or self.brake_origin != h.t:
-            # the braking begins at the step before the first it is asked for. When steps
-            # after h went uncommanded (this process stalled; the drives held the last
-            # torque, so the mechanism went on at h's acceleration), it begins where that
-            # took it, at that speed: from h itself the law would already be that far into
-            # the braking, and its first step asked for the missed deceleration at once (a
-            # request of 115 N m, 14 steps late at 200 Hz)
-            t0 = max(h.t, (k - 1) * self.dt)
-            g = t0 - h.t
-            x0 = tuple(x + v * g + 0.5 * a * g * g for x, v, a in zip(h.x, h.x_dot, h.x_ddot,
-                                                                      strict=True))
-            v0 = tuple(v + a * g for v, a in zip(h.x_dot, h.x_ddot, strict=True))
-            self.brake = traj.BrakeLaw(t0, x0, v0,  # type: ignore[arg-type]
-                                       self.params.supervisor.stop_deceleration_m_s2)
-            self.brake_origin = h.t
-        try:
-            return traj.reference(self.core.model, self.brake, k * self.dt)
-        except (UnreachableError, ZeroDivisionError):
-            # the braking path left the workspace (or met a drive axis): hold where it was
-            z = (0.0, 0.0)
-            return Reference(k * self.dt, h.x, z, z, h.q, z, z, h.phi, z, z)
+        if self.path_stop is None or self.path_stop.holding is not h:
+            self.path_stop = PathStop(h, float(self.params.supervisor.stop_deceleration_m_s2),
+                                      self.dt)
+            self.path_stop.begin_at(k)
+        return self.path_stop.reference(self.core.model, k)
+
+    def note_path_stop(self, cause: str, reason: str) -> None:
+        """A path stop began (``holding`` was just set): its typed record."""
+        x = self.previous_x or (self.holding.x if self.holding else (0.0, 0.0))
+        track = StopTrack(reason, cell.POLICY[cause].lost_control, self.last_k + 1, x)
+        self.path_track = (cause, track)
+        self.report_stop(record_of(track, "controller_node", cause, self.dt))
+
+    def path_stop_step(self, k: int, js: JointStates, x: tuple[float, float]) -> None:
+        """The path stop's figures: at rest once every joint rate is below REST_RATE."""
+        assert self.path_track is not None
+        cause, track = self.path_track
+        rates = (*js.q_dot, *js.phi_dot)
+        torques = (*js.effort_main, *js.effort_aux) if js.effort_main and js.effort_aux \
+            else (0.0,)
+        if track.step(k, torques, max(map(abs, rates)) < REST_RATE, lambda: x):
+            self.report_stop(record_of(track, "controller_node", cause, self.dt))
 
     def watchdog(self) -> None:
         """A state waiting for its reference longer than the stale time, with no reference
@@ -298,6 +305,8 @@ class ControllerNode(PmechNode):
             if self.last_ref is None:
                 return  # nothing tracked yet: nothing to stop from (no command goes out)
             self.holding = self.last_ref
+            self.note_path_stop(cell.TRAJECTORY_LOST,
+                                f"reference stale for {(now - since) * 1e3:.0f} ms")
             self.get_logger().warn("reference stale: braking to a stop, then holding")
         for k in sorted(waiting):
             self.refs[k] = self.hold_at(k)
@@ -317,6 +326,9 @@ class ControllerNode(PmechNode):
                 self.reject("reference_horizon", f"step {k}: {why}")
                 if self.holding is None:
                     self.holding = self.last_ref
+                    if self.holding is not None:
+                        self.note_path_stop(cell.TRAJECTORY_LOST,
+                                            f"reference of step {k} rejected: {why}")
                     self.get_logger().warn("reference rejected: braking to a stop, then "
                                            "holding")
                 if self.holding is None:
@@ -333,16 +345,17 @@ class ControllerNode(PmechNode):
         meas = measured_from_joints(self.core.model, k * self.dt, js.q, js.q_dot, js.phi,
                                     js.phi_dot, self.previous_x, effort, self.core.fusion)
         self.previous_x = meas.x
-        if self.holding is not None and self.brake is not None and math.dist(
+        if self.holding is not None and self.path_stop is not None and math.dist(
                 meas.x, ref.x) > REANCHOR_M:
             # far from the stop's path (the drives were torque-free in a FAULT and the
             # mechanism coasted): stop from where it is now, never pull it back
-            self.brake = traj.BrakeLaw(k * self.dt, meas.x, meas.x_dot,
-                                       self.params.supervisor.stop_deceleration_m_s2)
+            self.path_stop.reanchor(k, meas.x, meas.x_dot)
             self.get_logger().warn(f"controlled stop re-anchored at ({meas.x[0]:.4f}, "
                                    f"{meas.x[1]:.4f}) m: {math.dist(meas.x, ref.x) * 1e3:.1f}"
                                    " mm from the stop's path")
             ref = self.hold_at(k)
+        if self.path_track is not None and self.path_track[1].rest_k is None:
+            self.path_stop_step(k, js, meas.x)
         stand_in = k in self.stand_ins
         self.stand_ins.discard(k)
         # judged against step k's own reference: a stand-in from an earlier step is behind by
@@ -354,6 +367,9 @@ class ControllerNode(PmechNode):
             # of its own step (the controller's delay match), not against step k's
             why = self.window.check(k, math.dist(meas.x, self.core.reading_reference.x))
             if why is not None:
+                # seen here, carried by the supervisor (the request's flag)
+                self.report_stop(StopRecord.seen("controller_node", cell.FOLLOWING_ERROR, why,
+                                                 k, self.dt, meas.x))
                 self.get_logger().error(f"STOP: {why}: loss of control, the supervisor stops "
                                         "the mechanism")
                 self.diagnose()

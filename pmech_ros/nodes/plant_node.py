@@ -5,8 +5,9 @@ one step and publishes step k + 1 (and ``clock``); simulated time advances only 
 the loop has started it re-sends the current state every 0.2 s (a heartbeat), so nobody
 waits on a message lost before discovery finished. Realtime: steps on a wall timer at the loop
 rate and holds the last command (zero-order hold); late and missed commands are counted and
-the state-to-command latency is measured. Either way a command older than
-``supervisor.watchdog_s`` is dropped: the drives go torque-free, never hold an old torque.
+the state-to-command latency is measured. Realtime, a command stream that stops for longer
+than ``supervisor.watchdog_s`` (the supervisor lost) is the drives' own quick stop below,
+never an old torque held and never torque-free while moving (core/cell.py's policy).
 
 A lifecycle (managed) node (nodes/common.py ManagedNode), as a drive driver is: configure
 checks the parameters and builds the mechanism; activate enables the drives and starts the
@@ -41,7 +42,9 @@ from ..core.params import PlantNodeParams
 from ..core.plant import Plant, initial_state
 from ..core.monitors import DeadlineMonitor
 from ..core.safety import DriveGuard
-from ..core.stop import JointBrake, StopTrack
+from ..core import cell
+from ..core.cell import BrakeStop
+from ..core.stop import StopTrack
 from ..core.scalar import Model
 from ..interfaces import cdr
 from ..interfaces.cdr import JointStateData
@@ -99,6 +102,7 @@ class PlantNode(ManagedNode):
         self.recorder_waits = 0
         self.create_subscription(Int64, "recorder/progress", self.on_recorder_progress,
                                  VIEW_QOS)
+        self.offer_stop_reports()
         self.offer_rearm(lambda: self.guard.rearm(self.count_publishers("drive_command")),
                          lambda: self.guard.latch.faulted)
         self.clipped = 0
@@ -129,8 +133,7 @@ class PlantNode(ManagedNode):
         self.deadline = DeadlineMonitor(int(round(p.supervisor.deadline_window_s * self.rate_hz)),
                                         float(p.supervisor.max_late_fraction),
                                         arm_steps=int(round(2.0 * self.rate_hz)))
-        self.quick_stop: JointBrake | None = None
-        self.stop: StopTrack | None = None  # the quick stop's figures
+        self.quick_stop: BrakeStop | None = None
 
     def deactivate_node(self) -> None:
         self.get_logger().warn(f"drives disabled at step {self.k} (torque-free); the encoders "
@@ -259,6 +262,10 @@ class PlantNode(ManagedNode):
         if self.active and not self.guard.latch.faulted and self.quick_stop is None:
             newest = self.inbox.newest
             why = self.deadline.step(self.k, newest is not None and newest[0] == self.k)
+            if why is None and newest is not None and \
+                    self.k - newest[0] > self.guard.watchdog_steps:
+                # the command stream stopped (the supervisor is lost): stop by ourselves
+                why = f"no command for {(self.k - newest[0]) * self.dt * 1e3:.0f} ms"
             if why is not None:
                 self.begin_quick_stop(why)
         self.advance(self.current_command())
@@ -269,10 +276,16 @@ class PlantNode(ManagedNode):
         return self.guard.command(self.k, self.inbox.newest)  # stale or FAULT: torque-free
 
     # -- the drives' own quick stop (deadline monitor) ---------------------------------------
+    @property
+    def stop(self) -> StopTrack | None:
+        """The quick stop's figures."""
+        return None if self.quick_stop is None else self.quick_stop.track
+
     def begin_quick_stop(self, reason: str) -> None:
-        self.quick_stop = JointBrake.from_params(self.params)
         x = self.core.sample().x
-        self.stop = StopTrack(reason, True, self.k, (float(x[0]), float(x[1])))
+        self.quick_stop = BrakeStop(self.params, "plant_node", cell.DEADLINE, reason, self.k,
+                                    (float(x[0]), float(x[1])))
+        self.report_stop(self.quick_stop.record())
         self.get_logger().error(f"STOP: {reason}: the drives stop by themselves (each damps its "
                                 "joint), then hold; commands are no longer applied")
         self.diagnose()
@@ -281,9 +294,10 @@ class PlantNode(ManagedNode):
         brake, stop = self.quick_stop, self.stop
         assert brake is not None and stop is not None
         js = self.core.measure()  # the drives brake on their own encoders
-        main, aux = brake.command(js.q, js.q_dot, js.phi, js.phi_dot)
-        if stop.step(self.k, main + aux, brake.at_rest,
-                     lambda: (float(js.x[0]), float(js.x[1]))):
+        main, aux, came = brake.command(self.k, js.q, js.q_dot, js.phi, js.phi_dot,
+                                        lambda: (float(js.x[0]), float(js.x[1])))
+        if came:
+            self.report_stop(brake.record())
             self.get_logger().info(f"at rest at step {self.k}: {stop.time_s(self.dt):.3f} s, "
                                    f"{stop.distance_m() * 1e3:.1f} mm, peak torque "
                                    f"{stop.peak_torque_nm:.2f} N m: holding")
@@ -333,7 +347,8 @@ class PlantNode(ManagedNode):
                 "rejected": dict(self.rejected),
                 "clipped_commands": self.clipped, "fault": self.guard.latch.reason,
                 "end_stops": self.core.end_stops,
-                "stop": None if self.stop is None else self.stop.as_dict(self.dt)}
+                "stop": None if self.quick_stop is None else
+                {**self.quick_stop.track.as_dict(self.dt), "cause": self.quick_stop.cause}}
 
     def write_stats(self) -> None:
         path = self.own.stats_file
@@ -350,8 +365,9 @@ class PlantNode(ManagedNode):
         stop = self.stop.reason if self.stop else None
         values = {"step": self.k, "latency p99 ms": s["latency_ms"]["p99"],
                   "late fraction": s["late_fraction"], "missed fraction": s["missed_fraction"]}
-        if self.stop is not None:
-            values.update(self.stop.values(self.dt))
+        if self.quick_stop is not None:
+            values.update(self.quick_stop.track.values(self.dt))
+            values["stop cause"] = self.quick_stop.cause
         self.publish_diagnostics(ERROR if fault or stop else OK,
                                  f"FAULT: {fault}" if fault else f"STOP: {stop}" if stop else
                                  ("running" if not self.finished else "done"), values)

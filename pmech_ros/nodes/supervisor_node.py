@@ -5,15 +5,17 @@ Publishes ``drive_command`` (JointState efforts for q1, q2, phi1, phi2, already 
 torque limits), ``supervisor/state`` every step (authority, blend, conditioning) and
 ``/diagnostics`` twice a second (authority, torque margins, det A, counters, loop timing).
 
-Safety: if torque requests go stale (``supervisor.watchdog_s`` in realtime; in lockstep when
-the controller has left the ROS graph, since a slow lockstep peer moves nothing) or a second
-publisher appears on ``drive_command``, the supervisor enters the safe state FAULT: it
-subscribes to ``joint_states`` (from then on) and commands zero torque (torque-free drives,
-never a held torque) for every joint state the plant sends, and stays there until an
-explicit re-arm (``rearm``, std_msgs/Empty, or the service ``~/rearm``, std_srvs/Trigger,
-which answers why a re-arm is refused) arrives while requests are fresh again; then
-torque comes back ramped at ``supervisor.max_switch_step_nm`` per step. Outside FAULT it
-reads only the requests (they carry the measurement they were computed for).
+Safety, by core/cell.py's stop policy (docs/cell.md has the table): torque requests stale
+(``supervisor.watchdog_s`` in realtime; in lockstep when the controller has left the ROS
+graph, since a slow lockstep peer moves nothing) mean a lost controller: the supervisor
+subscribes to ``joint_states`` (from then on) and brakes every joint from them (authority
+``stop``), then holds the rest pose (``hold``), until an explicit re-arm (``rearm``,
+std_msgs/Empty, or the service ``~/rearm``, std_srvs/Trigger, which answers why a re-arm is
+refused) arrives while requests are fresh again. A second publisher on ``drive_command`` is
+FAULT: zero torque for every joint state (a mix of two commanders' torques cannot be
+trusted), until a re-arm with one commander. After either, torque comes back ramped at
+``supervisor.max_switch_step_nm`` per step. Otherwise it reads only the requests (they
+carry the measurement they were computed for).
 
 A lifecycle (managed) node (nodes/common.py ManagedNode): configure checks the parameters and
 builds the supervisor; activate arms it (requests obeyed); deactivate is the controlled stop
@@ -38,7 +40,8 @@ from ..core.monitors import (LATE, MISSING, ON_TIME, TORQUE_FREE, UNMATCHED, Dea
 from ..core.params import Params
 from ..core.safety import GraphView
 from ..core.control import Vec2
-from ..core.stop import JointBrake, StopTrack
+from ..core import cell
+from ..core.cell import BrakeStop
 from ..core.supervisor import AUX, FAULT, HOLD, STOP, Command, Supervisor
 from ..interfaces import cdr
 from ..interfaces.cdr import JointStateData
@@ -74,7 +77,9 @@ class SupervisorNode(ManagedNode):
         self.request_topic = self.subscribe_joints("torque_request", self.on_request).topic_name
         self.state_topic = self.resolve_topic_name("joint_states")
         self.offer_rearm(lambda: self.core.rearm(self.graph(), self.request_age()),
-                         lambda: self.core.fault is not None)
+                         lambda: self.core.fault is not None or (
+                             self.stop is not None and self.stop.cause == cell.CONTROLLER_LOST))
+        self.offer_stop_reports()
         self.create_timer(0.005, self.watchdog)
         self.create_timer(0.5, self.diagnose)
         self.get_logger().info(f"strategy {self.core.strategy}, main limit {self.core.limit} N m")
@@ -100,8 +105,7 @@ class SupervisorNode(ManagedNode):
         self.job_law = law if self.params.trajectory.kind == "job" else None
         self.core = Supervisor(self.params, final_step)
         self.model = self.core.model
-        self.brake = JointBrake.from_params(self.params)
-        self.stop: StopTrack | None = None
+        self.stop_from_states = self.realtime  # see begin_stop
         s = self.params.supervisor
         # the drives' deadline as their effort echo shows it (realtime, when asked for): armed
         # as the plant's is, once a window is within the limit or after 2 s
@@ -110,11 +114,15 @@ class SupervisorNode(ManagedNode):
                                              float(s.max_late_fraction),
                                              arm_steps=int(round(2.0 * self.rate_hz)))
 
+    @property
+    def stop(self) -> BrakeStop | None:
+        """The joint brake in progress or holding (the core's)."""
+        return self.core.stop
+
     def activate_node(self) -> None:
         if self.echo is not None:
             self.wait_for_drives()
-        self.brake.reset()
-        self.stop = None
+        self.core.stop = None
 
     def wait_for_drives(self) -> None:
         """A drive driver's cell: armed only once every joint_states subscription of this
@@ -134,14 +142,13 @@ class SupervisorNode(ManagedNode):
             self.get_logger().info(f"deactivated in the controlled stop ({self.stop.reason}): "
                                    "it goes on")
             return
-        self.begin_stop("deactivated (lifecycle)", lost_control=False)
+        self.begin_stop(cell.DEACTIVATE, "deactivated (lifecycle)")
 
-    def begin_stop(self, reason: str, lost_control: bool, in_step: bool = False) -> None:
-        """The controlled stop: from the next joint state on, every drive brakes its joint.
-        ``in_step``: begun by a step's request, which is answered first (the announcement
-        waits for that command)."""
-        self.brake.reset()
-        self.stop = StopTrack(reason, lost_control, self.last_k, self.position)
+    def begin_stop(self, cause: str, reason: str, in_step: bool = False) -> None:
+        """The joint brake (core/cell.py's policy for ``cause``): from the next joint state
+        on, every drive brakes its joint. ``in_step``: begun by a step's request, which is
+        answered first (the announcement waits for that command)."""
+        stop = self.core.begin_stop(cause, reason, self.last_k, self.position)
         k = self.last_k
 
         def announce() -> None:  # in a step, after its command: the log and the report
@@ -149,12 +156,15 @@ class SupervisorNode(ManagedNode):
             self.get_logger().warn(f"controlled stop from step {k} ({reason}): requests not "
                                    "obeyed, every drive damps its joint until at rest, then "
                                    "holds")
+            self.report_stop(stop.record())
             self.diagnose()
-        # realtime: from the plant's joint states (one hop, no controller needed). Lockstep:
-        # from the requests' measurement, so the plant still waits for the controller and the
-        # run stays deterministic (answering the states directly let the plant run ahead of
-        # the controller, whose dropped steps then held the recorder's progress: a deadlock)
-        if self.realtime:
+        # realtime, or the controller lost: from the plant's joint states (one hop, no
+        # controller needed). Lockstep otherwise: from the requests' measurement, so the
+        # plant still waits for the controller and the run stays deterministic (answering
+        # the states directly let the plant run ahead of the controller, whose dropped
+        # steps then held the recorder's progress: a deadlock)
+        self.stop_from_states = self.realtime or cause == cell.CONTROLLER_LOST
+        if self.stop_from_states:
             self.listen_to_states()
         if in_step:
             STEP_END.defer(announce)
@@ -194,20 +204,24 @@ class SupervisorNode(ManagedNode):
             STEP_END.flush()  # no command for 5 ms (inactive, FAULT): nothing waits longer
         if self.stop is None and not self.active:
             return  # before activation nothing is expected
-        if self.stop is not None and self.realtime:
-            return  # the realtime stop needs no requests (lockstep's does: watched)
+        if self.stop is not None and self.stop_from_states:
+            return  # a stop from the states needs no requests (lockstep's does: watched)
         # not latched: a drive driver that goes on past the run's end is watched again
         complete = self.core.watchdog.run_complete(self.last_k)
         if complete and not self.run_complete and self.core.fault is None:
             self.get_logger().info(f"run complete at step {self.last_k}: requests end "
                                    "with the run (simulation.duration_s), not a fault")
         self.run_complete = complete
-        why = self.core.watch(self.graph(), self.last_k, self.request_age(), time.time())
-        if why is not None:
-            self.get_logger().error(f"FAULT: {why}: drives torque-free until re-armed")
+        trip = self.core.watch(self.graph(), self.last_k, self.request_age(), time.time())
+        if trip is None:
+            return
+        if cell.POLICY[trip.cause].stop == cell.TORQUE_FREE:
+            self.get_logger().error(f"FAULT: {trip.reason}: drives torque-free until re-armed")
             # the controller may be gone: the plant's states each get a zero command
             self.listen_to_states()
-            self.publish_diagnostics(ERROR, f"FAULT: {why}", {"step": self.last_k})
+            self.publish_diagnostics(ERROR, f"FAULT: {trip.reason}", {"step": self.last_k})
+        else:  # the controller is lost: the joint brake, answered from the joint states
+            self.begin_stop(trip.cause, trip.reason)
 
     def on_state(self, data: bytes) -> None:
         stamp = cdr.stamp_ns(data)
@@ -224,6 +238,8 @@ class SupervisorNode(ManagedNode):
         if self.stop is None:  # the echo only: judged once this step's command is out
             STEP_END.defer(lambda: self.judge_echo(data))
             return
+        if not self.stop_from_states:
+            return  # lockstep's stop is answered from the requests
         js = self.decode_state(data)
         if js is not None:
             self.publish(k, self.stop_command(k, js.q, js.q_dot, js.phi, js.phi_dot))
@@ -253,26 +269,20 @@ class SupervisorNode(ManagedNode):
             if c != UNMATCHED:
                 why = why or self.echo_deadline.step(j, c == ON_TIME)
         if why is not None:
-            self.begin_stop(f"{why} (the drives' effort echo)", lost_control=True)
+            self.begin_stop(cell.DEADLINE, f"{why} (the drives' effort echo)")
 
     def stop_command(self, k: int, q: Vec2, q_dot: Vec2, phi: Vec2, phi_dot: Vec2) -> Command:
-        stop = self.stop
-        assert stop is not None
-        main, aux = self.brake.command(q, q_dot, phi, phi_dot)
-
-        def point() -> tuple[float, float] | None:
-            try:  # where it is, from both encoder sets (near where the stop began)
-                return self.model.estimate_point(*self.model.true_angles(q), *phi,
-                                                 *stop.start_x)
-            except (ValueError, ZeroDivisionError):
-                return None
-        if stop.step(k, main + aux, self.brake.at_rest, point):
-            self.get_logger().info(f"at rest at step {k}, {stop.time_s(self.dt):.3f} s and "
-                                   f"{stop.distance_m() * 1e3:.1f} mm after the stop began, peak "
-                                   f"torque {stop.peak_torque_nm:.2f} N m: holding")
+        cmd, came = self.core.stop_command(k, q, q_dot, phi, phi_dot)
+        if came:
+            track = self.core.stop.track if self.core.stop else None
+            assert track is not None
+            self.get_logger().info(f"at rest at step {k}, {track.time_s(self.dt):.3f} s and "
+                                   f"{track.distance_m() * 1e3:.1f} mm after the stop began, "
+                                   f"peak torque {track.peak_torque_nm:.2f} N m: holding")
+            assert self.core.stop is not None
+            self.report_stop(self.core.stop.record())
             self.diagnose()
-        return Command(k * self.dt, main, aux, HOLD if self.brake.at_rest else STOP, 0.0,
-                       0.0, 0.0)
+        return cmd
 
     # -- the loop --------------------------------------------------------------------------
     def on_request(self, msg: JointStateData) -> None:
@@ -305,10 +315,14 @@ class SupervisorNode(ManagedNode):
             # sim.first_cause), or a drive driver's cell past the job's last step: the driver
             # goes on after the job, the mechanism must not (the plant ends with its last
             # step): stop and hold, as a deactivate does
-            self.begin_stop(f"{sim.FOLLOWS_CONTROLLER} following-error window"
-                            if request.lost_control else "job done",
-                            lost_control=request.lost_control, in_step=True)
-        if self.stop is not None and self.core.fault is None and (began or not self.realtime):
+            if request.lost_control:
+                self.begin_stop(cell.FOLLOWING_ERROR,
+                                "loss of control: the controller's following-error window",
+                                in_step=True)
+            else:
+                self.begin_stop(cell.JOB_DONE, "job done", in_step=True)
+        if self.stop is not None and self.core.fault is None and (
+                began or not self.stop_from_states):
             # the stop's first step, and every step of lockstep's (see begin_stop): answered
             # here from the request's measurement. Realtime's first one too: its state has
             # gone by, and a step without a command is a step the drives coast
@@ -395,8 +409,9 @@ class SupervisorNode(ManagedNode):
         stop = self.stop
         if stop is not None and fault is None:
             # a loss of control is an error; a commanded stop (deactivate) a warning
-            level, message = (ERROR if stop.lost_control else WARN), f"STOP: {stop.reason}"
-            values.update(stop.values(self.dt))
+            level, message = (ERROR if stop.track.lost_control else WARN), f"STOP: {stop.reason}"
+            values.update(stop.track.values(self.dt))
+            values["stop cause"] = stop.cause
         self.publish_diagnostics(level, message, values)
 
 
