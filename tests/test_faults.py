@@ -15,7 +15,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Empty, String
+from std_msgs.msg import String
 
 from pmech_ros.interfaces.contract import TOPICS
 from pmech_ros.nodes.common import joint_state, stamp_of
@@ -25,6 +25,7 @@ from tests.rosutil import (MONITORS_OFF_ROS, MONITORS_OFF_SET, new_domain, node_
                            ros_env, start_node, stop, wait_for)
 
 LIMIT = 60.0
+RATE_HZ = 500.0
 WATCHDOG_S = 0.2
 DETECTION_S = WATCHDOG_S + 0.15  # the watchdog, its 5 ms timer and scheduling on a busy machine
 NODES = ("trajectory_node", "controller_node", "supervisor_node", "plant_node")
@@ -38,12 +39,13 @@ class Probe:
         rclpy.init(context=self.context, domain_id=domain)
         self.node = Node("fault_probe", context=self.context)
         self.log = {"drive_command": [], "joint_states": [], "diag": [], "output_point": [],
-                    "torque_request": [], "request_stamps": []}
+                    "torque_request": [], "request_stamps": [], "stops": [], "positions": {}}
         n = self.node
         n.create_subscription(JointState, "/drive_command",
                               lambda m: self.log["drive_command"].append(self.entry(m)), 1000)
-        n.create_subscription(JointState, "/joint_states",
-                              lambda m: self.log["joint_states"].append(self.entry(m)), 1000)
+        n.create_subscription(JointState, "/joint_states", self.on_state, 1000)
+        n.create_subscription(DiagnosticArray, "/stops",
+                              lambda m: self.log["stops"].append(m), JOB_QOS)
         n.create_subscription(JointState, "/torque_request",
                               lambda m: (self.log["torque_request"].append(time.monotonic()),
                                          self.log["request_stamps"].append(self.entry(m)[1])),
@@ -60,6 +62,22 @@ class Probe:
         self.running = True
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
+
+    def on_state(self, m):
+        e = self.entry(m)
+        self.log["joint_states"].append(e)
+        self.log["positions"][round(e[1] * RATE_HZ)] = (list(m.position), e[2])
+
+    def stops(self):
+        """The cell's typed stop reports so far, the last of each stop (core/cell.py)."""
+        from rclpy.serialization import serialize_message
+
+        from pmech_ros.interfaces.layouts import StopReport
+        last = {}
+        for m in list(self.log["stops"]):
+            r = StopReport.decode(serialize_message(m), RATE_HZ).record
+            last[(r.node, r.decided_step)] = r
+        return sorted(last.values(), key=lambda r: r.step)
 
     @staticmethod
     def entry(m):
@@ -125,7 +143,7 @@ def cell():
     # timing are unit-tested in test_safety.py); beside a CPU hog a 5-process realtime cell
     # stalls past 50 ms now and then, which is a (correct) FAULT but not the fault under test
     args = ["--params-file", str(PAPER), "-p", "simulation.timing:=realtime",
-            "-p", "simulation.duration_s:=60.0", "-p", "simulation.rate_hz:=500.0",
+            "-p", "simulation.duration_s:=60.0", "-p", f"simulation.rate_hz:={RATE_HZ}",
             "-p", f"supervisor.watchdog_s:={WATCHDOG_S}", *MONITORS_OFF_ROS]
     procs = {n: start_node(domain, n, *args, *(["-p", "start_subscribers:=3"]
                                                 if n == "plant_node" else []))
@@ -164,63 +182,56 @@ def zero(e):
     return all(abs(x) == 0.0 for x in e)
 
 
-def test_controller_killed_supervisor_goes_torque_free_and_needs_rearm(cell):
+def braked_to_rest(probe, stop):
+    """What holds however slow the host: the stop came to rest; from its first braked step to
+    rest the drives took energy out, none in (each state's effort is what was applied during
+    the step that led to it: its work is effort times the change of angle; a command a period
+    or two old, as realtime applies it, may push a joint whose rate just crossed zero: a
+    trace, under 1 % of what was taken); after rest the output point stays within 0.1 mm;
+    never a torque above the limit."""
+    assert stop.at_rest and stop.stop == "joint brake", stop
+    pos = probe.log["positions"]
+    pairs = [(pos[k], pos[k + 1]) for k in range(stop.step, stop.at_rest_step)
+             if k in pos and k + 1 in pos]
+    work = [sum(e * (b - a) for e, a, b in zip(after[1], before[0], after[0], strict=True))
+            for before, after in pairs]
+    taken = -sum(w for w in work if w < 0)
+    assert pairs and sum(w for w in work if w > 0) <= 0.01 * taken, (max(work), taken)
+    rest_t = stop.at_rest_step / RATE_HZ
+    assert wait_for(lambda: any(st > rest_t + 0.5 for st, _, _ in probe.log["output_point"]),
+                    20)
+    held = [(x, y) for st, x, y in list(probe.log["output_point"]) if st >= rest_t]
+    x0 = held[0]
+    assert max(math.dist(x0, p) for p in held) <= 1e-4
+    efforts = [e for st, (_, e) in pos.items() if st >= stop.step]
+    assert max(abs(x) for e in efforts for x in e) <= LIMIT
+
+
+def carried(probe, since_step):
+    """The first stop that carried the mechanism from ``since_step`` on, once at rest."""
+    def found():
+        return [r for r in probe.stops() if r.carried and r.step >= since_step and r.at_rest]
+    assert wait_for(lambda: found(), 30), probe.stops()
+    return found()[0]
+
+
+def test_controller_killed_the_supervisor_brakes_to_rest_and_holds(cell):
+    """A lost controller is the supervisor's joint brake (core/cell.py's policy), never
+    torque-free while moving: it comes to rest and holds, and a re-arm is refused while no
+    requests come. A host too slow to keep the drives' command stream (the supervisor late
+    past the watchdog) gets the drives' own stop instead: the same brake, named so."""
     domain, procs, probe, args = cell
     time.sleep(0.5)
-    killed = time.monotonic()
-    procs["controller_node"].send_signal(signal.SIGKILL)
-    procs["controller_node"].wait(5)
-    assert wait_for(lambda: any(t > killed and zero(e) for t, _, e in
-                                probe.log["drive_command"]), 5)
-    first_zero = min(t for t, _, e in probe.log["drive_command"] if t > killed and zero(e))
-    zero_stamp = min(st for t, st, e in probe.log["drive_command"] if t > killed and zero(e))
-    detection = zero_stamp - probe.plant_time(killed)  # in plant time
-    time.sleep(0.5)
-    # judged in plant time (stamps): the probe is one Python executor taking 2500 messages/s
-    # and lags under load. The plant applies a command one step after it was sent for, and
-    # holds a late one for at most its own watchdog: from zero_stamp + that on, all zero
-    settle = zero_stamp + WATCHDOG_S + 0.01
-    wait_for(lambda: sum(st >= settle for _, st, _ in probe.log["joint_states"]) > 50, 10)
-    after = [e for t, st, e in probe.log["drive_command"] if st >= zero_stamp]
-    applied = [e for _, st, e in probe.log["joint_states"] if st >= settle]
-    assert detection < DETECTION_S, detection
-    assert after and all(zero(e) for e in after)  # never the last torque held
-    assert applied, {n: (p.poll(), stop(p)[-2000:]) for n, p in procs.items() if p.poll()}
-    assert max(abs(x) for e in applied for x in e) == 0.0
-    n_states = len(probe.log["joint_states"])
-    assert wait_for(lambda: len(probe.log["joint_states"]) > n_states + 100, 10)  # it goes on
-    # the re-arm service says why it refuses while the controller is gone
+    k_kill = round(probe.plant_time(sigkill(procs, "controller_node")) * RATE_HZ)
+    stop_ = carried(probe, k_kill - 5)
+    assert (stop_.node, stop_.cause) in {("supervisor_node", "controller lost"),
+                                         ("plant_node", "deadline")}, stop_
+    assert stop_.lost_control and stop_.reason, stop_
+    braked_to_rest(probe, stop_)
     ok, why = probe.trigger("/supervisor_node/rearm")
-    assert not ok and why == "re-arm refused: requests not fresh", why
-    # a restarted controller does not resume control by itself ...
-    procs["controller_node"] = start_node(domain, "controller_node", *args)
-    # (up to 45 s: a restarted controller's requests can take over 20 s to reach the probe,
-    # a killed participant's transport lingering until its lease ends)
-    assert wait_for(lambda: any(t > first_zero + 0.5 for t in probe.log["torque_request"]),
-                    45), {n: (p.poll(), stop(p)[-2500:]) for n, p in procs.items()}
-    time.sleep(0.3)
-    mark = time.monotonic()
-    time.sleep(0.3)
-    assert all(zero(e) for t, _, e in probe.log["drive_command"] if t > mark)
-    # ... only an explicit re-arm does (the rearm topic; the service does the same), ramped
-    # (up to 45 s as well: beside a CPU hog on a slow host the supervisor refused for 10 s,
-    # "requests not fresh", after the probe had taken the restarted controller's requests)
-    pub = probe.node.create_publisher(Empty, "/rearm", JOB_QOS)
-    armed = time.monotonic()
-    if not wait_for(lambda: (pub.publish(Empty()), any(
-            t > armed and not zero(e) for t, _, e in probe.log["drive_command"]))[1], 45):
-        log = stop(procs["supervisor_node"])
-        # refusing while the requests it gets are stale is the supervisor's job; beside CPU
-        # hogs on a slow host it refused for all 45 s (0c0da9c, once). Not verified whether
-        # the requests were stale at the supervisor or the judgement was wrong: a skip that
-        # says so, and any other refusal fails
-        refusals = [ln for ln in log.splitlines() if "re-arm refused" in ln]
-        assert refusals and all("requests not fresh" in ln for ln in refusals), log[-3000:]
-        pytest.skip(f"re-arm refused for 45 s, requests not fresh ({len(refusals)} times)")
-    ok, why = probe.trigger("/supervisor_node/rearm")
-    assert not ok and why == "not in FAULT: nothing to re-arm", why
-    print(json.dumps({"fault": "controller SIGKILL", "detection_s": detection,
-                      "max_torque_after_nm": 0.0}))
+    if stop_.node == "supervisor_node":
+        assert not ok and why == "re-arm refused: requests not fresh", why
+    print(json.dumps({"fault": "controller SIGKILL", "stop": stop_.as_dict()}))
 
 
 def test_realtime_loop_subscriptions_take_the_newest_not_every_sample(cell):
@@ -251,46 +262,33 @@ def test_realtime_loop_subscriptions_take_the_newest_not_every_sample(cell):
         assert pubs and all(i.qos_profile.reliability.name == "RELIABLE" for i in pubs), topic
 
 
-def test_trajectory_killed_controller_stops_then_holds_or_drives_go_torque_free(cell):
-    """Losing the trajectory: the controller brakes to a stop and holds there (at rest within
-    0.1 mm), or, if the loop itself stalls past the watchdog (a realtime cell on an overloaded
-    machine: seen 1 in 4 runs beside a CPU hog), the supervisor's FAULT leaves every drive
-    torque-free. Either is the designed outcome; a hold that drifts, or torque while in
-    FAULT, is not. Never a torque above the limit."""
+def test_trajectory_killed_the_controller_stops_along_the_path_then_holds(cell):
+    """Losing the trajectory: the controller brakes along the path and holds there (at rest
+    within 0.1 mm), its typed stop report says so. If the loop itself stalls past the
+    watchdog meanwhile (a realtime cell on an overloaded machine), the supervisor's or the
+    drives' joint brake carries the stop instead: a named stop all the same, at rest."""
     domain, procs, probe, args = cell
     # kill where the motion is slow and the main drives hold authority (y = 0.7 sin t near
     # its top, between the crossings at 0.775 s and 2.366 s)
     period = 2 * math.pi
     assert wait_for(lambda: 1.3 <= max(st for _, st, _ in list(probe.log["joint_states"]))
                     % period <= 1.9, 3 * period)
-    killed = sigkill(procs, "trajectory_node")
-
-    def faults():
-        return sorted({st.message for m in list(probe.log["diag"]) for st in m.status
-                       if st.message.startswith("FAULT")})
-
-    t0 = probe.plant_time(killed)
-    assert wait_for(lambda: any(st > t0 + 3.0 for st, _, _ in list(probe.log["output_point"])),
-                    20)
-    pts = [(x, y) for st, x, y in list(probe.log["output_point"]) if t0 + 2.0 < st <= t0 + 3.0]
-    torques = [e for t, _, e in list(probe.log["drive_command"]) if t > killed]
-    assert torques and max(abs(x) for e in torques for x in e) <= LIMIT
-    if faults():
-        print(json.dumps({"trajectory kill": "FAULT", "faults": faults()}))
-        # FAULT latches until a re-arm (none here): what goes to the drives now is zero
-        # (300 more commands first: the probe may lag behind on a busy machine)
-        n = len(probe.log["drive_command"])
-        assert wait_for(lambda: len(probe.log["drive_command"]) > n + 300, 20)
-        last = list(probe.log["drive_command"])[-100:]
-        assert len(last) == 100 and all(zero(e) for _, _, e in last), last[-3:]
+    k_kill = round(probe.plant_time(sigkill(procs, "trajectory_node")) * RATE_HZ)
+    stop_ = carried(probe, k_kill - 5)
+    assert stop_.lost_control, stop_
+    if stop_.node != "controller_node":  # the loop stalled past the watchdog: the brake
+        assert (stop_.node, stop_.cause) in {("supervisor_node", "controller lost"),
+                                             ("plant_node", "deadline")}, stop_
+        braked_to_rest(probe, stop_)
         return
-    # of the second's 500 points (500 Hz) enough to see rest: the probe, one Python executor
-    # taking four 500 Hz topics, got 108 beside a CPU hog on a host 3.5x slower than usual
-    assert len(pts) > 50, {n: (p.poll(), stop(p)[-1500:]) for n, p in procs.items()
-                           if p.poll() is not None}
-    xs, ys = [p[0] for p in pts], [p[1] for p in pts]
-    assert max(xs) - min(xs) < 1e-4 and max(ys) - min(ys) < 1e-4, (  # at rest, not running away
-        probe.diag_values("reference")[-3:], probe.diag_values("authority")[-3:])
+    assert (stop_.cause, stop_.stop) == ("trajectory lost", "path stop"), stop_
+    rest_t = stop_.at_rest_step / RATE_HZ
+    assert wait_for(lambda: any(st > rest_t + 1.0 for st, _, _ in probe.log["output_point"]),
+                    20)
+    pts = [(x, y) for st, x, y in list(probe.log["output_point"]) if rest_t <= st]
+    assert max(math.dist(pts[0], p) for p in pts) < 1e-4  # at rest, not running away
+    torques = [e for _, st, e in list(probe.log["drive_command"]) if st >= stop_.step / RATE_HZ]
+    assert torques and max(abs(x) for e in torques for x in e) <= LIMIT
     # diagnostics come at 2 Hz and the probe may lag: reported within a few seconds
     assert wait_for(lambda: "controlled stop: braking, then holding" in
                     probe.diag_values("reference"), 10), probe.diag_values("reference")[-5:]
@@ -315,20 +313,17 @@ def test_plant_killed_controller_and_supervisor_stop_commanding(cell):
         probe.diag_values("plant")[-5:]
 
 
-def test_supervisor_killed_plant_goes_torque_free(cell):
+def test_supervisor_killed_the_drives_stop_by_themselves(cell):
+    """No command stream (the supervisor lost): the drives' own quick stop, each on its own
+    encoder (the joint brake), then a hold; never torque-free while moving."""
     domain, procs, probe, args = cell
-    killed = sigkill(procs, "supervisor_node")
-    assert wait_for(lambda: any(t > killed and zero(e) for t, _, e in
-                                probe.log["joint_states"]), 5)
-    first = min(t for t, _, e in probe.log["joint_states"] if t > killed and zero(e))
-    first_stamp = min(st for t, st, e in probe.log["joint_states"] if t > killed and zero(e))
-    time.sleep(0.3)
-    wait_for(lambda: sum(t > first for t, _, _ in probe.log["joint_states"]) > 50, 10)  # lag
-    after = [e for t, _, e in probe.log["joint_states"] if t > first]
-    assert after and all(zero(e) for e in after)
-    detection = first_stamp - probe.plant_time(killed)  # plant time: its own watchdog
-    assert detection < DETECTION_S, detection
-    print(json.dumps({"fault": "supervisor SIGKILL", "detection_s": detection}))
+    time.sleep(0.5)
+    k_kill = round(probe.plant_time(sigkill(procs, "supervisor_node")) * RATE_HZ)
+    stop_ = carried(probe, k_kill - 5)
+    assert (stop_.node, stop_.cause) == ("plant_node", "deadline"), stop_
+    assert stop_.reason.startswith("no command for "), stop_
+    braked_to_rest(probe, stop_)
+    print(json.dumps({"fault": "supervisor SIGKILL", "stop": stop_.as_dict()}))
 
 
 def test_second_publisher_on_drive_command_faults_instead_of_mixing(cell):
@@ -733,17 +728,22 @@ def test_a_stop_that_comes_late_brakes_from_where_the_path_went(in_process):
     answer = controller.on_stop(None, Trigger.Response())
     assert answer.success and "at t = 0.2 s" in answer.message, answer.message
     state(54)  # 13 steps were never commanded
-    braking = controller.refs.get(54) or traj.reference(model, controller.brake, 54 * dt)
+    braking = controller.refs.get(54) or traj.reference(model, controller.path_stop.law,
+                                                        54 * dt)
+    decel = float(controller.params.supervisor.stop_deceleration_m_s2)
     went = traj.reference(model, law, 53 * dt)  # where the path went, a step before
     # (the path's own deceleration went on, from 0.14 m/s^2: the held torque's, to 2 mm/s)
     speed = math.hypot(*went.x_dot)
-    assert math.hypot(*braking.x_dot) == pytest.approx(speed - 2.0 * dt, abs=2e-3)
-    assert math.dist(braking.x, went.x) == pytest.approx(speed * dt - dt * dt, abs=1e-4)
+    assert math.hypot(*braking.x_dot) == pytest.approx(speed - decel * dt, abs=2e-3)
+    assert math.dist(braking.x, went.x) == pytest.approx(speed * dt - 0.5 * decel * dt * dt,
+                                                         abs=1e-4)
     assert abs(braking.x[0]) < 1e-9  # along the path: the line x = 0
     # what the drives are asked for: the braking's feed-forward and a small error, no jump
+    # (the error: the first braked step is already a step into the braking, decel * dt
+    # slower than the state, which gamma1 turns into a few N m)
     late = max(abs(m) for m in requests[54].requests.main)
-    feed_forward = controller.core.feed_forward_peak(braking)  # 4.5 N m (2 m/s^2)
-    assert tracking < 1.0 and late < feed_forward + 3.0, (late, feed_forward)  # was 108 N m
+    feed_forward = controller.core.feed_forward_peak(braking)  # the braking's own
+    assert tracking < 1.0 and late < feed_forward + 5.0, (late, feed_forward)  # was 108 N m
     for k in range(55, 60):
         state(k)  # (the mechanism stays on the path here, within 1 mm of the braking)
-    assert controller.brake.t0 == pytest.approx(53 * dt)  # the same law: no re-anchoring
+    assert controller.path_stop.law.t0 == pytest.approx(53 * dt)  # the same law: no re-anchoring

@@ -29,19 +29,16 @@ def test_a_following_error_stops_the_cell_and_the_run_fails(tmp_path):
     by_node = {e["node"]: e for e in s["cell"]["stops"]}
     assert set(by_node) == {"controller_node", "supervisor_node"}
     assert by_node["supervisor_node"]["reason"].startswith("loss of control")
-    figures = {k: float(v) for k, v in by_node["supervisor_node"]["values"].items()
-               if k != "stop at rest"}
-    assert by_node["supervisor_node"]["values"]["stop at rest"] == "True"
-    assert 0 < figures["stop time s"] < 1.0 and figures["stop distance m"] < 0.1
-    assert figures["stop peak torque N m"] <= 20.0  # the auxiliary drives' limit
-    assert by_node["supervisor_node"]["lost_control"] and by_node["controller_node"][
-        "lost_control"]
-    # the same figures, as numbers, in summary.json's own key
-    stop = s["stop"]
-    assert stop["node"] == "supervisor_node" and stop["lost_control"] and stop["at_rest"]
-    assert stop["time_s"] == figures["stop time s"]
-    assert stop["distance_m"] == figures["stop distance m"]
-    assert stop["peak_torque_nm"] == figures["stop peak torque N m"]
+    sup, ctl = by_node["supervisor_node"], by_node["controller_node"]
+    # typed records: the controller saw the cause, the supervisor carried the stop
+    assert (ctl["cause"], ctl["carried"]) == ("following error", False)
+    assert (sup["cause"], sup["stop"], sup["carried"]) == ("following error", "joint brake", True)
+    assert sup["at_rest"] and 0 < sup["time_s"] < 1.0 and sup["distance_m"] < 0.1
+    assert sup["peak_torque_nm"] <= 20.0  # the auxiliary drives' limit
+    assert sup["lost_control"] and ctl["lost_control"]
+    assert sup["step"] == ctl["step"]  # the request of the tripping step carried the flag
+    # the same record is summary.json's own key
+    assert s["stop"] == sup
     log = node_lines(tmp_path, "supervisor_node")
     assert "at rest at step" in log
     # the stop never exceeds a limit: every applied torque in the record is within it
@@ -84,11 +81,13 @@ def test_missed_deadlines_make_the_drives_stop_by_themselves(tmp_path):
            for n, log in logs.items()}
     assert code == 0, out
     s = json.loads(stats.read_text())["stop"]
-    assert s is not None and s["reason"].startswith("deadline: "), s
+    # the deadline monitor's share, or the stream stopped (older than the watchdog) first
+    assert s is not None and s["cause"] == "deadline", s
+    assert s["reason"].startswith(("deadline: ", "no command for ")), s
     assert s["at_rest_step"] is not None and s["time_s"] < 1.0, (s, why)
-    assert s["distance_m"] < 0.1 and s["peak_torque_nm"] <= 20.0, (s, why)
+    assert s["distance_m"] < 0.1 and s["peak_torque_nm"] <= 60.0, (s, why)  # the main limit
     assert s["drift_m"] < 1e-4
-    assert "STOP: deadline" in out and "at rest at step" in out
+    assert "STOP: " in out and "at rest at step" in out
     # A host too slow for four processes at 200 Hz never keeps the deadlines in the first
     # 2 s: the drives stop by themselves all the same (checked above), with that reason,
     # before the SIGSTOP and maybe from rest. Otherwise the stop was the SIGSTOP's, mid-run.
@@ -115,7 +114,8 @@ def test_a_deactivated_supervisor_is_not_a_lost_run(tmp_path):
         out = stop(sup)
         stop(rec)
     assert "deactivated (lifecycle)" in out
-    stops = stops_from_bag(tmp_path / "bag")
-    assert [e["node"] for e in stops] == ["supervisor_node"]
-    assert stops[0]["reason"] == "deactivated (lifecycle)"
-    assert stops[0]["lost_control"] is False  # WARN, not ERROR
+    stops = stops_from_bag(tmp_path / "bag", 1000.0)
+    assert [(e.node, e.cause, e.stop) for e in stops] == [
+        ("supervisor_node", "deactivate", "joint brake")]
+    assert stops[0].reason == "deactivated (lifecycle)"
+    assert stops[0].lost_control is False  # a commanded stop

@@ -139,11 +139,11 @@ def test_a_lost_controller_is_a_joint_brake_not_torque_free_and_ends_with_a_rear
     q, phi = (1.69, 1.45), (1.0, 1.0)
     q_dot, phi_dot = (0.4, -0.3), (0.2, 0.1)
     cmd, rest = sup.stop_command(1, q, q_dot, phi, phi_dot)
-    assert cmd.authority == STOP and not rest
+    assert cmd.authority == STOP and rest == cell.BEGAN
     power = [t * w for t, w in zip((*cmd.main, *cmd.aux), (*q_dot, *phi_dot), strict=True)]
     assert all(x < 0.0 for x in power), power
     cmd, rest = sup.stop_command(2, q, (0.0, 0.0), phi, (0.0, 0.0))
-    assert rest and cmd.authority == HOLD and cmd.main == cmd.aux == (0.0, 0.0)
+    assert rest == cell.AT_REST and cmd.authority == HOLD and cmd.main == cmd.aux == (0.0, 0.0)
     moved = (q[0] + 0.01, q[1]), (0.0, 0.0), phi, (0.0, 0.0)
     held, _ = sup.stop_command(3, *moved)
     assert held.main[0] < 0.0  # pulled back to the rest pose

@@ -83,20 +83,21 @@ def test_a_lost_trajectory_brakes_from_the_last_reference_and_reanchors_where_it
                                                   (m.phi1, m.phi2), (m.pd1, m.pd2)
                                                   ).encode(node.rate_hz))
         node.on_state(state(10, last.x, last.x_dot))
-        assert node.holding is not None and node.brake is not None
-        assert (node.brake.t0, node.brake.x0, node.brake.v0) == (last.t, last.x, last.x_dot)
+        assert node.holding is not None and node.path_stop is not None
+        law = node.path_stop.law
+        assert (law.t0, law.x0, law.v0) == (last.t, last.x, last.x_dot)
         assert node.last_k == 10 and len(sent) == 11
         # 10 mm off the stop's path: re-anchored there, at rest-bound from its own velocity
         off = (last.x[0] + 2 * REANCHOR_M, last.x[1])
         node.on_state(state(11, off, (0.01, 0.0)))
-        assert node.brake.t0 == 11 * node.dt
-        assert node.brake.x0 == pytest.approx(off, abs=1e-9)
-        assert node.brake.v0 == pytest.approx((0.01, 0.0), abs=1e-9)
+        assert node.path_stop.law.t0 == 11 * node.dt
+        assert node.path_stop.law.x0 == pytest.approx(off, abs=1e-9)
+        assert node.path_stop.law.v0 == pytest.approx((0.01, 0.0), abs=1e-9)
         # on the new path: kept
-        brake = node.brake
+        brake = node.path_stop.law
         x12 = brake.sample1(12 * node.dt)[0]
         node.on_state(state(12, x12, brake.sample1(12 * node.dt)[1]))
-        assert node.brake is brake and node.last_k == 12 and len(sent) == 13
+        assert node.path_stop.law is brake and node.last_k == 12 and len(sent) == 13
     finally:
         node.destroy_node()
         rclpy.shutdown(context=context)

@@ -125,9 +125,9 @@ def faults_from_bag(bag: str | Path, namespace: str = "") -> list[dict[str, Any]
 
 def stops_from_bag(bag: str | Path, rate_hz: float, namespace: str = "") -> list[StopRecord]:
     """Each stop a node reported on ``stops`` (typed: interfaces/layouts.StopReport; a stop is
-    reported when it begins and again at rest): the last report of each (node, first step),
-    in the order of their first steps. A report that does not decode is left out (a bag
-    this project did not write may carry anything there)."""
+    reported when it is decided, at its first braked step and at rest): the last report of
+    each (node, step decided at), in the order of their first steps. A report that does not
+    decode is left out (a bag this project did not write may carry anything there)."""
     topic = f"{namespace_prefix(namespace)}/stops"
     last: dict[tuple[str, int], StopRecord] = {}
     for _, _, _, data in iter_raw(bag, {topic}):
@@ -135,7 +135,7 @@ def stops_from_bag(bag: str | Path, rate_hz: float, namespace: str = "") -> list
             r = StopReport.decode(data, rate_hz).record
         except BadMessage:
             continue
-        last[(r.node, r.step)] = r
+        last[(r.node, r.step if r.decided_step is None else r.decided_step)] = r
     return sorted(last.values(), key=lambda r: (r.step, r.node))
 
 

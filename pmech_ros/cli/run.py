@@ -398,7 +398,7 @@ def plant_stop_record(stop: dict[str, Any]) -> StopRecord:
                       (float(stop["start_x"][0]), float(stop["start_x"][1])),
                       stop["at_rest_step"] is not None, stop["at_rest_step"], stop["time_s"],
                       stop["distance_m"], float(stop["peak_torque_nm"]),
-                      float(stop["drift_m"]))
+                      float(stop["drift_m"]), True, stop.get("decided_step"))
 
 
 def _sigterm(signum: int, frame: Any) -> None:
@@ -502,8 +502,8 @@ def cmd_run(args: argparse.Namespace) -> None:
         # the drives' own quick stop: its figures from the stats file, which, unlike a last
         # report on the wire, the end of the run cannot lose
         final = plant_stop_record(plant_stop)
-        stops = sorted([s for s in stops if (s.node, s.step) != (final.node, final.step)]
-                       + [final], key=lambda r: (r.step, r.node))
+        stops = sorted([s for s in stops if (s.node, s.decided_step) != (
+            final.node, final.decided_step)] + [final], key=lambda r: (r.step, r.node))
     summary["cell"]["stops"] = [s.as_dict() for s in stops]
     summary["stop"] = sim.stop_summary(stops)
     # loss of control is never a normal result: its cause, in summary.json and the exit code

@@ -123,6 +123,8 @@ class StopRecord:
     peak_torque_nm: float
     drift_m: float
     carried: bool = True  # this node carries the stop (its figures); False: it saw the cause
+    # the step the stop was decided at (``step`` is its first braked one): its reports share it
+    decided_step: int | None = None
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -139,18 +141,34 @@ class StopRecord:
         """A cause seen by a node that does not carry its stop (the controller's following
         error: the supervisor brakes)."""
         return cls(node, cause, POLICY[cause].stop, reason, POLICY[cause].lost_control, k,
-                   round(k * dt, 9), x, False, None, None, None, 0.0, 0.0, False)
+                   round(k * dt, 9), x, False, None, None, None, 0.0, 0.0, False, k)
 
 
-def record_of(track: StopTrack, node: str, cause: str, dt: float, carried: bool = True
-              ) -> StopRecord:
+def record_of(track: StopTrack, node: str, cause: str, dt: float, carried: bool = True,
+              decided: int | None = None) -> StopRecord:
     def finite(v: float) -> float | None:  # (k * dt: 0.569, not 0.5690000000000001)
         return None if math.isnan(v) else round(v, 9)
     rule = POLICY[cause]
     return StopRecord(node, cause, rule.stop, track.reason, track.lost_control, track.start_k,
                       round(track.start_k * dt, 9), track.start_x, track.rest_k is not None,
                       track.rest_k, finite(track.time_s(dt)), finite(track.distance_m()),
-                      track.peak_torque_nm, track.drift_m, carried)
+                      track.peak_torque_nm, track.drift_m, carried,
+                      track.start_k if decided is None else decided)
+
+
+# the drives wait this much past supervisor.watchdog_s before they stop on a stopped command
+# stream: a lost controller is the supervisor's stop (its watchdog ticks every 5 ms, its first
+# command follows the next joint state), a lost supervisor the drives' own
+DRIVE_GRACE_S = 0.02
+
+
+def drive_stale_steps(params: Params) -> int:
+    """Loop periods without a new command after which the drives stop by themselves."""
+    s, rate = params.supervisor, float(params.simulation.rate_hz)
+    return int(round((float(s.watchdog_s) + DRIVE_GRACE_S) * rate))
+
+
+BEGAN, AT_REST = "began", "at rest"  # a stop's news, each worth a report
 
 
 class BrakeStop:
@@ -165,6 +183,7 @@ class BrakeStop:
         self.dt = 1.0 / float(params.simulation.rate_hz)
         self.brake = JointBrake.from_params(params)
         self.track = StopTrack(reason, POLICY[cause].lost_control, k, x)
+        self.decided_k = k
         self.first = True
 
     @property
@@ -176,21 +195,26 @@ class BrakeStop:
         return self.brake.at_rest
 
     def command(self, k: int, q: Vec2, q_dot: Vec2, phi: Vec2, phi_dot: Vec2,
-                point: Callable[[], tuple[float, float] | None]) -> tuple[Vec2, Vec2, bool]:
-        """(main, aux) torques for step k, and whether the mechanism came to rest now. The
-        first step's point is where the stop began (begun from the last point known, which
-        a lost controller's stale requests leave a watchdog's time behind)."""
+                point: Callable[[], tuple[float, float] | None]) -> tuple[Vec2, Vec2, str]:
+        """(main, aux) torques for step k, and the news: BEGAN on the stop's first step,
+        AT_REST on the step the mechanism came to rest, else "" (each worth a report). The
+        first step is where and when the stop began (it was begun from the last point and
+        step known, which a lost controller's stale requests leave a watchdog's time
+        behind)."""
+        news = ""
         if self.first:
-            self.first = False
+            self.first, news = False, BEGAN
+            self.track.start_k = k
             x = point()
             if x is not None:
                 self.track.start_x = x
         main, aux = self.brake.command(q, q_dot, phi, phi_dot)
-        came = self.track.step(k, main + aux, self.brake.at_rest, point)
-        return main, aux, came
+        if self.track.step(k, main + aux, self.brake.at_rest, point):
+            news = AT_REST
+        return main, aux, news
 
     def record(self) -> StopRecord:
-        return record_of(self.track, self.node, self.cause, self.dt)
+        return record_of(self.track, self.node, self.cause, self.dt, decided=self.decided_k)
 
 
 # a stop whose measured point is this far from its path starts again from there: 5 mm is

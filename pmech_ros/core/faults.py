@@ -119,7 +119,8 @@ class FaultLoop:
         self.watchdog_steps = int(round(float(s.watchdog_s) * self.rate))
         self.window = FollowingErrorWindow(float(s.following_error_m),
                                            arm_steps=int(round(0.5 * self.rate)))
-        self.guard = DriveGuard(self.watchdog_steps)
+        self.drive_stale = cell.drive_stale_steps(params)
+        self.guard = DriveGuard(self.drive_stale)
         self.deadline = DeadlineMonitor(int(round(float(s.deadline_window_s) * self.rate)),
                                         float(s.max_late_fraction),
                                         arm_steps=int(round(2.0 * self.rate)))
@@ -236,7 +237,7 @@ class FaultLoop:
         if self.quick is None:
             why = self.deadline.step(k, self.newest is not None and self.newest[0] == k)
             if why is None and self.newest is not None and k - self.newest[0] > \
-                    self.watchdog_steps and k <= self.loop.n_steps:
+                    self.drive_stale and k <= self.loop.n_steps:
                 why = f"no command for {(k - self.newest[0]) * self.dt * 1e3:.0f} ms"
             if why is not None:
                 self.quick = cell.BrakeStop(self.params, "plant_node", cell.DEADLINE, why, k,

@@ -122,9 +122,9 @@ class Supervisor:
         return self.stop
 
     def stop_command(self, k: int, q: Vec2, q_dot: Vec2, phi: Vec2, phi_dot: Vec2
-                     ) -> tuple[Command, bool]:
-        """Step k of the joint brake, from that step's joint state; and whether the
-        mechanism came to rest now (the output point from both encoder sets)."""
+                     ) -> tuple[Command, str]:
+        """Step k of the joint brake, from that step's joint state; and its news
+        (cell.BEGAN, cell.AT_REST or ""; the output point from both encoder sets)."""
         stop = self.stop
         assert stop is not None, "no stop in progress"
         x0 = stop.track.start_x
@@ -134,9 +134,9 @@ class Supervisor:
                 return self.model.estimate_point(*self.model.true_angles(q), *phi, *x0)
             except (ValueError, ZeroDivisionError):
                 return None
-        main, aux, came = stop.command(k, q, q_dot, phi, phi_dot, point)
+        main, aux, news = stop.command(k, q, q_dot, phi, phi_dot, point)
         return Command(k * stop.dt, main, aux, HOLD if stop.at_rest else STOP, 0.0, 0.0,
-                       0.0), came
+                       0.0), news
 
     def rearm(self, graph: GraphView, request_age_s: float | None) -> tuple[bool, str]:
         """Leave FAULT, or the stop of a lost controller, if requests are fresh and one

@@ -365,8 +365,8 @@ _STOP_FIELDS: tuple[tuple[str, type], ...] = (
     ("stop", str), ("reason", str), ("lost_control", bool), ("carried", bool),
     ("t_s", float), ("start_x", float), ("start_y", float), ("at_rest", bool),
     ("at_rest_step", int), ("time_s", float), ("distance_m", float),
-    ("peak_torque_nm", float), ("drift_m", float))
-_OPTIONAL = {"at_rest_step", "time_s", "distance_m"}
+    ("peak_torque_nm", float), ("drift_m", float), ("decided_step", int))
+_OPTIONAL = {"at_rest_step", "time_s", "distance_m", "decided_step"}
 
 
 def _text(value: object) -> str:
@@ -419,7 +419,8 @@ class StopReport:
             raise BadMessage(f"stop report: unknown cause {st.message!r}")
         values = dict(st.values)
         try:
-            f = {key: _typed(key, kind, values[key]) for key, kind in _STOP_FIELDS}
+            f = {key: _typed(key, kind, values.get(key, "none") if key in _OPTIONAL
+                             else values[key]) for key, kind in _STOP_FIELDS}
         except (KeyError, ValueError) as e:
             raise BadMessage(f"stop report values {values}: {e}") from None
         start = (float(f.pop("start_x")), float(f.pop("start_y")))  # type: ignore[arg-type]

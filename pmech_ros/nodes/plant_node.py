@@ -6,7 +6,8 @@ the loop has started it re-sends the current state every 0.2 s (a heartbeat), so
 waits on a message lost before discovery finished. Realtime: steps on a wall timer at the loop
 rate and holds the last command (zero-order hold); late and missed commands are counted and
 the state-to-command latency is measured. Realtime, a command stream that stops for longer
-than ``supervisor.watchdog_s`` (the supervisor lost) is the drives' own quick stop below,
+than ``supervisor.watchdog_s`` + 20 ms (the supervisor lost; the margin lets the supervisor
+catch a lost controller first: core/cell.py) is the drives' own quick stop below,
 never an old torque held and never torque-free while moving (core/cell.py's policy).
 
 A lifecycle (managed) node (nodes/common.py ManagedNode), as a drive driver is: configure
@@ -128,7 +129,8 @@ class PlantNode(ManagedNode):
         x0, v0 = initial_state(p, ref0.x, ref0.x_dot)
         self.core = Plant(p, x0, v0)
         self.geom = kin.Geometry.from_params(p)
-        self.guard = DriveGuard(int(round(p.supervisor.watchdog_s * self.rate_hz)))
+        # (a little longer than the supervisor's watchdog: core/cell.py DRIVE_GRACE_S)
+        self.guard = DriveGuard(cell.drive_stale_steps(p))
         # armed once a window is within the limit, or after 2 s (core/monitors.py)
         self.deadline = DeadlineMonitor(int(round(p.supervisor.deadline_window_s * self.rate_hz)),
                                         float(p.supervisor.max_late_fraction),
@@ -285,7 +287,6 @@ class PlantNode(ManagedNode):
         x = self.core.sample().x
         self.quick_stop = BrakeStop(self.params, "plant_node", cell.DEADLINE, reason, self.k,
                                     (float(x[0]), float(x[1])))
-        self.report_stop(self.quick_stop.record())
         self.get_logger().error(f"STOP: {reason}: the drives stop by themselves (each damps its "
                                 "joint), then hold; commands are no longer applied")
         self.diagnose()
@@ -294,10 +295,11 @@ class PlantNode(ManagedNode):
         brake, stop = self.quick_stop, self.stop
         assert brake is not None and stop is not None
         js = self.core.measure()  # the drives brake on their own encoders
-        main, aux, came = brake.command(self.k, js.q, js.q_dot, js.phi, js.phi_dot,
+        main, aux, news = brake.command(self.k, js.q, js.q_dot, js.phi, js.phi_dot,
                                         lambda: (float(js.x[0]), float(js.x[1])))
-        if came:
+        if news:  # its first step, or at rest: the typed report
             self.report_stop(brake.record())
+        if news == cell.AT_REST:
             self.get_logger().info(f"at rest at step {self.k}: {stop.time_s(self.dt):.3f} s, "
                                    f"{stop.distance_m() * 1e3:.1f} mm, peak torque "
                                    f"{stop.peak_torque_nm:.2f} N m: holding")
@@ -348,7 +350,8 @@ class PlantNode(ManagedNode):
                 "clipped_commands": self.clipped, "fault": self.guard.latch.reason,
                 "end_stops": self.core.end_stops,
                 "stop": None if self.quick_stop is None else
-                {**self.quick_stop.track.as_dict(self.dt), "cause": self.quick_stop.cause}}
+                {**self.quick_stop.track.as_dict(self.dt), "cause": self.quick_stop.cause,
+                 "decided_step": self.quick_stop.decided_k}}
 
     def write_stats(self) -> None:
         path = self.own.stats_file

@@ -272,15 +272,16 @@ class SupervisorNode(ManagedNode):
             self.begin_stop(cell.DEADLINE, f"{why} (the drives' effort echo)")
 
     def stop_command(self, k: int, q: Vec2, q_dot: Vec2, phi: Vec2, phi_dot: Vec2) -> Command:
-        cmd, came = self.core.stop_command(k, q, q_dot, phi, phi_dot)
-        if came:
+        cmd, news = self.core.stop_command(k, q, q_dot, phi, phi_dot)
+        if news:  # its first step, or at rest: the typed report
+            assert self.core.stop is not None
+            self.report_stop(self.core.stop.record())
+        if news == cell.AT_REST:
             track = self.core.stop.track if self.core.stop else None
             assert track is not None
             self.get_logger().info(f"at rest at step {k}, {track.time_s(self.dt):.3f} s and "
                                    f"{track.distance_m() * 1e3:.1f} mm after the stop began, "
                                    f"peak torque {track.peak_torque_nm:.2f} N m: holding")
-            assert self.core.stop is not None
-            self.report_stop(self.core.stop.record())
             self.diagnose()
         return cmd
 
