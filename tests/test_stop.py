@@ -97,7 +97,7 @@ def test_a_brake_without_stiffness_still_stops_and_a_reset_brakes_again():
     brake.reset()
     assert not brake.at_rest
     main, aux = brake.command((0.0, 0.0), (1.0, -1.0), (0.0, 0.0), (0.5, 0.0))
-    assert main == (-20.0, 20.0) and aux == (-10.0, 0.0)  # -d * rate, d = 20 N m s/rad
+    assert main == (-30.0, 30.0) and aux == (-15.0, 0.0)  # -d * rate, d = 30 N m s/rad
 
 
 def record(node, cause, step, reason="why", carried=True, rest=None):

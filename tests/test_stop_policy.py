@@ -140,6 +140,10 @@ CASES = [
     # (the deadline monitor forgives a start: armed once a window was within its limit)
     ("late@1.0+0.5", "plant_node", cell.DEADLINE, cell.JOINT_BRAKE),
     ("controller@1.6", "supervisor_node", cell.CONTROLLER_LOST, cell.JOINT_BRAKE),
+    # the slowest places of the paper's run, each within the bound
+    ("controller@0.4", "supervisor_node", cell.CONTROLLER_LOST, cell.JOINT_BRAKE),
+    ("supervisor@0.35", "plant_node", cell.DEADLINE, cell.JOINT_BRAKE),
+    ("trajectory@3.05", "controller_node", cell.TRAJECTORY_LOST, cell.PATH_STOP),
 ]
 
 

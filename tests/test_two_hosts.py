@@ -189,8 +189,11 @@ def test_realtime_across_two_hosts_and_the_link_cut(hosts, tmp_path):
                     _ip("-n", ns_drv, "link", "set", veth[1], "up")
             stats, logs = run_split(hosts, out, "realtime", 5.0, cut, rate)
             stop = stats["stop"]
-            assert stop is not None and "deadline" in stop["reason"], (stats,
-                                                                      logs["drive PC"][-2000:])
+            # the drives' own stop (core/cell.py's deadline row): the stream stopped, or the
+            # share of late commands tripped first
+            assert stop is not None and stop["cause"] == "deadline", (stats,
+                                                                     logs["drive PC"][-2000:])
+            assert stop["reason"].startswith(("deadline", "no command for ")), stop
             # the last command the controller side sent (its own record of drive_command)
             sent = sorted({step_of_ns(cdr.stamp_ns(d), rate) for _, _, _, d in
                            iter_raw(out / "bag", {"/drive_command"})})

@@ -1,13 +1,16 @@
 """`pmech bench kill`: peer death, repeated. A realtime cell; one node
-SIGKILLed (by PID) at a random time; judged from its bag, in plant time:
+SIGKILLed (by PID) at a random time; judged from its bag, in plant time, against the stop
+policy (core/cell.py): whichever peer died, the mechanism comes to rest by the stop the policy
+names for it (the controller's path stop for a lost trajectory, the supervisor's joint brake
+for a lost controller, the drives' own for a lost supervisor):
 
-- controller or supervisor killed: the drives torque-free (every applied effort 0) within
-  3 watchdog periods (``supervisor.watchdog_s``) of the kill, and from then on;
-- trajectory killed: the controller's horizon runs dry (``trajectory.horizon_s``), it stops
-  under control and holds: at rest within horizon + the braking time + 3 watchdog periods,
-  drifting at most 0.1 mm after;
-- every run: no applied torque above a drive's limit; the bag complete (the plant's joint
-  state of every step, before and after the kill).
+- at rest within 0.4 s of the kill (``BOUND_S``), the typed stop record saying so and the
+  joint rates of the record's states agreeing (every one below ``stop.REST_RATE`` from then on);
+- no energy put in once the stop began (a joint brake): the positive work of the applied
+  torques on their joints at most 1 % of what was taken out;
+- drift after rest at most 0.1 mm (the output point from the encoders);
+- no applied torque above a drive's limit; the bag complete (the plant's joint state of every
+  step, before and after the kill, to the end of the hold).
 
 The loss-of-control monitors are off (as in the fault tests): a 5-process realtime cell on
 2 cores misses deadlines, and what is judged here is the kill, not the load.
@@ -32,6 +35,7 @@ from ..rt.env import ros_env
 
 KILL_LATEST_S = 2.5  # plant time 1.3-3.5 s: the type-II crossing at 2.37 s falls in it
 DRIFT_M = 1e-4
+BOUND_S = 0.4  # at rest within this of the kill (the stop policy's bound, core/cell.py)
 
 
 def _wait(cond: Any, timeout: float) -> bool:
@@ -93,22 +97,18 @@ def run_and_kill(node: str, delay_s: float, env: dict[str, str], out: Path) -> f
 
 def judge(bag: Path, node: str, killed_ns: float, params: Any) -> dict[str, Any]:
     """The kill's verdict from the bag (see the module docstring)."""
-    from ..bag.reader import iter_raw
+    from ..bag.reader import iter_raw, stops_from_bag
     from ..core.control import measured_from_joints
     from ..core.scalar import Model
-    from ..interfaces.layouts import DriveCommand, JointStates, decode_joint_state
+    from ..core.stop import REST_RATE
+    from ..interfaces.layouts import JointStates, decode_joint_state
     rate = float(params.simulation.rate_hz)
     states: dict[int, Any] = {}
     logged: dict[int, int] = {}
-    commands: set[int] = set()
-    for topic, _, t, data in iter_raw(bag, {"/joint_states", "/drive_command"}):
-        msg = decode_joint_state(data)
-        if topic == "/joint_states":
-            js = JointStates.decode(msg, rate)
-            states.setdefault(js.k, js)
-            logged.setdefault(js.k, t)
-        else:
-            commands.add(DriveCommand.decode(msg, rate).k)
+    for _, _, t, data in iter_raw(bag, {"/joint_states"}):
+        js = JointStates.decode(decode_joint_state(data), rate)
+        states.setdefault(js.k, js)
+        logged.setdefault(js.k, t)
     steps = sorted(states)
     after = [k for k in steps if logged[k] >= killed_ns]
     if not after:
@@ -119,45 +119,50 @@ def judge(bag: Path, node: str, killed_ns: float, params: Any) -> dict[str, Any]
     peak = max(max(abs(v) for v in states[k].effort_main) for k in steps)
     peak_aux = max(max(abs(v) for v in states[k].effort_aux) for k in steps)
     within = peak <= limit + 1e-9 and peak_aux <= aux_limit + 1e-9
-    # the plant's record: every step, also after the kill. Commands the supervisor never
-    # sent (it answers the newest request: a late one is skipped) cannot be in a bag; the
-    # share of steps before the kill with one recorded is a figure, not a verdict
     gap_js = [k for k in range(steps[0], steps[-1] + 1) if k not in states]
     complete = not gap_js and steps[0] == 0
-    sent = sum(1 for k in commands if k < k_kill) / max(k_kill, 1)
-    watch = float(params.supervisor.watchdog_s) * rate
     out: dict[str, Any] = {"kill_step": k_kill, "peak_nm": peak, "peak_aux_nm": peak_aux,
                            "within_limits": within, "bag_complete": complete,
-                           "missing_states": len(gap_js), "commands_before_kill": sent}
-    if node in ("controller_node", "supervisor_node"):
-        live = [k for k in steps if k >= k_kill and any(
-            v != 0.0 for v in (*states[k].effort_main, *states[k].effort_aux))]
-        k_safe = (live[-1] + 1) if live else k_kill
-        out["response_steps"] = k_safe - k_kill
-        safe = k_safe - k_kill <= 3 * watch and k_safe <= steps[-1]
-    else:  # the trajectory: a controlled stop from the horizon's end, then held
-        model = Model(params)
-        prev = (0.0, 0.0)
-        speed, point = [], []
-        for k in steps:
-            js = states[k]
-            m = measured_from_joints(model, k / rate, js.q, js.q_dot, js.phi, js.phi_dot,
-                                     prev if k else (0.0, 0.01))
-            prev = m.x
-            speed.append(math.hypot(*m.x_dot))
-            point.append(m.x)
-        sp, pts = np.array(speed), np.array(point)
-        i_kill = steps.index(k_kill)
-        moving = np.flatnonzero(sp[i_kill:] >= 1e-3)
-        i_rest = i_kill + (int(moving[-1]) + 1 if moving.size else 0)
-        braking = sp[i_kill] / float(params.supervisor.stop_deceleration_m_s2) * rate
-        bound = float(params.trajectory.horizon_s) * rate + braking + 3 * watch
-        drift = (float(np.max(np.linalg.norm(pts[i_rest:] - pts[i_rest], axis=1)))
-                 if i_rest < len(steps) else math.inf)
-        out.update({"response_steps": i_rest - i_kill, "bound_steps": bound,
-                    "drift_m": drift})
-        safe = i_rest - i_kill <= bound and drift <= DRIFT_M
-    out["safe"] = safe
+                           "missing_states": len(gap_js)}
+    # the stop the kill caused: the first that carried the mechanism, decided after it
+    stops = [r for r in stops_from_bag(bag, rate) if r.carried
+             and (r.decided_step if r.decided_step is not None else r.step) >= k_kill - 5]
+    if not stops:
+        return {**out, "ok": False, "why": "no stop was reported after the kill"}
+    stop = stops[0]
+    out.update({"by": stop.node, "cause": stop.cause, "stop": stop.stop})
+
+    def rates(k: int) -> float:
+        js = states[k]
+        return max(map(abs, (*js.q_dot, *js.phi_dot)))
+    # at rest by the joint states themselves: every rate below REST_RATE from then on
+    moving = [k for k in steps if k >= k_kill and rates(k) >= REST_RATE]
+    k_rest = (moving[-1] + 1) if moving else k_kill
+    rest_s = (k_rest - k_kill) / rate
+    out.update({"rest_s": rest_s, "record_at_rest": stop.at_rest})
+    # energy: the effort of state k + 1 was applied during step k (msg_docs/)
+    work = [float(np.dot((*states[k + 1].effort_main, *states[k + 1].effort_aux),
+                         np.subtract((*states[k + 1].q, *states[k + 1].phi),
+                                     (*states[k].q, *states[k].phi))))
+            for k in range(stop.step, k_rest) if k in states and k + 1 in states]
+    taken = -sum(w for w in work if w < 0)
+    added = sum(w for w in work if w > 0)
+    out["energy_added_share"] = added / taken if taken > 0 else 0.0
+    model, prev = Model(params), (0.0, 0.01)
+    points = []
+    for k in steps:
+        js = states[k]
+        m = measured_from_joints(model, k / rate, js.q, js.q_dot, js.phi, js.phi_dot, prev)
+        prev = m.x
+        if k >= k_rest:
+            points.append(m.x)
+    drift = (float(np.max(np.linalg.norm(np.subtract(points, points[0]), axis=1)))
+             if len(points) > 1 else math.inf)
+    out["drift_m"] = drift
+    safe = (rest_s <= BOUND_S and stop.at_rest and drift <= DRIFT_M
+            and (stop.stop != "joint brake" or out["energy_added_share"] <= 0.01)
+            and k_rest < steps[-1])
+    out["safe"] = bool(safe)
     out["ok"] = bool(safe and within and complete)
     return out
 
@@ -172,9 +177,9 @@ def bench_kill(runs: int = 20, seed: int = 1) -> list[str]:
              "", f"{runs} runs per node; five processes (each node its own), realtime 1 kHz; "
              f"kill 0.3-{KILL_LATEST_S:g} s after the plant's first progress report; monitors "
              "off (module docstring)", "",
-             "| killed | ok | safe | within limits | bag complete | response (steps: median / "
-             "max) | bound | peak N m | drift after rest | commands recorded before the kill "
-             "|", "|---|---|---|---|---|---|---|---|---|---|"]
+             "| killed | ok | stopped by | at rest (s after the kill: median / max) | bound | "
+             "energy put in (worst share) | drift after rest (worst) | peak N m | bag complete |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for node in NODES[:3]:
         verdicts = []
         for _ in range(runs):
@@ -184,17 +189,14 @@ def bench_kill(runs: int = 20, seed: int = 1) -> list[str]:
                 v = judge(out / "bag", node, killed, params)
             verdicts.append(v)
             print(f"bench kill: {node}: {json.dumps(v)}", file=sys.stderr, flush=True)
-        resp = [v.get("response_steps", 0) for v in verdicts]
-        drift = [v["drift_m"] for v in verdicts if "drift_m" in v]
-        bound = ("3 watchdog periods" if node != "trajectory_node"
-                 else "horizon + braking + 3 watchdog periods")
+        rest = [v["rest_s"] for v in verdicts if "rest_s" in v] or [math.nan]
+        drift = [v["drift_m"] for v in verdicts if "drift_m" in v] or [math.nan]
+        by = sorted({f"{v['by']} ({v['cause']})" for v in verdicts if "by" in v})
         lines.append(
-            f"| {node} | {sum(v['ok'] for v in verdicts)}/{runs} | "
-            f"{sum(bool(v.get('safe')) for v in verdicts)}/{runs} | "
-            f"{sum(bool(v.get('within_limits')) for v in verdicts)}/{runs} | "
-            f"{sum(bool(v.get('bag_complete')) for v in verdicts)}/{runs} | "
-            f"{int(np.median(resp))} / {max(resp)} | {bound} | "
+            f"| {node} | {sum(v['ok'] for v in verdicts)}/{runs} | {', '.join(by) or '-'} | "
+            f"{float(np.median(rest)):.3f} / {max(rest):.3f} | {BOUND_S:g} s | "
+            f"{max(v.get('energy_added_share', 0.0) for v in verdicts):.2%} | "
+            f"{max(drift) * 1e6:.1f} µm | "
             f"{max(v.get('peak_nm', 0.0) for v in verdicts):.1f} | "
-            + (f"{max(drift) * 1e6:.1f} µm" if drift else "-") + " | "
-            f"{min(v.get('commands_before_kill', 0.0) for v in verdicts):.0%} (worst) |")
+            f"{sum(bool(v.get('bag_complete')) for v in verdicts)}/{runs} |")
     return lines

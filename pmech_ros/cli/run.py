@@ -182,6 +182,10 @@ class Cell:
             except (OSError, IndexError, ValueError):
                 pass
 
+    def drives_in(self, name: str) -> bool:
+        """Does process ``name`` hold the drive side (the plant, or every node)?"""
+        return name == self.plant
+
     def dead(self) -> list[tuple[str, int]]:
         return [(n, p.returncode) for n, p in self.procs.items()
                 if p.poll() is not None and n != self.plant]
@@ -206,6 +210,14 @@ class Cell:
     def tail(self, name: str, lines: int = 8) -> str:
         text = (self.logs / f"{name}.log").read_text(errors="replace").splitlines()
         return "\n".join(text[-lines:])
+
+
+# a peer's death: the launcher sees it within its 0.1 s poll, the drive side within its
+# watchdog; a stop at rest reported from this long before the launcher saw it counts
+DEATH_SEEN_S = 0.5
+# and waits this long for the stop to reach rest (the policy's bound is 0.4 s from the
+# paper's speed; the rest is the report's way here on a loaded host)
+REST_WAIT_S = 5.0
 
 
 def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
@@ -239,6 +251,8 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
     plant = cell.procs[cell.plant] if cell.plant else None
     manager = None
     stalled = None  # why a drive driver's run ended early
+    died: tuple[str, int, float] | None = None  # a peer that died: name, exit code, when
+    dead_note = None
     driver = args.driver_node if cell.plant is None else None
     try:
         manager = bring_up(cell, params, args.namespace or "", driver,
@@ -246,20 +260,33 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
         stall_s = driver_stall_s(float(params.simulation.rate_hz))
         while plant.poll() is None if plant else not driver_done(manager, n_steps, stall_s):
             dead = cell.dead()
-            if dead:
+            if dead and died is None:
                 name, code = dead[0]
-                cell.stop(list(cell.procs))
-                raise RuntimeError(f"{name} died (exit code {code}):\n{cell.tail(name)}")
+                if name == "recorder_node" or cell.drives_in(name):
+                    # nothing left records, or the drive side itself is gone: nothing to wait for
+                    cell.stop(list(cell.procs))
+                    raise RuntimeError(f"{name} died (exit code {code}):\n{cell.tail(name)}")
+                died = (name, code, time.monotonic())
+                print(f"pmech run: {name} died (exit code {code}): the drive side stops the "
+                      "mechanism (docs/cell.md#safety); waiting for it to be at rest",
+                      file=sys.stderr, flush=True)
+            if died is not None:
+                rest = manager.at_rest_since(died[2] - DEATH_SEEN_S)
+                if rest is not None or time.monotonic() - died[2] > REST_WAIT_S:
+                    dead_note = (f"{died[0]} died (exit code {died[1]}); " + (
+                        f"at rest by {rest.node}'s {rest.stop} ({rest.cause})" if rest else
+                        f"not reported at rest within {REST_WAIT_S:g} s"))
+                    print(f"pmech run: {dead_note}", file=sys.stderr, flush=True)
+                    break
             if plant:
                 bar(progress_of(cell.logs / f"{cell.plant}.log"), n_steps)
-                time.sleep(0.1)
             else:
                 bar(max(manager.progress, 0), n_steps)
-                manager.executor.spin_once(timeout_sec=0.1)
+            manager.executor.spin_once(timeout_sec=0.1)
             cell.sample_cpu()
             if time.monotonic() - started < 1.5:  # the first RSS is taken once started up
                 cell.rss.clear()
-        if driver is not None:  # the job is done; the driver is not the cell's to end
+        if driver is not None and died is None:  # done; the driver is not the cell's to end
             stalled = driver_stall(manager, n_steps, stall_s)
             if stalled:
                 print(f"pmech run: {stalled}", file=sys.stderr, flush=True)
@@ -281,10 +308,16 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
             guard.stop()
         pin(cell.launcher_cpus)
     bar(n_steps, n_steps)
-    code = plant.returncode if plant else 0
+    if died is not None:  # the drive side was up until at rest: the record is complete to it
+        stalled = dead_note
+    if died is not None and cell.plant:
+        # it was not done: ended once the stop was at rest, first (its peers ended first, it
+        # would see its command stream stop and make a stop of its own in the record)
+        cell.stop([cell.plant])
     cell.stop([n for n in cell.procs if n not in ("recorder_node", cell.plant)])
+    code = plant.returncode if plant else 0
     cell.stop(["recorder_node"])
-    if code != 0 and cell.plant and not cell.work_done(cell.plant):
+    if code != 0 and cell.plant and not cell.work_done(cell.plant) and died is None:
         raise RuntimeError(f"{cell.plant} failed (exit code {code}):\n{cell.tail(cell.plant)}")
     # Destroying the DDS entities at exit hung now and then (rmw destroy_participant), and a
     # composed process once aborted there ("malloc_consolidate(): unaligned fastbin chunk",
@@ -293,7 +326,8 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
     hung = [n for n, p in cell.procs.items()
             if (n in cell.killed or p.returncode not in (0, -2)) and cell.work_done(n)]
     failed = [(n, p.returncode) for n, p in cell.procs.items()
-              if p.returncode not in (0, -2) and n not in hung]
+              if p.returncode not in (0, -2) and n not in hung
+              and (died is None or n != died[0])]
     if failed:
         raise RuntimeError(f"{failed[0][0]} exited with {failed[0][1]}:\n{cell.tail(failed[0][0])}")
     if hung:
@@ -508,6 +542,7 @@ def cmd_run(args: argparse.Namespace) -> None:
     summary["stop"] = sim.stop_summary(stops)
     # loss of control is never a normal result: its cause, in summary.json and the exit code
     cause = sim.first_cause(stops)
+    summary["cell"]["ended"] = ended  # why the run ended before its last step (None: it did not)
     if cause is not None:
         summary["result"] = sim.stopped(cause)
     elif faults:

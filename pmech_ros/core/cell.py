@@ -15,9 +15,10 @@ drives stops them:
   monitor trips and each drive damps its own joint from its own encoder.
 
 A joint brake takes the kinetic energy out through every drive (power <= 0 on each), so it is
-safe at any pose, a type-II one included; at rest it holds the pose with a spring. A joint
-brake from the paper's speed (0.7 m/s) is at rest in about 0.3 s (``stop_damping_nms``): the
-same bound whichever peer died. Pure: nodes and the offline fault loop (core/faults.py) share it.
+safe at any pose, a type-II one included; at rest it holds the pose with a spring. Whichever
+peer is lost, anywhere on the paper's run, the mechanism is at rest within 0.4 s of the loss
+(worst: 0.34 s controller, 0.36 s supervisor, 0.33 s trajectory; `stop_damping_nms`,
+``stop_deceleration_m_s2``; tests/test_stop_policy.py). Pure: nodes and the offline fault loop (core/faults.py) share it.
 """
 
 from __future__ import annotations

@@ -282,11 +282,12 @@ class SupervisorParams:
         "bool", False, "", "realtime: the supervisor checks each joint_states effort against "
         "the command it sent for that step (msg_docs: the effort echo); late, torque-free "
         "and missing ones feed the deadline monitor (pmech run --driver external: on)")
-    # joint damping on all four drives (core/stop.py): from the paper's peak speed (0.7 m/s,
-    # t = 0) at rest in 0.24 s within 22 mm, peak 33 N m; with the 50 ms watchdog before it
-    # 0.29 s after a peer is lost (`pmech simulate --fault controller@0`). 10 took 0.51 s
+    # joint damping on all four drives (core/stop.py): a controller lost anywhere on the
+    # paper's run is at rest 0.17 s after the loss (median), 0.34 s at worst (t = 0.4 s, near
+    # the peak speed), the 50 ms watchdog included; peak 55 N m, within the main drives' 60
+    # (`pmech simulate --fault controller@T`). 20 took up to 0.48 s, 40 saturates at 60 N m
     stop_damping_nms: float = _spec(
-        "float", 20.0, "N m s/rad", "the joint brake (a lost controller, a following error, a "
+        "float", 30.0, "N m s/rad", "the joint brake (a lost controller, a following error, a "
         "deactivate; the drives' own quick stop): damping on each drive until at rest",
         positive=True, high=1e4)
     hold_stiffness_nm_rad: float = _spec(

@@ -25,7 +25,9 @@ from std_srvs.srv import Trigger
 from ..core.stop import REST_RATE
 from ..core.supervisor import FAULT, HOLD
 from ..interfaces.contract import MANAGED_NODES
-from ..interfaces.layouts import BadMessage, JointStates, SupervisorState, decode_joint_state
+from ..core.cell import StopRecord
+from ..interfaces.layouts import (BadMessage, JointStates, StopReport, SupervisorState,
+                                  decode_joint_state)
 from ..rt.env import localhost_here
 from .qos import JOB_QOS, LOOP_SUB_QOS, VIEW_QOS
 
@@ -69,10 +71,26 @@ class Manager:
         self.progress = -1
         self.progress_at = time.monotonic()  # when progress last moved
         self.node.create_subscription(Bool, "recorder/ready", self._on_ready, JOB_QOS)
+        # the cell's typed stop reports (core/cell.py): a launcher whose peer died waits
+        # for the stop it caused to reach rest
+        self.stops: list[tuple[float, StopRecord]] = []  # (arrival, monotonic s; record)
+        self.node.create_subscription(DiagnosticArray, "stops", self._on_stop, JOB_QOS,
+                                      raw=True)
         self.node.create_subscription(Int64, "recorder/progress", self._on_progress, VIEW_QOS)
 
     def _on_ready(self, msg: Bool) -> None:
         self.recorder_ready = self.recorder_ready or bool(msg.data)
+
+    def _on_stop(self, data: bytes) -> None:
+        try:
+            self.stops.append((time.monotonic(), StopReport.decode(data, self.rate_hz).record))
+        except BadMessage:
+            pass  # the stop's node logs it; a manager only watches
+
+    def at_rest_since(self, since: float) -> StopRecord | None:
+        """A stop that carried the mechanism and reported it at rest after ``since``."""
+        return next((r for t, r in self.stops if t >= since and r.carried and r.at_rest),
+                    None)
 
     def _on_progress(self, msg: Int64) -> None:
         if int(msg.data) > self.progress:
