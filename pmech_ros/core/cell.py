@@ -17,8 +17,9 @@ drives stops them:
 A joint brake takes the kinetic energy out through every drive (power <= 0 on each), so it is
 safe at any pose, a type-II one included; at rest it holds the pose with a spring. Whichever
 peer is lost, anywhere on the paper's run, the mechanism is at rest within 0.4 s of the loss
-(worst: 0.34 s controller, 0.36 s supervisor, 0.33 s trajectory; `stop_damping_nms`,
-``stop_deceleration_m_s2``; tests/test_stop_policy.py). Pure: nodes and the offline fault loop (core/faults.py) share it.
+(worst: 0.34 s controller, 0.36 s supervisor, 0.33 s trajectory; ``stop_damping_nms``,
+``stop_deceleration_m_s2``; tests/test_stop_policy.py). Pure: the nodes and the offline fault
+loop (core/faults.py) share it.
 """
 
 from __future__ import annotations
