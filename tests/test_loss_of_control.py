@@ -119,3 +119,44 @@ def test_a_deactivated_supervisor_is_not_a_lost_run(tmp_path):
         ("supervisor_node", "deactivate", "joint brake")]
     assert stops[0].reason == "deactivated (lifecycle)"
     assert stops[0].lost_control is False  # a commanded stop
+
+
+def test_a_killed_controller_leaves_the_drive_side_up_until_at_rest_and_the_run_fails(
+        tmp_path):
+    """`pmech run`, every node its own process, realtime: the controller SIGKILLed (by PID)
+    mid-run. The drive side (supervisor, plant, recorder) stays up until the stop the policy
+    names is reported at rest, the summary says what stopped the mechanism and that the
+    controller died, and the run exits 3. Nothing here depends on the host's speed: the stop
+    may be the supervisor's brake or, on a host too slow for its watchdog, the drives' own."""
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+    from tests.rosutil import ros_env, wait_for
+    out = tmp_path / "run"
+    cell = subprocess.Popen(
+        [sys.executable, "-m", "pmech_ros.cli.main", "run", "--config", str(PAPER), "--out",
+         str(out), "--processes", "separate", "--mode", "realtime", "--rate", "250",
+         "--duration", "60", "--quiet", "--set", "supervisor.following_error_m=10.0", "--set",
+         "supervisor.max_late_fraction=1.0"], cwd=ROOT, env=ros_env(new_domain()),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        log = out / "logs" / "plant_node.log"
+        assert wait_for(lambda: log.exists() and "progress " in log.read_text(), 90)
+        pids = json.loads((out / "pids.json").read_text())
+        import os
+        os.kill(pids["controller_node"], signal.SIGKILL)  # by PID: the one this run started
+        _, err = cell.communicate(timeout=90)
+    finally:
+        if cell.poll() is None:
+            cell.send_signal(signal.SIGINT)
+            cell.communicate(timeout=30)
+    assert cell.returncode == 3, err
+    assert "controller_node died" in err and "Traceback" not in err, err
+    s = json.loads((out / "summary.json").read_text())
+    assert "controller_node died (exit code -9)" in s["cell"]["ended"], s["cell"]["ended"]
+    stop_ = s["stop"]
+    assert (stop_["node"], stop_["cause"]) in {("supervisor_node", "controller lost"),
+                                               ("plant_node", "deadline")}, stop_
+    assert stop_["stop"] == "joint brake" and stop_["at_rest"] and stop_["drift_m"] <= 1e-4
+    assert s["result"] == f"stopped: {stop_['node']}: {stop_['reason']}"

@@ -183,8 +183,11 @@ class Cell:
                 pass
 
     def drives_in(self, name: str) -> bool:
-        """Does process ``name`` hold the drive side (the plant, or every node)?"""
-        return name == self.plant
+        """Does process ``name`` hold the side nearest the drives that is ours: the plant,
+        or in a drive driver's cell the supervisor (its death leaves the driver's own
+        watchdog, not a stop this cell can wait for)?"""
+        return name == self.plant or (self.plant is None and
+                                      "supervisor_node" in self.holds[name])
 
     def dead(self) -> list[tuple[str, int]]:
         return [(n, p.returncode) for n, p in self.procs.items()
