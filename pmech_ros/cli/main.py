@@ -271,11 +271,13 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--strategy", choices=P.STRATEGIES,
                     help="drive allocation (default: supervisor.strategy)")
     sp.add_argument("--namespace", default="", help="namespace of the cell (default: root)")
-    sp.add_argument("--processes", choices=("composed", "separate", "single"),
+    sp.add_argument("--processes", choices=("composed", "separate", "single", "loop"),
                     default="composed",
                     help="composed (default): trajectory, controller, supervisor and plant in "
                     "one process (one executor), the recorder in its own; separate: every "
-                    "node its own process; single: all nodes in this one")
+                    "node its own process; single: all nodes in this one; loop: the "
+                    "simulated drives in the loop's own thread, read -> control -> write "
+                    "each period on the wall clock (as ros2_control hosts hardware)")
     sp.add_argument("--single-process", action="store_true",
                     help="the same as --processes single")
     sp.add_argument("--driver", choices=("sim", "external"), default="sim",
@@ -386,10 +388,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("bench", help="benchmarks that print figures",
                         description="Speed figures with baselines measured in the same run.")
     sp.add_argument("what", choices=("kinematics", "simulate", "planner", "cell", "layouts",
-                                     "driver", "kill", "bag", "soak", "logging", "all"),
+                                     "driver", "loop", "kill", "bag", "soak", "logging",
+                                     "all"),
                     help="which benchmark")
     sp.add_argument("--out", help="write a markdown report")
-    sp.add_argument("--duration", type=POSITIVE, default=600.0, help="soak length, s")
+    sp.add_argument("--duration", type=POSITIVE, default=600.0,
+                    help="soak length, s (loop: each way's, 60 s in all)")
     sp.add_argument("--points", type=COUNT, default=1_000_000,
                     help="points of the kinematics benchmark")
     sp.add_argument("--runs", type=COUNT, default=10,

@@ -148,7 +148,13 @@ def summary_text(s: dict[str, Any], what: str, out: Path) -> str:
              f"  handovers        {hand}",
              f"  singular         {cross or 'no crossing'}"]
     cell = s.get("cell")
-    if cell:
+    loop = (cell or {}).get("loop")
+    if loop:  # drives in the loop's own thread (pmech run --processes loop)
+        lines.append(f"  loop             {loop['rate_hz']:g} Hz, {loop['periods']} periods, "
+                     f"{loop['overruns']} overruns ({loop['skipped_periods']} skipped), "
+                     f"wake-up p99 {loop['jitter_p99_ms']:.3f} ms, compute p99 "
+                     f"{loop['compute_p99_ms']:.3f} ms")
+    if cell and "processes" in cell:
         lines.append(f"  cell             {cell['processes']} process(es), {cell['timing']}, "
                      f"{cell['steps_recorded']} of {cell['steps_expected']} steps recorded, "
                      f"{cell['wall_s']:.2f} s wall")

@@ -2,7 +2,8 @@
 (trajectory, controller, supervisor, plant) share one process and one executor
 (nodes/loop_container.py, with in-process delivery: nodes/intra.py), and the recorder has
 its own; ``--processes separate``: every node its own process; ``single``: all of them in
-this one.
+this one; ``loop``: no messages on the loop's path at all, the drives in the loop's own
+thread (cli/loop_run.py, drivers/host.py).
 
 Every child runs with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless the environment chose
 otherwise. Children are started as ``python -m pmech_ros.nodes.<node> --ros-args ...``, the
@@ -463,10 +464,17 @@ def cmd_run(args: argparse.Namespace) -> None:
                   "often enough for the deadline monitor to stop the job; --realtime-priority "
                   "50, and the driver's realtime_priority, hold 1 kHz on 2 cores "
                   "(docs/drivers.md)", file=sys.stderr, flush=True)
+    if layout_of(args) == "loop" and driver_of(args) == "external":
+        raise UsageError("--processes loop hosts the drives in the loop's thread: --driver "
+                         "sim (an external driver is another process: composed or separate)")
     placement_of(args)  # a bad --loop-cpus fails before anything starts
     out = prepare_out(args.out, args.force, ("summary.json", "bag"))
     if (out / "bag").exists():
         shutil.rmtree(out / "bag")  # --force was given
+    if layout_of(args) == "loop":
+        from .loop_run import run_loop
+        run_loop(args, params, out, loop_priority(args))
+        return
     loop_law = traj.from_params(params)
     n_steps, dt = sim.steps_for(params, loop_law)
     geom = Geometry.from_params(params)

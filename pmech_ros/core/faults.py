@@ -265,38 +265,51 @@ class FaultLoop:
             moving = moving or self.path_stop.track.rest_k is None
         return moving
 
+    def period(self, k: int, js: JointSample, computing: bool = True
+               ) -> tuple[Command, list[float]]:
+        """Loop period k from its joint state: what the drives apply during it, and its row
+        of the record (``simulation.COLUMNS``). ``computing``: the loop ran this period (a
+        stalled or overrun one did not: the drives hold, then stop by themselves)."""
+        loop = self.loop
+        computing = computing and not self.faults.during("stall", k)
+        request, sent, ref, req = None, None, None, None
+        asked = self.request(k, js) if computing and not self.faults.lost(
+            "controller", k) else None
+        if asked is not None:
+            ref, req, meas, lost = asked
+            request = (req, meas, lost)
+        if computing and not self.faults.lost("supervisor", k):
+            sent = self.supervise(k, js, request)
+        applied = self.drives(k, js, sent)
+        if self.path_stop is not None:
+            rates = (*js.q_dot, *js.phi_dot)
+            self.path_stop.track.step(k, (*applied.main, *applied.aux),
+                                      max(map(abs, rates)) < REST_RATE,
+                                      _fixed((float(js.x[0]), float(js.x[1]))))
+        if ref is None:  # the controller is lost or stalled: what it should track
+            ref = self.path_stop.stop.reference(loop.model, k) if self.path_stop \
+                else loop.reference(min(k, self.reference_end))
+        if req is None:  # nothing requested this step: the record holds the last one
+            req = self.last_req or self.no_request(js.t)
+        self.last_req = req
+        return applied, sim.row(ref, js, req, applied, loop.model)
+
+    def more(self, k: int) -> bool:
+        """Is there a period k to run: the run's own, or a stop still braking after it."""
+        n = self.loop.n_steps
+        return k <= n or (k <= n + int(round(REST_GRACE_S * self.rate)) and self.stopping())
+
     def run(self, progress: Callable[[int, int], None] | None = None,
             on_sample: Callable[[int, JointSample], None] | None = None
             ) -> tuple[dict[str, Any], Array]:
         loop, rows = self.loop, []
-        last = loop.n_steps + int(round(REST_GRACE_S * self.rate))
         k = 0
-        while k <= loop.n_steps or (k <= last and self.stopping()):
+        while self.more(k):
             js = loop.plant.measure()
             if on_sample is not None:
                 on_sample(k, js)
-            computing = not self.faults.during("stall", k)
-            request, sent, ref, req = None, None, None, None
-            asked = self.request(k, js) if computing and not self.faults.lost(
-                "controller", k) else None
-            if asked is not None:
-                ref, req, meas, lost = asked
-                request = (req, meas, lost)
-            if computing and not self.faults.lost("supervisor", k):
-                sent = self.supervise(k, js, request)
-            applied = self.drives(k, js, sent)
-            if self.path_stop is not None:
-                rates = (*js.q_dot, *js.phi_dot)
-                self.path_stop.track.step(k, (*applied.main, *applied.aux),
-                                          max(map(abs, rates)) < REST_RATE,
-                                          _fixed((float(js.x[0]), float(js.x[1]))))
-            if ref is None:  # the controller is lost or stalled: what it should track
-                ref = self.path_stop.stop.reference(loop.model, k) if self.path_stop \
-                    else loop.reference(min(k, self.reference_end))
-            if req is None:  # nothing requested this step: the record holds the last one
-                req = self.last_req or self.no_request(js.t)
-            self.last_req = req
-            rows.append(sim.row(ref, js, req, applied, loop.model))
+            applied, row = self.period(k, js)
+            rows.append(row)
             loop.plant.step(applied.main, applied.aux, self.dt)
             if progress is not None:
                 progress(min(k, loop.n_steps), loop.n_steps)
