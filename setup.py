@@ -41,5 +41,7 @@ setup(
             "drive_driver = pmech_ros.drivers.driver_node:main",
             "job_queue_node = pmech_ros.cli.job:queue_main",
         ],
+        # in-process drives for `pmech run --driver NAME` (drivers/registry.py)
+        "pmech_ros.drives": ["sim = pmech_ros.drivers.simulated:SimulatedDrives"],
     },
 )

@@ -150,3 +150,34 @@ def test_pmech_run_with_the_drives_in_the_loop_thread(tmp_path):
                           "--driver", "external", "--mode", "realtime"], cwd=ROOT,
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--processes loop hosts the drives" in bad.stderr
+    unknown = subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
+                              str(PAPER), "--out", str(tmp_path / "y"), "--driver", "nosuch"],
+                             cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert unknown.returncode == 2 and "--driver nosuch: not sim, external" in unknown.stderr
+    assert "Traceback" not in unknown.stderr
+
+
+class HeldDrives(SimulatedDrives):
+    """A vendor's in-process drives (as `--driver tests.test_host:HeldDrives` names them)."""
+
+
+@pytest.mark.parametrize("spec, why", [
+    ("nosuch", "not sim, external, a registered name"),
+    ("os:path", "is not a DriveHardware"),
+    ("no_such_module_here:Drives", "cannot import no_such_module_here"),
+    ("tests.test_host:Nothing", "has no Nothing"),
+])
+def test_a_bad_in_process_driver_is_refused_naming_why(short, spec, why):
+    from pmech_ros.drivers import registry
+    with pytest.raises(ValueError, match=why):
+        registry.load(spec, short)
+
+
+def test_in_process_drivers_by_name_or_by_class(short):
+    from pmech_ros.drivers import registry
+    assert isinstance(registry.load("sim", short), SimulatedDrives)  # built in
+    assert registry.registered()["sim"] == "pmech_ros.drivers.simulated:SimulatedDrives"
+    held = registry.load("tests.test_host:HeldDrives", short)  # (pytest has its own copy)
+    assert type(held).__name__ == "HeldDrives" and isinstance(held, SimulatedDrives)
+    assert registry.is_hardware_spec("tests.test_host:HeldDrives")
+    assert not registry.is_hardware_spec("external")

@@ -1,21 +1,19 @@
-"""`pmech run --processes loop`: the simulated drives in the loop's own thread of this
-process (drivers/host.py), on the wall clock at the configured rate; the record (the joint
-states and the output point, as the cell's recorder writes them) is written by a thread of
-its own. The same summary.json keys as every `pmech run`, plus ``cell.loop`` (rate, periods,
-overruns, wake-up lateness and compute time, read to write)."""
+"""`pmech run --processes loop` (or `--driver NAME|pkg.module:Class`): drives in the loop's
+own thread of this process (drivers/host.py, drivers/registry.py), on the wall clock at the
+configured rate; the record (the joint states and the output point, as the cell's recorder
+writes them) is written by a thread of its own. The same summary.json keys as every
+`pmech run`, plus ``cell.loop`` (rate, periods, overruns, wake-up lateness and compute time,
+read to write)."""
 
 from __future__ import annotations
 
 import argparse
 import ctypes
-import json
 import os
 import sys
 from pathlib import Path
 
-from ..core import simulation as sim
 from ..core.params import Params
-from .common import LostControl
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
 
@@ -43,14 +41,21 @@ def realtime(priority: int) -> str | None:
     return None
 
 
-def run_loop(args: argparse.Namespace, params: Params, out: Path, priority: int) -> None:
+def run_loop(args: argparse.Namespace, params: Params, out: Path, priority: int,
+             driver: str = "sim") -> None:
+    from ..drivers import registry
     from ..drivers.host import LoopHost, RecordWriter
-    from ..drivers.simulated import SimulatedDrives
     from ..rt.env import tame_gc
     from ..rt.periodic import PeriodClock
-    from .offline import Progress, joint_states_bag, report
+    from .common import UsageError
+    from .offline import Progress, joint_states_bag, write_run
     rate = float(params.simulation.rate_hz)
-    drives = SimulatedDrives(params)
+    try:
+        drives = registry.load(driver, params)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    # the true point where the hardware knows it (a simulation), else the encoders' estimate
+    point = getattr(drives, "point", None)
     bag = joint_states_bag(out / "bag", params)
     writer = RecordWriter(bag.sample)
     notes = [n for n in (realtime(priority), lock_memory()) if n]
@@ -60,19 +65,12 @@ def run_loop(args: argparse.Namespace, params: Params, out: Path, priority: int)
     # the record's writer thread holds the GIL for up to the switch interval (5 ms by
     # default: 13 overruns in 3 s at 1 kHz); 0.1 ms hands it back to the loop in time
     sys.setswitchinterval(1e-4)
-    host = LoopHost(params, drives, PeriodClock(round(1e9 / rate)), writer.put, drives.point)
+    host = LoopHost(params, drives, PeriodClock(round(1e9 / rate)), writer.put, point)
     try:
         summary, series = host.run(Progress("run", args.quiet))
     finally:
         writer.close()
         bag.close()
-    summary["cell"].update({"timing": "realtime (the loop's own clock)",
+    summary["cell"].update({"timing": "realtime (the loop's own clock)", "driver": driver,
                             "priority": priority, "notes": notes})
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    sim.write_csv(str(out / "timeseries.csv"), series)
-    if args.plot:
-        from . import plots
-        plots.run_figures(series, summary, out)
-    report(args, summary, "run", out)
-    if summary["result"] != "ok":  # after the summary: it says what was measured
-        raise LostControl(f"the run did not end as planned: {summary['result']}")
+    write_run(args, summary, series, "run", out)

@@ -280,9 +280,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "each period on the wall clock (as ros2_control hosts hardware)")
     sp.add_argument("--single-process", action="store_true",
                     help="the same as --processes single")
-    sp.add_argument("--driver", choices=("sim", "external"), default="sim",
-                    help="sim (default): the simulated plant_node; external: no plant, wait "
-                    "for a drive driver (realtime; docs/drivers.md)")
+    sp.add_argument("--driver", default="sim", metavar="SPEC",
+                    help="sim (default): the simulated drives; external: no plant, wait for a "
+                    "drive driver (realtime; docs/drivers.md); a name registered under "
+                    "pmech_ros.drives or pkg.module:Class: that DriveHardware in the loop's "
+                    "own thread (implies --processes loop)")
     sp.add_argument("--driver-node", default="drive_driver", metavar="NAME",
                     help="--driver external: the driver's node name (a lifecycle node, "
                     "started unconfigured; default drive_driver)")

@@ -80,15 +80,8 @@ def simulate(args: argparse.Namespace) -> None:
     finally:
         if writer is not None:
             writer.close()
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    sim.write_csv(str(out / "timeseries.csv"), series)
-    if args.plot:
-        from . import plots
-        plots.run_figures(series, summary, out)
-    report(args, summary, "simulate", out)
-    if faults and summary["result"] != "ok":  # as `pmech run`: a stop is no normal result
-        from .common import LostControl
-        raise LostControl(f"the run did not end as planned: {summary['result']}")
+    # with a fault, as `pmech run`: a stop is no normal result (exit 3)
+    write_run(args, summary, series, "simulate", out, fail=bool(faults))
 
 
 class joint_states_bag:  # noqa: N801 (used as a function: a writer for simulate's steps)
@@ -176,6 +169,22 @@ def summary_text(s: dict[str, Any], what: str, out: Path) -> str:
         lines.append(f"  RESULT           {s['result']}")
     lines.append(f"  files            {out / 'summary.json'}, {out / 'timeseries.csv'}")
     return "\n".join(lines)
+
+
+def write_run(args: argparse.Namespace, summary: dict[str, Any], series: Any, what: str,
+              out: Path, fail: bool = True) -> None:
+    """A run's files (summary.json, timeseries.csv, with --plot the figures) and its report;
+    then, with ``fail``, exit 3 unless it ended ok (after the summary: it says what was
+    measured)."""
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    sim.write_csv(str(out / "timeseries.csv"), series)
+    if args.plot:
+        from . import plots
+        plots.run_figures(series, summary, out)
+    report(args, summary, what, out)
+    if fail and summary["result"] != "ok":
+        from .common import LostControl
+        raise LostControl(f"the run did not end as planned: {summary['result']}")
 
 
 def report(args: argparse.Namespace, summary: dict[str, Any], what: str, out: Path) -> None:

@@ -29,8 +29,8 @@ from typing import Any
 
 from .cell_spec import (LOOP, MANAGED, NodeSpec, cell, common_ros_args, joint_state_listeners,
                         node_specific)
-from .common import Interrupted, LostControl, UsageError, config_paths
-from .offline import Progress, prepare_out, report, sim_params
+from .common import Interrupted, UsageError, config_paths
+from .offline import Progress, prepare_out, sim_params, write_run
 from ..core import cell as stops_policy
 from ..core import simulation as sim
 from ..core import trajectory as traj
@@ -86,7 +86,10 @@ def driver_stall_s(rate_hz: float) -> float:
 
 
 def layout_of(args: argparse.Namespace) -> str:
-    """composed (default), separate or single (--single-process is --processes single)."""
+    """composed (default), separate, single (--single-process is --processes single) or
+    loop (also implied by in-process drives: --driver NAME or pkg.module:Class)."""
+    if driver_of(args) not in ("sim", "external"):
+        return "loop"
     return "single" if getattr(args, "single_process", False) else \
         getattr(args, "processes", None) or "composed"
 
@@ -464,6 +467,11 @@ def cmd_run(args: argparse.Namespace) -> None:
                   "often enough for the deadline monitor to stop the job; --realtime-priority "
                   "50, and the driver's realtime_priority, hold 1 kHz on 2 cores "
                   "(docs/drivers.md)", file=sys.stderr, flush=True)
+    if driver_of(args) not in ("sim", "external"):
+        from ..drivers.registry import is_hardware_spec
+        if not is_hardware_spec(driver_of(args)):
+            raise UsageError(f"--driver {driver_of(args)}: not sim, external, a name "
+                             "registered under pmech_ros.drives or pkg.module:Class")
     if layout_of(args) == "loop" and driver_of(args) == "external":
         raise UsageError("--processes loop hosts the drives in the loop's thread: --driver "
                          "sim (an external driver is another process: composed or separate)")
@@ -473,7 +481,7 @@ def cmd_run(args: argparse.Namespace) -> None:
         shutil.rmtree(out / "bag")  # --force was given
     if layout_of(args) == "loop":
         from .loop_run import run_loop
-        run_loop(args, params, out, loop_priority(args))
+        run_loop(args, params, out, loop_priority(args), driver_of(args))
         return
     loop_law = traj.from_params(params)
     n_steps, dt = sim.steps_for(params, loop_law)
@@ -560,11 +568,4 @@ def cmd_run(args: argparse.Namespace) -> None:
         summary["result"] = faults[0]["reason"]  # "FAULT: why"
     elif ended:
         summary["result"] = f"stopped: {ended}"
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    sim.write_csv(str(out / "timeseries.csv"), series)
-    if args.plot:
-        from . import plots
-        plots.run_figures(series, summary, out)
-    report(args, summary, "run", out)
-    if summary["result"] != "ok":  # after the summary: it says what was measured
-        raise LostControl(f"the run did not end as planned: {summary['result']}")
+    write_run(args, summary, series, "run", out)

@@ -323,6 +323,17 @@ class LaserCommand:
 ZERO = (0.0, 0.0)
 
 
+def _one_status(data: bytes, what: str) -> tuple[int, cdr.StatusData]:
+    """A DiagnosticArray layout's stamp and its one status; BadMessage otherwise."""
+    try:
+        stamp, statuses = cdr.decode_status(data)
+    except ValueError as e:
+        raise BadMessage(f"malformed {what}: {e}") from None
+    if len(statuses) != 1:
+        raise BadMessage(f"{what} with {len(statuses)} statuses")
+    return stamp, statuses[0]
+
+
 @dataclass(frozen=True)
 class SupervisorState:
     """``supervisor/state``: who drives at step k, the blend and the conditioning."""
@@ -343,13 +354,7 @@ class SupervisorState:
 
     @classmethod
     def decode(cls, data: bytes, rate_hz: float) -> SupervisorState:
-        try:
-            stamp, statuses = cdr.decode_status(data)
-        except ValueError as e:
-            raise BadMessage(f"malformed supervisor state: {e}") from None
-        if len(statuses) != 1:
-            raise BadMessage(f"supervisor state with {len(statuses)} statuses")
-        st = statuses[0]
+        stamp, st = _one_status(data, "supervisor state")
         values = dict(st.values)
         try:
             blend, main_sigma, aux_sigma = (float(values[n]) for n in
@@ -408,13 +413,7 @@ class StopReport:
 
     @classmethod
     def decode(cls, data: bytes, rate_hz: float) -> StopReport:
-        try:
-            stamp, statuses = cdr.decode_status(data)
-        except ValueError as e:
-            raise BadMessage(f"malformed stop report: {e}") from None
-        if len(statuses) != 1:
-            raise BadMessage(f"stop report with {len(statuses)} statuses")
-        st = statuses[0]
+        stamp, st = _one_status(data, "stop report")
         if st.message not in POLICY:
             raise BadMessage(f"stop report: unknown cause {st.message!r}")
         values = dict(st.values)

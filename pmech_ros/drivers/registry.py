@@ -1,0 +1,56 @@
+"""Which ``DriveHardware`` the loop's thread hosts (`pmech run --driver SPEC`): ``sim`` (the
+simulated mechanism), a name registered under the entry-point group ``pmech_ros.drives`` (a
+vendor's package declares ``[options.entry_points] pmech_ros.drives = name = pkg.mod:Class``),
+or ``pkg.module:Class`` directly. The class is built with the run's ``Params``."""
+
+from __future__ import annotations
+
+import importlib
+from importlib.metadata import entry_points
+from typing import Any
+
+from ..core.params import Params
+from .hardware import DriveHardware
+
+GROUP = "pmech_ros.drives"
+BUILT_IN = {"sim": "pmech_ros.drivers.simulated:SimulatedDrives"}
+
+
+def registered() -> dict[str, str]:
+    """Every name this installation knows: the built-in ones and the group's."""
+    out = dict(BUILT_IN)
+    out.update({ep.name: ep.value for ep in entry_points(group=GROUP)})
+    return out
+
+
+def is_hardware_spec(spec: str) -> bool:
+    """A spec that names in-process drives (not ``external``, the DDS driver)."""
+    return spec != "external" and (spec in registered() or ":" in spec)
+
+
+def _class_of(target: str) -> Any:
+    module, _, name = target.partition(":")
+    if not module or not name:
+        raise ValueError(f"--driver {target}: expected pkg.module:Class")
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as e:
+        raise ValueError(f"--driver {target}: cannot import {module} ({e})") from None
+    cls = getattr(mod, name, None)
+    if cls is None:
+        raise ValueError(f"--driver {target}: {module} has no {name}")
+    return cls
+
+
+def load(spec: str, params: Params) -> DriveHardware:
+    """The hardware for ``spec``, built; ValueError naming what is wrong."""
+    names = registered()
+    target = names.get(spec, spec)
+    if ":" not in target:
+        raise ValueError(f"--driver {spec}: not sim, external, a registered name "
+                         f"({', '.join(sorted(names))}) or pkg.module:Class")
+    cls = _class_of(target)
+    if not (isinstance(cls, type) and issubclass(cls, DriveHardware)):
+        raise ValueError(f"--driver {spec}: {target} is not a DriveHardware "
+                         "(pmech_ros/drivers/hardware.py)")
+    return cls(params)
