@@ -10,6 +10,7 @@ a SIGKILL loses at most that much.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import sys
@@ -291,3 +292,36 @@ def metadata_dict(parts: list[FilePart], topics: list[Any], per_part: bool = Fal
 def write_metadata_yaml(directory: Path, meta: dict[str, Any]) -> None:
     with open(Path(directory) / "metadata.yaml", "w") as f:
         yaml.safe_dump(meta, f, sort_keys=False)
+
+
+class JointStatesBag:
+    """The plant's ``joint_states`` and ``output_point`` of an offline run, as the cell's
+    recorder writes them (stamps k / rate, log time = stamp): `pmech identify`, `pmech plot`
+    and `ros2 bag` read it like a cell's bag."""
+
+    def __init__(self, directory: Path, params: Any):
+        import shutil
+
+        from ..interfaces.contract import FRAME, TOPICS
+        if directory.exists():
+            shutil.rmtree(directory)  # prepare_out checked --force for the folder
+        self.rate = float(params.simulation.rate_hz)
+        self.bag = BagWriter(directory)
+        for name in ("joint_states", "output_point"):
+            self.bag.add_topic(f"/{name}", TOPICS[name].type)
+        self.params = params
+        self.frame = FRAME
+
+    def sample(self, k: int, js: Any) -> None:
+        from ..interfaces import cdr
+        from ..interfaces.layouts import JointStates
+        from ..interfaces.stamps import ns_of_step
+        t = ns_of_step(k, self.rate)
+        self.bag.write("/joint_states", JointStates(k, js.q, js.q_dot, js.phi, js.phi_dot,
+                                                    js.effort_main, js.effort_aux
+                                                    ).encode(self.rate), t)
+        self.bag.write("/output_point", cdr.encode_point(t, self.frame, float(js.x[0]),
+                                                         float(js.x[1])), t)
+
+    def close(self) -> None:
+        self.bag.close({"pmech_params": json.dumps(self.params.flat())})

@@ -49,8 +49,8 @@ def one_run(duration_s: float, record: bool) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as d:
         writer = bag = None
         if record:
-            from ..cli.offline import joint_states_bag
-            bag = joint_states_bag(Path(d) / "bag", params)
+            from ..bag.writer import JointStatesBag
+            bag = JointStatesBag(Path(d) / "bag", params)
             writer = RecordWriter(bag.sample)
         tame_gc()
         host = LoopHost(params, drives, PeriodClock(round(1e9 / RATE_HZ)),

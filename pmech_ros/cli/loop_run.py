@@ -48,7 +48,8 @@ def run_loop(args: argparse.Namespace, params: Params, out: Path, priority: int,
     from ..rt.env import tame_gc
     from ..rt.periodic import PeriodClock
     from .common import UsageError
-    from .offline import Progress, joint_states_bag, write_run
+    from ..bag.writer import JointStatesBag
+    from .offline import Progress, write_run
     rate = float(params.simulation.rate_hz)
     try:
         drives = registry.load(driver, params)
@@ -56,7 +57,7 @@ def run_loop(args: argparse.Namespace, params: Params, out: Path, priority: int,
         raise UsageError(str(e)) from None
     # the true point where the hardware knows it (a simulation), else the encoders' estimate
     point = getattr(drives, "point", None)
-    bag = joint_states_bag(out / "bag", params)
+    bag = JointStatesBag(out / "bag", params)
     writer = RecordWriter(bag.sample)
     notes = [n for n in (realtime(priority), lock_memory()) if n]
     for note in notes:

@@ -67,7 +67,8 @@ def simulate(args: argparse.Namespace) -> None:
     out = prepare_out(args.out, args.force, ("summary.json", "timeseries.csv"))
     writer = None
     if getattr(args, "bag", False):
-        writer = joint_states_bag(out / "bag", p)
+        from ..bag.writer import JointStatesBag
+        writer = JointStatesBag(out / "bag", p)
     faults = getattr(args, "fault", None) or []
     try:
         if faults:  # the realtime cell's rules on a virtual clock (core/faults.py)
@@ -82,40 +83,6 @@ def simulate(args: argparse.Namespace) -> None:
             writer.close()
     # with a fault, as `pmech run`: a stop is no normal result (exit 3)
     write_run(args, summary, series, "simulate", out, fail=bool(faults))
-
-
-class joint_states_bag:  # noqa: N801 (used as a function: a writer for simulate's steps)
-    """The plant's ``joint_states`` and ``output_point`` of an offline run, as the cell's
-    recorder writes them (stamps k / rate, log time = stamp): `pmech identify`, `pmech plot`
-    and `ros2 bag` read it like a cell's bag."""
-
-    def __init__(self, directory: Path, params: Any):
-        import shutil
-
-        from ..bag.writer import BagWriter
-        from ..interfaces.contract import FRAME, TOPICS
-        if directory.exists():
-            shutil.rmtree(directory)  # prepare_out checked --force for the folder
-        self.rate = float(params.simulation.rate_hz)
-        self.bag = BagWriter(directory)
-        for name in ("joint_states", "output_point"):
-            self.bag.add_topic(f"/{name}", TOPICS[name].type)
-        self.params = params
-        self.frame = FRAME
-
-    def sample(self, k: int, js: Any) -> None:
-        from ..interfaces import cdr
-        from ..interfaces.layouts import JointStates
-        from ..interfaces.stamps import ns_of_step
-        t = ns_of_step(k, self.rate)
-        self.bag.write("/joint_states", JointStates(k, js.q, js.q_dot, js.phi, js.phi_dot,
-                                                    js.effort_main, js.effort_aux
-                                                    ).encode(self.rate), t)
-        self.bag.write("/output_point", cdr.encode_point(t, self.frame, float(js.x[0]),
-                                                         float(js.x[1])), t)
-
-    def close(self) -> None:
-        self.bag.close({"pmech_params": json.dumps(self.params.flat())})
 
 
 SUMMARY_KEYS = ("working_mode", "strategy", "rate_hz", "duration_s", "steps",
