@@ -223,8 +223,8 @@ class Cell:
 # watchdog; a stop at rest reported from this long before the launcher saw it counts
 DEATH_SEEN_S = 0.5
 # and waits this long for the stop to reach rest (the policy's bound is 0.4 s from the
-# paper's speed; the rest is the report's way here on a loaded host)
-REST_WAIT_S = 5.0
+# paper's speed; the rest is for a loaded host, whose realtime plant falls behind the wall)
+REST_WAIT_S = 10.0
 
 
 def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
