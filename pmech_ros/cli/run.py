@@ -274,9 +274,16 @@ def run_multi(args: argparse.Namespace, params: Params, out: Path, n_steps: int
                     cell.stop(list(cell.procs))
                     raise RuntimeError(f"{name} died (exit code {code}):\n{cell.tail(name)}")
                 died = (name, code, time.monotonic())
-                print(f"pmech run: {name} died (exit code {code}): the drive side stops the "
-                      "mechanism (docs/cell.md#safety); waiting for it to be at rest",
-                      file=sys.stderr, flush=True)
+                if params.realtime:
+                    print(f"pmech run: {name} died (exit code {code}): the drive side stops "
+                          "the mechanism (docs/cell.md#safety); waiting for it to be at rest",
+                          file=sys.stderr, flush=True)
+            if died is not None and not params.realtime:
+                # a lockstep plant steps only on its command: nothing moves from here on
+                dead_note = (f"{died[0]} died (exit code {died[1]}); lockstep: the simulated "
+                             "plant waits for its commands, the mechanism stands where it was")
+                print(f"pmech run: {dead_note}", file=sys.stderr, flush=True)
+                break
             if died is not None:
                 rest = manager.at_rest_since(died[2] - DEATH_SEEN_S)
                 if rest is not None or time.monotonic() - died[2] > REST_WAIT_S:
