@@ -31,7 +31,6 @@ from .cell_spec import (LOOP, MANAGED, NodeSpec, cell, common_ros_args, joint_st
                         node_specific)
 from .common import Interrupted, UsageError, config_paths
 from .offline import Progress, prepare_out, sim_params, write_run
-from ..core import cell as stops_policy
 from ..core import simulation as sim
 from ..core import trajectory as traj
 from ..core.kinematics import Geometry
@@ -438,17 +437,6 @@ def run_single(args: argparse.Namespace, params: Params, out: Path) -> None:
         rclpy.shutdown()
 
 
-def plant_stop_record(stop: dict[str, Any]) -> StopRecord:
-    """The plant's stats file's ``stop`` as a typed record."""
-    cause = stop.get("cause", stops_policy.DEADLINE)
-    return StopRecord("plant_node", cause, stops_policy.POLICY[cause].stop, stop["reason"],
-                      bool(stop["lost_control"]), int(stop["step"]), float(stop["t_s"]),
-                      (float(stop["start_x"][0]), float(stop["start_x"][1])),
-                      stop["at_rest_step"] is not None, stop["at_rest_step"], stop["time_s"],
-                      stop["distance_m"], float(stop["peak_torque_nm"]),
-                      float(stop["drift_m"]), True, stop.get("decided_step"))
-
-
 def _sigterm(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt  # stop the cell cleanly, as on Ctrl-C
 
@@ -561,7 +549,7 @@ def cmd_run(args: argparse.Namespace) -> None:
     if plant_stop:
         # the drives' own quick stop: its figures from the stats file, which, unlike a last
         # report on the wire, the end of the run cannot lose
-        final = plant_stop_record(plant_stop)
+        final = StopRecord.from_dict({k: v for k, v in plant_stop.items() if k != "rest_x"})
         stops = sorted([s for s in stops if (s.node, s.decided_step) != (
             final.node, final.decided_step)] + [final], key=lambda r: (r.step, r.node))
     summary["cell"]["stops"] = [s.as_dict() for s in stops]

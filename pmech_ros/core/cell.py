@@ -32,6 +32,7 @@ from typing import Any
 from . import trajectory as traj
 from .control import Reference, Vec2
 from .kinematics import UnreachableError
+from .monitors import DeadlineMonitor
 from .params import Params
 from .scalar import Model
 from .stop import JointBrake, StopTrack
@@ -168,6 +169,17 @@ def drive_stale_steps(params: Params) -> int:
     """Loop periods without a new command after which the drives stop by themselves."""
     s, rate = params.supervisor, float(params.simulation.rate_hz)
     return int(round((float(s.watchdog_s) + DRIVE_GRACE_S) * rate))
+
+
+def drives_stop(deadline: DeadlineMonitor, k: int, newest_k: int | None, stale_steps: int,
+                dt: float, stream_watched: bool = True) -> str | None:
+    """Why the drives stop by themselves in period k (None: they do not): the deadline
+    monitor's share of late periods, or (``stream_watched``) no new command for more than
+    ``stale_steps`` (``newest_k``: the step of the newest command they have; None: none)."""
+    why = deadline.step(k, newest_k == k)
+    if why is None and stream_watched and newest_k is not None and k - newest_k > stale_steps:
+        why = f"no command for {(k - newest_k) * dt * 1e3:.0f} ms"
+    return why
 
 
 BEGAN, AT_REST = "began", "at rest"  # a stop's news, each worth a report

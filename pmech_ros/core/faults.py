@@ -116,7 +116,6 @@ class FaultLoop:
         self.rate = float(params.simulation.rate_hz)
         self.faults = Faults(faults, self.dt)
         s = params.supervisor
-        self.watchdog_steps = int(round(float(s.watchdog_s) * self.rate))
         self.window = FollowingErrorWindow(float(s.following_error_m),
                                            arm_steps=int(round(0.5 * self.rate)))
         self.drive_stale = cell.drive_stale_steps(params)
@@ -203,7 +202,7 @@ class FaultLoop:
         """The supervisor's joint brake (its core object carries it, as in the node)."""
         return self.loop.supervisor.stop
 
-    def begin_brake(self, cause: str, reason: str, k: int, js: JointSample) -> None:
+    def begin_brake(self, cause: str, reason: str, k: int) -> None:
         # from where the supervisor has it: the last request's measured point
         self.loop.supervisor.begin_stop(cause, reason, k, self.loop.previous_x)
 
@@ -214,14 +213,14 @@ class FaultLoop:
             if not lost:
                 return self.loop.supervisor.step(req, meas)
             self.begin_brake(cell.FOLLOWING_ERROR,
-                             "loss of control: the controller's following-error window", k, js)
+                             "loss of control: the controller's following-error window", k)
         elif self.brake is None:
             # (counted from the start, step 0, when no request ever came)
             age = (k - max(self.last_request_k, 0)) * self.dt
             if age <= float(self.params.supervisor.watchdog_s):
                 return None
             self.begin_brake(cell.CONTROLLER_LOST,
-                             f"torque requests stale for {age * 1e3:.0f} ms", k, js)
+                             f"torque requests stale for {age * 1e3:.0f} ms", k)
         return self.loop.supervisor.stop_command(k, js.q, js.q_dot, js.phi, js.phi_dot)[0]
 
     # -- the drives ------------------------------------------------------------------------
@@ -235,10 +234,10 @@ class FaultLoop:
             else:
                 self.newest = (k, sent)
         if self.quick is None:
-            why = self.deadline.step(k, self.newest is not None and self.newest[0] == k)
-            if why is None and self.newest is not None and k - self.newest[0] > \
-                    self.drive_stale and k <= self.loop.n_steps:
-                why = f"no command for {(k - self.newest[0]) * self.dt * 1e3:.0f} ms"
+            # (past the run's end the stream is not watched: the run waits for a stop's rest)
+            why = cell.drives_stop(self.deadline, k, None if self.newest is None else
+                                   self.newest[0], self.drive_stale, self.dt,
+                                   stream_watched=k <= self.loop.n_steps)
             if why is not None:
                 self.quick = cell.BrakeStop(self.params, "plant_node", cell.DEADLINE, why, k,
                                             (float(js.x[0]), float(js.x[1])))

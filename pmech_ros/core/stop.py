@@ -108,14 +108,3 @@ class StopTrack:
         return {"stop step": self.start_k, "stop at rest": self.rest_k is not None,
                 "stop time s": self.time_s(dt), "stop distance m": self.distance_m(),
                 "stop peak torque N m": self.peak_torque_nm, "stop drift m": self.drift_m}
-
-    def as_dict(self, dt: float) -> dict[str, Any]:
-        """For a stats file (JSON: NaN becomes None)."""
-        def finite(v: float) -> float | None:
-            return None if math.isnan(v) else v
-        return {"reason": self.reason, "lost_control": self.lost_control,
-                "step": self.start_k, "t_s": self.start_k * dt, "start_x": list(self.start_x),
-                "at_rest_step": self.rest_k,
-                "rest_x": None if self.rest_x is None else list(self.rest_x),
-                "time_s": finite(self.time_s(dt)), "distance_m": finite(self.distance_m()),
-                "peak_torque_nm": self.peak_torque_nm, "drift_m": self.drift_m}

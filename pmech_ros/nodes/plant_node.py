@@ -263,11 +263,8 @@ class PlantNode(ManagedNode):
         STEP_END.flush()  # a command that did not come in time: the record goes out now
         if self.active and not self.guard.latch.faulted and self.quick_stop is None:
             newest = self.inbox.newest
-            why = self.deadline.step(self.k, newest is not None and newest[0] == self.k)
-            if why is None and newest is not None and \
-                    self.k - newest[0] > self.guard.watchdog_steps:
-                # the command stream stopped (the supervisor is lost): stop by ourselves
-                why = f"no command for {(self.k - newest[0]) * self.dt * 1e3:.0f} ms"
+            why = cell.drives_stop(self.deadline, self.k, None if newest is None else newest[0],
+                                   self.guard.watchdog_steps, self.dt)
             if why is not None:
                 self.begin_quick_stop(why)
         self.advance(self.current_command())
@@ -349,9 +346,14 @@ class PlantNode(ManagedNode):
                 "rejected": dict(self.rejected),
                 "clipped_commands": self.clipped, "fault": self.guard.latch.reason,
                 "end_stops": self.core.end_stops,
-                "stop": None if self.quick_stop is None else
-                {**self.quick_stop.track.as_dict(self.dt), "cause": self.quick_stop.cause,
-                 "decided_step": self.quick_stop.decided_k}}
+                "stop": None if self.quick_stop is None else self.stop_figures()}
+
+    def stop_figures(self) -> dict[str, Any]:
+        """The quick stop's typed record (core/cell.py), and where it came to rest."""
+        assert self.quick_stop is not None
+        rest = self.quick_stop.track.rest_x
+        return {**self.quick_stop.record().as_dict(),
+                "rest_x": None if rest is None else list(rest)}
 
     def write_stats(self) -> None:
         path = self.own.stats_file
