@@ -138,6 +138,12 @@ class Supervisor:
         return Command(k * stop.dt, main, aux, HOLD if stop.at_rest else STOP, 0.0, 0.0,
                        0.0), news
 
+    @property
+    def awaits_rearm(self) -> bool:
+        """In FAULT, or in the stop of a lost controller: what only a re-arm ends."""
+        return self.latch.faulted or (self.stop is not None and
+                                      self.stop.cause == cell.CONTROLLER_LOST)
+
     def rearm(self, graph: GraphView, request_age_s: float | None) -> tuple[bool, str]:
         """Leave FAULT, or the stop of a lost controller, if requests are fresh and one
         commander speaks; torque then ramps in."""

@@ -77,8 +77,7 @@ class SupervisorNode(ManagedNode):
         self.request_topic = self.subscribe_joints("torque_request", self.on_request).topic_name
         self.state_topic = self.resolve_topic_name("joint_states")
         self.offer_rearm(lambda: self.core.rearm(self.graph(), self.request_age()),
-                         lambda: self.core.fault is not None or (
-                             self.stop is not None and self.stop.cause == cell.CONTROLLER_LOST))
+                         lambda: self.core.awaits_rearm)
         self.offer_stop_reports()
         self.create_timer(0.005, self.watchdog)
         self.create_timer(0.5, self.diagnose)
@@ -105,7 +104,6 @@ class SupervisorNode(ManagedNode):
         self.job_law = law if self.params.trajectory.kind == "job" else None
         self.core = Supervisor(self.params, final_step)
         self.model = self.core.model
-        self.stop_from_states = self.realtime  # see begin_stop
         s = self.params.supervisor
         # the drives' deadline as their effort echo shows it (realtime, when asked for): armed
         # as the plant's is, once a window is within the limit or after 2 s
@@ -118,6 +116,16 @@ class SupervisorNode(ManagedNode):
     def stop(self) -> BrakeStop | None:
         """The joint brake in progress or holding (the core's)."""
         return self.core.stop
+
+    @property
+    def stop_from_states(self) -> bool:
+        """Is the stop answered from the plant's joint states? Realtime, or the controller
+        lost: yes (one hop, no controller needed). Lockstep otherwise: from the requests'
+        measurement, so the plant still waits for the controller and the run stays
+        deterministic (answering the states directly let the plant run ahead of the
+        controller, whose dropped steps then held the recorder's progress: a deadlock)."""
+        return self.realtime or (self.stop is not None and
+                                 self.stop.cause == cell.CONTROLLER_LOST)
 
     def activate_node(self) -> None:
         if self.echo is not None:
@@ -158,12 +166,6 @@ class SupervisorNode(ManagedNode):
                                    "holds")
             self.report_stop(stop.record())
             self.diagnose()
-        # realtime, or the controller lost: from the plant's joint states (one hop, no
-        # controller needed). Lockstep otherwise: from the requests' measurement, so the
-        # plant still waits for the controller and the run stays deterministic (answering
-        # the states directly let the plant run ahead of the controller, whose dropped
-        # steps then held the recorder's progress: a deadlock)
-        self.stop_from_states = self.realtime or cause == cell.CONTROLLER_LOST
         if self.stop_from_states:
             self.listen_to_states()
         if in_step:
@@ -273,12 +275,12 @@ class SupervisorNode(ManagedNode):
 
     def stop_command(self, k: int, q: Vec2, q_dot: Vec2, phi: Vec2, phi_dot: Vec2) -> Command:
         cmd, news = self.core.stop_command(k, q, q_dot, phi, phi_dot)
+        stop = self.core.stop
+        assert stop is not None
         if news:  # its first step, or at rest: the typed report
-            assert self.core.stop is not None
-            self.report_stop(self.core.stop.record())
+            self.report_stop(stop.record())
         if news == cell.AT_REST:
-            track = self.core.stop.track if self.core.stop else None
-            assert track is not None
+            track = stop.track
             self.get_logger().info(f"at rest at step {k}, {track.time_s(self.dt):.3f} s and "
                                    f"{track.distance_m() * 1e3:.1f} mm after the stop began, "
                                    f"peak torque {track.peak_torque_nm:.2f} N m: holding")
