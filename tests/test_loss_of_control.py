@@ -90,8 +90,11 @@ def test_missed_deadlines_make_the_drives_stop_by_themselves(tmp_path):
     assert "STOP: " in out and "at rest at step" in out
     # A host too slow for four processes at 200 Hz never keeps the deadlines in the first
     # 2 s: the drives stop by themselves all the same (checked above), with that reason,
-    # before the SIGSTOP and maybe from rest. Otherwise the stop was the SIGSTOP's, mid-run.
-    if "never within" not in s["reason"]:
+    # before the SIGSTOP and maybe from rest. So may a host that starved the controller
+    # first: the supervisor's own stop (a named one, in its log) had brought the mechanism
+    # to rest before the SIGSTOP. Otherwise the stop was the SIGSTOP's, mid-run.
+    stopped_before = any("controlled stop from step" in ln for ln in why["supervisor_node"])
+    if "never within" not in s["reason"] and not stopped_before:
         assert s["distance_m"] > 0, (s, why)
 
 
