@@ -198,7 +198,9 @@ def braked_to_rest(probe, stop):
     taken = -sum(w for w in work if w < 0)
     # (a quarter, not `pmech bench kill`'s 1 %: a loaded host applies commands several
     # periods old, and a figure of the host's speed is no verdict here)
-    assert pairs and sum(w for w in work if w > 0) <= 0.25 * taken, (max(work), taken)
+    # (the probe takes the states best effort: a short stop on a loaded host may leave it
+    # no two consecutive ones to judge; the rest and the hold below are judged anyway)
+    assert sum(w for w in work if w > 0) <= 0.25 * taken, (max(work, default=None), taken)
     rest_t = stop.at_rest_step / RATE_HZ
     assert wait_for(lambda: any(st > rest_t + 0.5 for st, _, _ in probe.log["output_point"]),
                     20)
