@@ -1,6 +1,7 @@
 """`ros2 launch pmech_ros cell.launch.py [config:=paper.yaml] [namespace:=cell_a]
 [timing:=lockstep|realtime] [out:=out/launch] [set:="dynamics.mass=5 ..."]
-[processes:=composed|separate] [driver:=sim|external] [driver_node:=drive_driver]
+[processes:=composed|separate] [driver:=sim|topic|canopen|NAME|pkg.module:Class]
+[driver_node:=drive_driver]
 [loop_cpus:=auto|none|LIST] [markers:=false|true] [job_queue:=false|true]`
 
 The same cell as `pmech run`: the same processes, executables, parameters, namespace and
@@ -17,9 +18,12 @@ process); separate, launch_ros's lifecycle events do the same: configure the sup
 activate it, then configure and activate the plant (which starts the run).
 `ros2 lifecycle set /supervisor_node deactivate` is then the controlled stop.
 
-``driver:=external`` (realtime): no plant; a drive driver (``driver_node``, a lifecycle node
-started unconfigured by its vendor's launch) stands in for it, and the lifecycle_manager
-brings it up after the cell, in either layout (as `pmech run --driver external`).
+``driver:=topic`` (realtime; ``external`` is its former name): no plant; a drive driver
+(``driver_node``, a lifecycle node started unconfigured by its vendor's launch) stands in for
+it, and the lifecycle_manager brings it up after the cell, in either layout (as `pmech run
+--driver topic`). ``driver:=canopen``, a name registered under ``pmech_ros.drives`` or
+``pkg.module:Class``: the drives in the loop's own thread, one process (as `pmech run
+--driver canopen`: read -> control -> write each period, the record written to ``out``).
 
 ``markers:=true`` adds the RViz markers node (markers_node) to the cell. ``job_queue:=true``
 starts the job queue (`pmech job --serve`, the console script job_queue_node) instead of
@@ -28,7 +32,8 @@ launch's config, overrides, timing and namespace, each job's record under ``out`
 """
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.actions import (DeclareLaunchArgument, EmitEvent, ExecuteProcess, OpaqueFunction,
+                            RegisterEventHandler)
 from launch.events import matches_action
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import LifecycleNode, Node
@@ -43,8 +48,9 @@ ARGUMENTS = {
     "out": ("out/launch", "folder for the bag and the plant's statistics"),
     "set": ("", "parameter overrides KEY=VALUE, space separated (as pmech --set)"),
     "processes": ("composed", "composed (the loop's nodes in one process) or separate"),
-    "driver": ("sim", "sim (plant_node) or external (a drive driver stands in for it)"),
-    "driver_node": ("drive_driver", "driver:=external: the driver's node name"),
+    "driver": ("sim", "sim (plant_node), topic (a drive driver node stands in for it), or "
+               "in-process drives: canopen, a registered name, pkg.module:Class"),
+    "driver_node": ("drive_driver", "driver:=topic: the driver's node name"),
     "loop_cpus": ("auto", "CPUs of the loop's process(es) (taskset -c list; the others get "
                   "the rest); none or auto: not pinned (pmech run pins a FIFO loop)"),
     "markers": ("false", "true: also the RViz markers node (visualization_msgs)"),
@@ -76,12 +82,19 @@ def nodes(context, *args, **kwargs):
                  *(["--namespace", arg("namespace")] if arg("namespace") else [])]
         return [Node(package="pmech_ros", executable="job_queue_node", output="screen",
                      arguments=queue)]
+    from pmech_ros.drivers.registry import TOPIC_ALIASES, is_hardware_spec
+    # drives in the loop's thread: one process, no nodes
+    if arg("driver") != "sim" and is_hardware_spec(arg("driver")):
+        return [ExecuteProcess(output="screen", cmd=[
+            "pmech", "run", "--config", str(config), "--driver", arg("driver"), "--out",
+            str(Path(arg("out")).resolve()), "--force", "--quiet",
+            *(a for item in sets for a in ("--set", item))])]
     params = P.override(P.load_file(config), **{"simulation.timing": arg("timing")})
     out = Path(arg("out")).resolve()
     out.mkdir(parents=True, exist_ok=True)
     actions, managed = [], {}
     layout = arg("processes")
-    external = arg("driver") == "external"
+    external = arg("driver") in TOPIC_ALIASES
     specs = cell(config, params, out, sets, arg("namespace"), layout=layout,
                  driver=arg("driver"))
     # as pmech run places them (pmech_ros/rt/affinity.py), with taskset as each one's prefix

@@ -1,6 +1,6 @@
 """A drive driver in place of plant_node: `pmech check-driver` against the
 template (every check passes) and against drivers broken on purpose (each is named by the
-check it fails), and `pmech run --driver external` against the template, also when the driver
+check it fails), and `pmech run --driver topic` against the template, also when the driver
 is too slow. Real processes, each test its own domain."""
 
 import json
@@ -153,7 +153,7 @@ def run_external(domain, out, *extra, driver_kind=None, rate=EXTERNAL_HZ):
     try:
         assert wait_for(lambda: True, 0.5)
         r = pmech(domain, "run", "--config", CONFIG, "--mode", "realtime", "--driver",
-                  "external", "--rate", str(rate), "--out", str(out), "--quiet", *extra,
+                  "topic", "--rate", str(rate), "--out", str(out), "--quiet", *extra,
                   timeout=120)
         log = stop(driver)
     finally:
@@ -174,7 +174,7 @@ def test_the_cell_runs_against_an_external_driver(tmp_path):
     assert echo["on time"] > 0 and echo["unmatched"] == 0, echo
     assert "deactivated (drives torque-free) and cleaned up" in r.stderr, r.stderr
     assert "drives enabled at step 0" in log, log
-    assert "--driver external at normal scheduling" in r.stderr  # the advice: FIFO
+    assert "--driver topic at normal scheduling" in r.stderr  # the advice: FIFO
     # the loop's own topics are taken here only (nodes/intra.py): no DDS copy comes back
     container = (tmp_path / "run" / "logs" / "loop_container.log").read_text()
     assert "no DDS subscription: /reference_horizon, /torque_request" in container, container
@@ -242,7 +242,7 @@ def test_the_driver_goes_torque_free_when_the_loop_process_is_killed(tmp_path):
         cpus = os.sched_getaffinity(0)
         pinned = ["--loop-cpus", str(max(cpus))] if i == 0 and len(cpus) >= 2 else []
         cell = subprocess.Popen([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
-                                 CONFIG, "--mode", "realtime", "--driver", "external", "--out",
+                                 CONFIG, "--mode", "realtime", "--driver", "topic", "--out",
                                  str(out), "--quiet", *MONITORS_OFF_SET, *pinned], cwd=ROOT,
                                 env=ros_env(domain), stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)

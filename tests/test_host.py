@@ -147,13 +147,13 @@ def test_pmech_run_with_the_drives_in_the_loop_thread(tmp_path):
     assert len(states["t"]) == loop["periods"]
     bad = subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
                           str(PAPER), "--out", str(tmp_path / "x"), "--processes", "loop",
-                          "--driver", "external", "--mode", "realtime"], cwd=ROOT,
+                          "--driver", "topic", "--mode", "realtime"], cwd=ROOT,
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--processes loop hosts the drives" in bad.stderr
     unknown = subprocess.run([sys.executable, "-m", "pmech_ros.cli.main", "run", "--config",
                               str(PAPER), "--out", str(tmp_path / "y"), "--driver", "nosuch"],
                              cwd=ROOT, capture_output=True, text=True, timeout=60)
-    assert unknown.returncode == 2 and "--driver nosuch: not sim, external" in unknown.stderr
+    assert unknown.returncode == 2 and "--driver nosuch: not sim, topic" in unknown.stderr
     assert "Traceback" not in unknown.stderr
 
 

@@ -35,6 +35,10 @@ class EmitEvent(Recorded):
     pass
 
 
+class ExecuteProcess(Recorded):
+    """launch's (jazzy): cmd= the command line, output= where it goes."""
+
+
 class RegisterEventHandler(Recorded):
     pass
 
@@ -63,6 +67,7 @@ def stub_modules(values):
     mods["launch.actions"].DeclareLaunchArgument = Recorded
     mods["launch.actions"].OpaqueFunction = Recorded
     mods["launch.actions"].EmitEvent = EmitEvent
+    mods["launch.actions"].ExecuteProcess = ExecuteProcess
     mods["launch.actions"].RegisterEventHandler = RegisterEventHandler
     mods["launch.events"].matches_action = lambda action: action  # the matcher names it
     mods["launch.substitutions"].LaunchConfiguration = LaunchConfiguration
@@ -153,22 +158,24 @@ def test_the_launch_file_starts_what_pmech_run_starts(monkeypatch, tmp_path, lay
         assert container[1][0] == "trajectory_node" and "autostart:=false" in container[1]
 
 
-@pytest.mark.parametrize("layout", ["composed", "separate"])
+@pytest.mark.parametrize("layout,name", [("composed", "topic"), ("separate", "topic"),
+                                         ("composed", "external")])
 def test_the_launch_file_with_an_external_driver_starts_what_pmech_run_does(monkeypatch,
-                                                                             tmp_path, layout):
-    """driver:=external: no plant; the lifecycle_manager brings the driver up after the cell,
+                                                                             tmp_path, layout,
+                                                                             name):
+    """driver:=topic (external: its former name): no plant; the lifecycle_manager brings the driver up after the cell,
     in either layout, waiting for every process that listens to joint_states."""
     from pmech_ros.rt.affinity import allowed, cpu_list
     cpus = allowed()
     if len(cpus) < 2:
         pytest.skip("one CPU: nothing to place")
     values = {"config": str(PAPER), "namespace": "", "timing": "realtime",
-              "out": str(tmp_path), "set": "", "processes": layout, "driver": "external",
+              "out": str(tmp_path), "set": "", "processes": layout, "driver": name,
               "driver_node": "vendor_drives", "loop_cpus": str(min(cpus)),
               "markers": "false", "job_queue": "false"}
     _, nodes, events = launched(monkeypatch, values)
     args = argparse.Namespace(config=str(PAPER), namespace="", set=[], processes=layout,
-                              driver="external")
+                              driver=name)
     params = P.override(P.load_file(PAPER), **{"simulation.timing": "realtime"})
     specs = run.cell_spec_of(args, params, tmp_path, 0)
     want = [(s.executable, list(s.arguments), list(s.ros_args)) for s in specs]
@@ -252,3 +259,27 @@ def test_the_launch_file_adds_the_markers_node_or_serves_the_job_queue(monkeypat
     assert parsed.serve and parsed.namespace == "cell_a" and parsed.mode == "lockstep"
     with pytest.raises(ValueError, match="markers:=yes: expected true or false"):
         launched(monkeypatch, dict(values, markers="yes"))
+
+
+@pytest.mark.parametrize("driver", ["canopen", "sim_copy:SimulatedDrives"])
+def test_the_launch_file_hosts_in_process_drives_as_pmech_run_does(monkeypatch, tmp_path,
+                                                                   driver):
+    """driver:=canopen (or any hosted DriveHardware): one process, `pmech run --driver ...`
+    with the launch's config, overrides and output; no ROS node of the cell."""
+    if ":" in driver:  # a vendor's class by its path (importable: registry.is_hardware_spec)
+        driver = "pmech_ros.drivers.simulated:SimulatedDrives"
+    values = {"config": str(PAPER), "namespace": "", "timing": "lockstep",
+              "out": str(tmp_path / "o"), "set": "dynamics.mass=5", "processes": "composed",
+              "driver": driver, "driver_node": "drive_driver", "loop_cpus": "auto",
+              "markers": "false", "job_queue": "false"}
+    _, nodes, others = launched(monkeypatch, values)
+    assert nodes == []
+    (proc,) = others
+    assert isinstance(proc, ExecuteProcess)
+    assert proc.kwargs["cmd"] == ["pmech", "run", "--config", str(PAPER), "--driver", driver,
+                                  "--out", str((tmp_path / "o").resolve()), "--force",
+                                  "--quiet", "--set", "dynamics.mass=5"]
+    # the same command line is one pmech run takes
+    from pmech_ros.cli.main import build_parser
+    args = build_parser().parse_args(proc.kwargs["cmd"][1:])
+    assert run.driver_of(args) == driver and run.layout_of(args) == "loop"

@@ -1,6 +1,6 @@
 """`pmech bench driver`: the cell against a drive driver in its own process: the
 template driver (drivers/driver_node.py, a Python node that answers in ~0.1 ms) and
-`pmech run --driver external`, N runs each way, against the floor of the same two processes
+`pmech run --driver topic`, N runs each way, against the floor of the same two processes
 with nothing to compute (a trivial answerer that sends zero torque for each state) measured
 in the same run. The driver measures the round trip (state out to its command in)."""
 
@@ -70,7 +70,7 @@ def one_run(env: dict[str, str], fifo: int, duration: float, cpus: str = "auto",
         try:
             time.sleep(0.5)
             steal = steal_s()
-            summary = run_cell(env, "--mode", "realtime", "--driver", "external",
+            summary = run_cell(env, "--mode", "realtime", "--driver", "topic",
                                "--duration", str(duration), "--loop-cpus", cpus,
                                *(["--realtime-priority", str(fifo)] if fifo else []),
                                failed_ok=True, keep=keep)

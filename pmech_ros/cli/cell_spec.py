@@ -26,7 +26,7 @@ LOOP = ("trajectory_node", "controller_node", "supervisor_node", "plant_node")
 # controller first: on a joint state from another process the subscriptions of this one are
 # served in the order they were made, and the trajectory's top-up is not on the loop's path
 EXTERNAL_LOOP = ("controller_node", "supervisor_node", "trajectory_node")
-DRIVERS = ("sim", "external")  # plant_node, or a drive driver the cell waits for
+DRIVERS = ("sim", "topic")  # plant_node, or a drive driver node the cell waits for
 # composed (the default), every node its own process, or all of them in the launcher's
 LAYOUTS = ("composed", "separate", "single")
 # lifecycle nodes (nodes/common.py ManagedNode), in activation order: started unconfigured
@@ -110,14 +110,15 @@ def cell(config: Path | Sequence[Path], params: Params, out: Path, sets: list[st
          ) -> list[NodeSpec]:
     """The processes of a cell, the recorder first (it must miss nothing). ``composed``: the
     loop's nodes (LOOP) in one loop_container; ``separate``: every node its own process.
-    ``driver="external"``: no plant (a drive driver stands in for it, started by someone
+    ``driver="topic"`` (or ``external``, its former name): no plant (a drive driver stands in for it, started by someone
     else), the supervisor watches the drives' effort echo. The managed nodes start
     unconfigured either way (a lifecycle manager brings them up)."""
     if layout not in ("composed", "separate"):
         raise ValueError(f"layout {layout!r}: not one of composed, separate")
+    driver = "topic" if driver == "external" else driver
     if driver not in DRIVERS:
         raise ValueError(f"driver {driver!r}: not one of {', '.join(DRIVERS)}")
-    external = driver == "external"
+    external = driver == "topic"
     common = common_ros_args(config, params, [*(sets or []), *(
         ["supervisor.watch_drive_echo=true"] if external else [])], namespace)
     lockstep = params.simulation.timing == "lockstep"

@@ -281,22 +281,23 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--single-process", action="store_true",
                     help="the same as --processes single")
     sp.add_argument("--driver", default="sim", metavar="SPEC",
-                    help="sim (default): the simulated drives; external: no plant, wait for a "
-                    "drive driver (realtime; docs/drivers.md); a name registered under "
-                    "pmech_ros.drives or pkg.module:Class: that DriveHardware in the loop's "
-                    "own thread (implies --processes loop)")
+                    help="sim (default): the simulated drives; topic: no plant, wait for a "
+                    "drive driver node over DDS (realtime; docs/drivers.md; 'external' is "
+                    "the same); canopen: CiA 402 drives over CANopen (can.*); a name "
+                    "registered under pmech_ros.drives or pkg.module:Class: that "
+                    "DriveHardware in the loop's own thread (implies --processes loop)")
     sp.add_argument("--driver-node", default="drive_driver", metavar="NAME",
-                    help="--driver external: the driver's node name (a lifecycle node, "
+                    help="--driver topic: the driver's node name (a lifecycle node, "
                     "started unconfigured; default drive_driver)")
     sp.add_argument("--driver-timeout", type=POSITIVE, default=30.0, metavar="S",
-                    help="--driver external: how long to wait for it (default 30 s)")
+                    help="--driver topic: how long to wait for it (default 30 s)")
     sp.add_argument("--realtime-priority", type=PRIORITY, metavar="N",
                     help="SCHED_FIFO priority of the loop nodes, 0 to 98 (trajectory N-5); 0 "
                     "= normal scheduling (the default; see docs/cell.md, Scheduling)")
     sp.add_argument("--loop-cpus", metavar="LIST",
                     help="CPUs for the loop's process(es), as taskset writes them (1, 0,2, "
                     "2-3); the recorder and the launcher run on the others. 'none': no "
-                    "pinning; default 'auto': the last CPU for --driver external with "
+                    "pinning; default 'auto': the last CPU for --driver topic with "
                     "--realtime-priority, none otherwise")
     sp.add_argument("--plot", action="store_true", help="also draw the figures")
     sp.add_argument("--force", action="store_true", help="overwrite an existing output")

@@ -68,7 +68,10 @@ def cell_spec_of(args: argparse.Namespace, params: Params, out: Path, priority: 
 
 
 def driver_of(args: argparse.Namespace) -> str:
-    return getattr(args, "driver", None) or "sim"
+    """sim, topic (the DDS drive driver; ``external``, its former name, is the same) or a
+    hosted DriveHardware's spec."""
+    spec = getattr(args, "driver", None) or "sim"
+    return "topic" if spec == "external" else spec
 
 
 # a drive driver's cell: no step of the record for this long means the driver has stopped
@@ -87,7 +90,7 @@ def driver_stall_s(rate_hz: float) -> float:
 def layout_of(args: argparse.Namespace) -> str:
     """composed (default), separate, single (--single-process is --processes single) or
     loop (also implied by in-process drives: --driver NAME or pkg.module:Class)."""
-    if driver_of(args) not in ("sim", "external"):
+    if driver_of(args) not in ("sim", "topic"):
         return "loop"
     return "single" if getattr(args, "single_process", False) else \
         getattr(args, "processes", None) or "composed"
@@ -115,7 +118,7 @@ def placement_of(args: argparse.Namespace) -> Placement | None:
     more than one core of 2; and at normal scheduling a pinned loop shares its one CPU with
     whatever else runs there: beside a CPU hog per core it misses more steps pinned than
     free, and may not even stop under control (docs/cell.md, Where the processes run)."""
-    by_default = driver_of(args) == "external" and layout_of(args) == "composed" and \
+    by_default = driver_of(args) == "topic" and layout_of(args) == "composed" and \
         loop_priority(args) > 0
     try:
         return placement(getattr(args, "loop_cpus", None), by_default)
@@ -448,26 +451,26 @@ def cmd_run(args: argparse.Namespace) -> None:
     # 37 s to end; beside a CPU hog past a test's 60 s). The cell must stop on it anyway
     signal.signal(signal.SIGINT, signal.default_int_handler)
     params = run_params(args)
-    if driver_of(args) == "external":
+    if driver_of(args) == "topic":
         if params.simulation.timing != "realtime":
-            raise UsageError("--driver external: a drive driver runs on its own clock; add "
+            raise UsageError("--driver topic: a drive driver runs on its own clock; add "
                              "--mode realtime")
         if layout_of(args) == "single":
-            raise UsageError("--driver external: the driver is another process; use "
+            raise UsageError("--driver topic: the driver is another process; use "
                              "--processes composed or separate")
         if loop_priority(args) == 0:  # (a warning: also with --quiet, which is the bar)
             # docs/drivers.md: at normal scheduling on 2 cores the round trip's p99 is
             # 1.4-2.7 ms, and the deadline monitor may stop the job
-            print("pmech run: --driver external at normal scheduling: commands may come late "
+            print("pmech run: --driver topic at normal scheduling: commands may come late "
                   "often enough for the deadline monitor to stop the job; --realtime-priority "
                   "50, and the driver's realtime_priority, hold 1 kHz on 2 cores "
                   "(docs/drivers.md)", file=sys.stderr, flush=True)
-    if driver_of(args) not in ("sim", "external"):
+    if driver_of(args) not in ("sim", "topic"):
         from ..drivers.registry import is_hardware_spec
         if not is_hardware_spec(driver_of(args)):
-            raise UsageError(f"--driver {driver_of(args)}: not sim, external, a name "
+            raise UsageError(f"--driver {driver_of(args)}: not sim, topic, a name "
                              "registered under pmech_ros.drives or pkg.module:Class")
-    if layout_of(args) == "loop" and driver_of(args) == "external":
+    if layout_of(args) == "loop" and driver_of(args) == "topic":
         raise UsageError("--processes loop hosts the drives in the loop's thread: --driver "
                          "sim (an external driver is another process: composed or separate)")
     placement_of(args)  # a bad --loop-cpus fails before anything starts
@@ -528,7 +531,7 @@ def cmd_run(args: argparse.Namespace) -> None:
                        "namespace": args.namespace or "/", "timing": params.simulation.timing,
                        "cpu_s": cpu, "fifo_dropped": dropped, "killed_in_teardown": hung,
                        "supervisor_faults": faults_from_bag(out / "bag", args.namespace)}
-    if driver_of(args) == "external":
+    if driver_of(args) == "topic":
         # what the drives' effort echo said of each step's command (the supervisor's count);
         # the output point is the controller's estimate from the encoders (no true point)
         echo = node_values_from_bag(out / "bag", "supervisor_node", args.namespace, "echo ")

@@ -9,7 +9,9 @@ drive runs ``Drive`` on the controlwords it receives. Transition numbers are the
 Quick stop on a lost command stream: the drive reacts to a communication error (a missed
 SYNC or RPDO, a lost heartbeat) as object 0x6007 (abort connection option code) says; the
 default here is 3, quick stop, then switch on disabled (quick stop option code 0x605A = 2:
-the drive brakes on its own and then removes the torque at rest).
+the drive brakes on its own and then removes the torque at rest; 6, which the simulated
+drives' EDS sets, holds at rest instead, as the cell's stop policy asks of the drives' own
+stop: core/cell.py POLICY, deadline).
 """
 
 from __future__ import annotations
@@ -159,11 +161,15 @@ class Drive:
     2: disable voltage, 3: quick stop); a quick stop ends with ``at_rest()`` (quick stop
     option 2: then switch on disabled, 12)."""
 
-    def __init__(self, abort_option: int = 3):
+    def __init__(self, abort_option: int = 3, quick_stop_option: int = 2):
         if abort_option not in (0, 1, 2, 3):
             raise Cia402Error(f"0x6007 abort connection option {abort_option}: 0 to 3")
+        if quick_stop_option not in (1, 2, 5, 6):
+            raise Cia402Error(f"0x605A quick stop option {quick_stop_option}: 1, 2 (then "
+                              "switch on disabled), 5 or 6 (then hold in quick stop active)")
         self.state = State.NOT_READY_TO_SWITCH_ON
         self.abort_option = abort_option
+        self.quick_stop_option = quick_stop_option
         self.previous = 0
         self.error_code = 0
         self.transitions: list[int] = [0]
@@ -211,8 +217,14 @@ class Drive:
             self._go(State.QUICK_STOP_ACTIVE, 11)
 
     def at_rest(self) -> None:
-        if self.state is State.QUICK_STOP_ACTIVE:
+        """The quick stop reached rest: options 1, 2 remove the torque (12); 5, 6 hold."""
+        if self.state is State.QUICK_STOP_ACTIVE and self.quick_stop_option in (1, 2):
             self._go(State.SWITCH_ON_DISABLED, 12)
+
+    @property
+    def holding(self) -> bool:
+        """In quick stop active: the drive brakes, or holds at rest, on its own."""
+        return self.state is State.QUICK_STOP_ACTIVE
 
     @property
     def statusword(self) -> int:

@@ -134,6 +134,8 @@ class FaultLoop:
         self.in_flight: tuple[int, Command] | None = None  # late: next period
         self.last_req: Requests | None = None
         self.seen: list[cell.StopRecord] = []  # causes seen by a node that does not carry
+        # the hardware's own stop (a drive's fault, or its own quick stop): cause, track
+        self.hw_stop: tuple[str, StopTrack] | None = None
 
     # -- the controller ------------------------------------------------------------------
     def covered_to(self, k_lost: int) -> int:
@@ -224,8 +226,23 @@ class FaultLoop:
         return self.loop.supervisor.stop_command(k, js.q, js.q_dot, js.phi, js.phi_dot)[0]
 
     # -- the drives ------------------------------------------------------------------------
+    def hardware_stop(self, k: int, js: JointSample, cause: str, why: str) -> None:
+        """The drives stopped by themselves (hosted hardware: ``DriveHardware.fault`` gives
+        the drive fault, torque-free; ``stopping`` their own quick stop, the deadline row
+        of the policy): from period k on the loop commands nothing (zero torque, which a
+        drive in fault or in quick stop ignores) and follows the mechanism to rest."""
+        if self.hw_stop is None:
+            self.hw_stop = (cause, StopTrack(why, cell.POLICY[cause].lost_control, k,
+                                             (float(js.x[0]), float(js.x[1]))))
+
     def drives(self, k: int, js: JointSample, sent: Command | None) -> Command:
         """What the drives apply in period k: the newest command they have, or their stop."""
+        if self.hw_stop is not None:
+            rates = (*js.q_dot, *js.phi_dot)
+            x = (float(js.x[0]), float(js.x[1]))
+            self.hw_stop[1].step(k, (0.0,) * 4, max(map(abs, rates)) < REST_RATE,
+                                 lambda: x)
+            return Command(k * self.dt, (0.0, 0.0), (0.0, 0.0), STOP, 0.0, 0.0, 0.0)
         if self.in_flight is not None:  # came late, after period k - 1 began
             self.newest, self.in_flight = self.in_flight, None
         if sent is not None:
@@ -262,6 +279,8 @@ class FaultLoop:
         moving = any(not s.at_rest for s in stops)
         if self.path_stop is not None:
             moving = moving or self.path_stop.track.rest_k is None
+        if self.hw_stop is not None:
+            moving = moving or self.hw_stop[1].rest_k is None
         return moving
 
     def period(self, k: int, js: JointSample, computing: bool = True
@@ -296,7 +315,10 @@ class FaultLoop:
     def more(self, k: int) -> bool:
         """Is there a period k to run: the run's own, or a stop still braking after it."""
         n = self.loop.n_steps
-        return k <= n or (k <= n + int(round(REST_GRACE_S * self.rate)) and self.stopping())
+        grace = int(round(REST_GRACE_S * self.rate))
+        if self.hw_stop is not None:  # the drives' own stop ends the run, at rest
+            return k <= self.hw_stop[1].start_k + grace and self.stopping()
+        return k <= n or (k <= n + grace and self.stopping())
 
     def run(self, progress: Callable[[int, int], None] | None = None,
             on_sample: Callable[[int, JointSample], None] | None = None
@@ -326,6 +348,8 @@ class FaultLoop:
             out.append(cell.record_of(self.path_stop.track, "controller_node",
                                       cell.TRAJECTORY_LOST, self.dt))
         out += [s.record() for s in (self.brake, self.quick) if s is not None]
+        if self.hw_stop is not None:
+            out.append(cell.record_of(self.hw_stop[1], "drives", self.hw_stop[0], self.dt))
         return sorted(out + self.seen, key=lambda r: (r.step, r.node))
 
     def summary(self, series: Array) -> tuple[dict[str, Any], Array]:

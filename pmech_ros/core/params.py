@@ -281,7 +281,7 @@ class SupervisorParams:
     watch_drive_echo: bool = _spec(
         "bool", False, "", "realtime: the supervisor checks each joint_states effort against "
         "the command it sent for that step (msg_docs: the effort echo); late, torque-free "
-        "and missing ones feed the deadline monitor (pmech run --driver external: on)")
+        "and missing ones feed the deadline monitor (pmech run --driver topic: on)")
     # joint damping on all four drives (core/stop.py): a controller lost anywhere on the
     # paper's run is at rest 0.17 s after the loss (median), 0.34 s at worst (t = 0.4 s, near
     # the peak speed), the 50 ms watchdog included; peak 55 N m, within the main drives' 60
@@ -464,6 +464,34 @@ class JobParams:
 
 
 @dataclass(frozen=True)
+class CanParams:
+    """``can.*``: the CANopen bus of ``pmech run --driver canopen`` (drivers/canopen_drives.py):
+    four CiA 402 drives in cyclic synchronous torque mode, q1, q2, phi1, phi2 in turn."""
+
+    interface: str = _spec("str", "virtual", "", "python-can interface: virtual (in-process, "
+                           "with the simulated drives on it), socketcan, pcan, kvaser, ...")
+    channel: str = _spec("str", "pmech", "", "python-can channel (socketcan: can0)")
+    bitrate: int = _spec("int", 1000000, "bit/s", "the bus's bit rate", low=10000,
+                         high=1000000)
+    node_ids: tuple[float, ...] = _spec(
+        "float_array", (1.0, 2.0, 3.0, 4.0), "", "node IDs of the drives at D, C (main) and "
+        "B, E (auxiliary)", size=4, low=1, high=127)
+    master_id: int = _spec("int", 127, "", "node ID of the master's heartbeat (the drives "
+                           "consume it, 0x1016)", low=1, high=127)
+    heartbeat_s: float = _spec("float", 0.02, "s", "heartbeat period of the master and the "
+                               "drives (0x1017)", positive=True, high=10.0)
+    heartbeat_misses: int = _spec("int", 3, "", "a peer is lost after this many heartbeat "
+                                  "periods without one (0x1016's consumer time)", low=2,
+                                  high=100)
+    missed_cycles: int = _spec("int", 3, "", "a drive whose TPDOs miss this many cycles in a "
+                               "row is lost", low=1, high=1000)
+    max_load: float = _spec("float", 0.8, "", "the share of the bus the cyclic exchange may "
+                            "take (core/canbus.py)", positive=True, high=1.0)
+    eds: str = _spec("str", "", "", "the drives' EDS file; empty: the simulated drive's "
+                     "(pmech_ros/drivers/eds/pmech_cst_drive.eds)")
+
+
+@dataclass(frozen=True)
 class Params:
     """Every cell parameter, typed and frozen: ``params.geometry.l1_left``. Built only by
     ``resolve`` (checked); ``flat()`` gives the dotted-name map ROS and the bags use."""
@@ -476,6 +504,7 @@ class Params:
     simulation: SimulationParams = field(default_factory=SimulationParams)
     plant: PlantParams = field(default_factory=PlantParams)
     job: JobParams = field(default_factory=JobParams)
+    can: CanParams = field(default_factory=CanParams)
 
     def flat(self) -> dict[str, Any]:
         """Dotted name -> value (arrays as lists), the form of a ROS params file."""
@@ -656,7 +685,7 @@ NODE_SECTIONS: dict[str, tuple[str, ...]] = {
     "plant_node": ("geometry", "dynamics", "control", "supervisor", "trajectory",
                    "simulation", "plant", "job"),
     "drive_driver": ("geometry", "dynamics", "control", "supervisor", "trajectory",
-                     "simulation", "plant", "job"),
+                     "simulation", "plant", "job", "can"),
     "markers_node": ("geometry", "dynamics", "control", "simulation"),
     # the recorder stores the run's parameters in the bag from its overrides (params files
     # and -p), without declaring them: it uses none
@@ -851,6 +880,12 @@ def _cross_checks(p: Mapping[str, Any]) -> None:
             f"{p['supervisor.handover_torque_nm']}: must not exceed "
             f"'supervisor.torque_limit_nm' = {p['supervisor.torque_limit_nm']}"
         )
+    ids = list(p.get("can.node_ids", ()))
+    if ids and (any(i != int(i) for i in ids) or len(set(ids)) != len(ids)
+                or p.get("can.master_id") in ids):
+        raise ConfigError(
+            f"config key 'can.node_ids' = {ids}: four different whole node IDs, none the "
+            f"master's ('can.master_id' = {p.get('can.master_id')})")
 
 
 class _Loader(yaml.SafeLoader):  # type: ignore[misc]

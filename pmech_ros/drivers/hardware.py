@@ -55,3 +55,12 @@ class DriveHardware(ABC):
         """The drives' own fault (over-current, following error, STO...), None when fine; a
         fault latches the node's FAULT: torque-free until re-armed."""
         return None
+
+    def stopping(self) -> str | None:
+        """Why the drives are in a stop of their own (CiA 402 quick stop active: they brake,
+        then hold, on a lost command stream), None when they obey commands. Hosted in the
+        loop's thread, either one ends the run once the mechanism is at rest."""
+        return None
+
+    def close(self) -> None:  # noqa: B027 (an optional hook)
+        """Leave the hardware (a fieldbus: shut the drives down, leave the bus)."""

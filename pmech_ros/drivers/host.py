@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core.cell import DEADLINE, DRIVE_FAULT
 from ..core.faults import FaultLoop
 from ..core.params import Params
 from ..core.plant import JointSample
@@ -40,7 +41,7 @@ class LoopHost:
 
     def __init__(self, params: Params, hardware: DriveHardware, clock: PeriodClock,
                  record: Record | None = None,
-                 point: Callable[[], tuple[float, float]] | None = None):
+                 point: Callable[[], tuple[float, float] | None] | None = None):
         """``point``: the true output point, if the hardware knows it (a simulation);
         otherwise the record has the point estimated from both encoder sets."""
         self.cell = FaultLoop(params, [])
@@ -53,9 +54,8 @@ class LoopHost:
 
     def sample(self, k: int) -> JointSample:
         enc = self.hw.read()
-        if self.point is not None:
-            x = self.point()
-        else:
+        x = self.point() if self.point is not None else None
+        if x is None:
             model = self.cell.loop.model
             x = model.estimate_point(*model.true_angles(enc.q), *enc.phi, *self.near)
         self.near = x
@@ -64,6 +64,14 @@ class LoopHost:
 
     def _period(self, k: int, computing: bool) -> list[float]:
         js = self.sample(k)
+        if self.cell.hw_stop is None:  # the drives' own decisions come first
+            why = self.hw.fault()
+            if why is not None:
+                self.cell.hardware_stop(k, js, DRIVE_FAULT, why)
+            else:
+                why = self.hw.stopping()
+                if why is not None:
+                    self.cell.hardware_stop(k, js, DEADLINE, why)
         applied, row = self.cell.period(k, js, computing)
         self.write(applied)
         if self.record is not None:

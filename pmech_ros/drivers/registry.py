@@ -13,7 +13,10 @@ from ..core.params import Params
 from .hardware import DriveHardware
 
 GROUP = "pmech_ros.drives"
-BUILT_IN = {"sim": "pmech_ros.drivers.simulated:SimulatedDrives"}
+BUILT_IN = {"sim": "pmech_ros.drivers.simulated:SimulatedDrives",
+            "canopen": "pmech_ros.drivers.canopen_drives:CanopenDrives"}
+TOPIC = "topic"  # the DDS driver (another process, msg_docs' contract), not hosted here
+TOPIC_ALIASES = ("topic", "external")  # (external: its former name, still taken)
 
 
 def registered() -> dict[str, str]:
@@ -24,8 +27,8 @@ def registered() -> dict[str, str]:
 
 
 def is_hardware_spec(spec: str) -> bool:
-    """A spec that names in-process drives (not ``external``, the DDS driver)."""
-    return spec != "external" and (spec in registered() or ":" in spec)
+    """A spec that names in-process drives (not ``topic``, the DDS driver)."""
+    return spec not in TOPIC_ALIASES and (spec in registered() or ":" in spec)
 
 
 def _class_of(target: str) -> Any:
@@ -42,15 +45,20 @@ def _class_of(target: str) -> Any:
     return cls
 
 
-def load(spec: str, params: Params) -> DriveHardware:
-    """The hardware for ``spec``, built; ValueError naming what is wrong."""
+def hardware_class(spec: str) -> type[DriveHardware]:
+    """The class ``spec`` names; ValueError naming what is wrong."""
     names = registered()
     target = names.get(spec, spec)
     if ":" not in target:
-        raise ValueError(f"--driver {spec}: not sim, external, a registered name "
+        raise ValueError(f"--driver {spec}: not topic, a registered name "
                          f"({', '.join(sorted(names))}) or pkg.module:Class")
     cls = _class_of(target)
     if not (isinstance(cls, type) and issubclass(cls, DriveHardware)):
         raise ValueError(f"--driver {spec}: {target} is not a DriveHardware "
                          "(pmech_ros/drivers/hardware.py)")
-    return cls(params)
+    return cls
+
+
+def load(spec: str, params: Params) -> DriveHardware:
+    """The hardware for ``spec``, built; ValueError naming what is wrong."""
+    return hardware_class(spec)(params)  # type: ignore[call-arg]

@@ -312,7 +312,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--rate", type=float, default=1000.0, help="loop rate, Hz")
     parser.add_argument("--timeout", type=float, default=60.0, help="bring-up time-out, s")
     parser.add_argument("--driver", default="", help="a drive driver's node name: no plant, "
-                        "bring it up after the cell (pmech run --driver external)")
+                        "bring it up after the cell (pmech run --driver topic)")
     parser.add_argument("--listeners", type=int, default=2,
                         help="with --driver: processes that subscribe to joint_states")
     args, _ = parser.parse_known_args(argv)  # launch may append --ros-args
