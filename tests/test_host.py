@@ -162,7 +162,7 @@ class HeldDrives(SimulatedDrives):
 
 
 @pytest.mark.parametrize("spec, why", [
-    ("nosuch", "not sim, external, a registered name"),
+    ("nosuch", "not topic, a registered name"),
     ("os:path", "is not a DriveHardware"),
     ("no_such_module_here:Drives", "cannot import no_such_module_here"),
     ("tests.test_host:Nothing", "has no Nothing"),

@@ -483,8 +483,6 @@ class CanParams:
     heartbeat_misses: int = _spec("int", 3, "", "a peer is lost after this many heartbeat "
                                   "periods without one (0x1016's consumer time)", low=2,
                                   high=100)
-    missed_cycles: int = _spec("int", 3, "", "a drive whose TPDOs miss this many cycles in a "
-                               "row is lost", low=1, high=1000)
     max_load: float = _spec("float", 0.8, "", "the share of the bus the cyclic exchange may "
                             "take (core/canbus.py)", positive=True, high=1.0)
     eds: str = _spec("str", "", "", "the drives' EDS file; empty: the simulated drive's "

@@ -9,12 +9,15 @@ assumed: RPDO 1 controlword + target torque (255: acts on arrival), TPDO 1 statu
 torque actual + position actual and TPDO 2 velocity actual (1: on every SYNC). Then NMT
 start and CiA 402's path to *operation enabled* (core/cia402.py ``next_command``).
 
-Each period: ``read`` sends the SYNC and waits (at most ``READ_WAIT`` of a period) for the
-eight TPDOs it answers; ``write`` sends the four RPDOs. A TPDO that does not come is a
-missed cycle (counted; the last value is kept); ``can.missed_cycles`` in a row is a lost
-drive. A drive's heartbeat missing for ``can.heartbeat_misses`` periods is a lost drive;
-an EMCY or a fault state is the drive's fault; a drive in *quick stop active* is the
-drives' own stop (``stopping``). On ``interface: virtual`` the simulated drives
+Each period: ``read`` sends the SYNC and waits for the eight TPDOs it answers; ``write``
+sends the four RPDOs. A late answer is waited for, never read stale (the period overruns);
+none for as long as the cell's drives allow a stale command stream (core/cell.py
+``drive_stale_steps``) is a missed cycle and a lost drive. A drive's heartbeat missing for ``can.heartbeat_misses`` periods is a lost drive;
+a fault state is the drive's fault (named with its EMCY); a drive in *quick stop active* is
+the drives' own stop (``stopping``). After a fault or a lost drive the master commands
+quick stop (controlword 0x02) to every drive: the faulted one is torque-free already, the
+others brake on their own encoders and hold (0x605A = 6), as the lost drive's state cannot
+be read to brake by. On ``interface: virtual`` the simulated drives
 (drivers/canopen_sim.py) are started on the same channel first.
 
 The bus must carry the loop's rate: core/canbus.py (``pmech run`` chooses the rate).
@@ -30,11 +33,11 @@ import canopen
 
 from ..core import canbus
 from ..core import cia402 as c4
+from ..core.cell import drive_stale_steps
 from ..core.params import Params
 from .canopen_sim import JOINTS, SimulatedCanDrives, default_eds
 from .hardware import DriveHardware, Encoders
 
-READ_WAIT = 0.75  # of a period: a read that waits longer would leave no time to compute
 ENABLE_TIMEOUT_S = 2.0
 ENABLE_OPERATION = 0x0F
 
@@ -62,9 +65,14 @@ class CanopenDrives(DriveHardware):
         c = params.can
         self.ids = [int(i) for i in c.node_ids]
         self.dt = params.dt
+        # a late answer is waited for (the period overruns, and the loop's clock skips what
+        # it covered), never read stale: at 0.7 m/s one period's stale position is 1.4 mm,
+        # fourteen times the following-error window. No answer for as long as the cell's
+        # drives allow a stale command stream is a lost drive.
+        self.read_wait_s = drive_stale_steps(params) * self.dt
         self.hb_s = float(c.heartbeat_s)
         self.hb_limit_s = int(c.heartbeat_misses) * self.hb_s
-        self.missed_limit = int(c.missed_cycles)
+        self.missed_limit = 1  # (one whole read_wait_s)
         eds = Path(c.eds) if c.eds else default_eds()
         if not eds.is_file():
             raise ValueError(f"can.eds = {c.eds!r}: no such file")
@@ -86,6 +94,7 @@ class CanopenDrives(DriveHardware):
         self.done = threading.Event()
         self.pending = 8
         self.cycle_lock = threading.Lock()
+        self.halted: str | None = None  # the first fault: every drive quick-stops
         self.fresh = False  # the bring-up's last exchange is the first state (see read)
         self.states = [c4.State.NOT_READY_TO_SWITCH_ON] * 4
         self.heartbeat: canopen.network.PeriodicMessageTask | None = None
@@ -211,7 +220,7 @@ class CanopenDrives(DriveHardware):
         if self.fresh:  # the mechanism's first state: the enabling exchange's answer
             self.fresh = False
         else:
-            self._exchange(READ_WAIT * self.dt)
+            self._exchange(self.read_wait_s)
         pos, vel = [], []
         for node, scale in zip(self.nodes, self.scales, strict=True):
             pos.append(scale.angle_rad(int(node.tpdo[1][c4.POSITION_ACTUAL].raw)))
@@ -224,13 +233,19 @@ class CanopenDrives(DriveHardware):
         not enable operation, which would resume it: CiA 402 transition 16)."""
         for node, scale, tau, state in zip(self.nodes, self.scales, torques, self.states,
                                            strict=True):
-            if state is c4.State.QUICK_STOP_ACTIVE:
+            if state is c4.State.QUICK_STOP_ACTIVE or self.halted is not None:
                 self._send(node, c4.Command.QUICK_STOP.value, 0)
             else:
                 self._send(node, ENABLE_OPERATION, scale.target_torque(tau))
 
     def fault(self) -> str | None:
-        """A drive in fault (with its EMCY's text), or lost (no heartbeat, no TPDO)."""
+        """A drive in fault (with its EMCY's text), or lost (no heartbeat, no TPDO); the
+        first one latches the quick stop of every drive (``write`` commands it)."""
+        if self.halted is None:
+            self.halted = self._fault()
+        return self.halted
+
+    def _fault(self) -> str | None:
         now = time.time()
         for i, (node_id, joint) in enumerate(zip(self.ids, JOINTS, strict=True)):
             name = f"node {node_id} ({joint})"

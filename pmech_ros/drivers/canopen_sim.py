@@ -10,14 +10,17 @@ What a drive does, as a drive in cyclic synchronous torque mode does it:
   then every drive sends its TPDOs (statusword, torque actual, position actual; velocity
   actual). The simulation takes a target torque as acting from the SYNC before it (as if
   the master's computing took no time); a real drive applies it on arrival, a few hundred
-  microseconds later. Time starts at the first SYNC after every drive is enabled, so the
-  state the master reads then is the mechanism's first, as the lockstep plant's is;
+  microseconds later. The mechanism's time begins with the first command after every drive
+  is enabled (the loop's first period), so the state the master read before it is the
+  mechanism's first, as the lockstep plant's is, however long the cell took to start;
 * the master's heartbeat is consumed (0x1016): none for the consumer time, or no SYNC for
-  three communication cycles (0x1006), is a lost command stream, and each drive reacts as
-  0x6007 says (3: quick stop), sending EMCY 0x8130 (heartbeat) or 0x8100 (SYNC). The quick
-  stop is the cell's joint brake on every joint (core/stop.py ``JointBrake``: the drives'
-  own stop of the stop policy), which with 0x605A = 6 holds at rest. Without SYNC the
-  mechanism still moves: the drives step it on their own clock;
+  as long as the cell's drives allow a stale command stream (``supervisor.watchdog_s`` plus
+  ``cell.DRIVE_GRACE_S``, as the plant node), is a lost command stream, and each drive
+  reacts as 0x6007 says (3: quick stop), sending EMCY 0x8130 (heartbeat) or 0x8100 (SYNC).
+  The quick stop is the cell's joint brake on every joint (core/stop.py ``JointBrake``: the
+  drives' own stop of the stop policy), which with 0x605A = 6 holds at rest. Without SYNC
+  the mechanism still moves: the drives step it on their own clock, and the SYNCs that come
+  after (a master catching up the periods it skipped) do not step it again;
 * ``fault(i, code)`` injects an internal fault (EMCY, fault reaction, torque-free).
 """
 
@@ -30,6 +33,7 @@ from pathlib import Path
 import canopen
 
 from ..core import cia402 as c4
+from ..core.cell import drive_stale_steps
 from ..core.params import Params
 from ..core.stop import JointBrake
 from .simulated import SimulatedDrives
@@ -37,7 +41,6 @@ from .simulated import SimulatedDrives
 JOINTS = ("q1", "q2", "phi1", "phi2")
 SYNC_COB_ID = 0x80
 EMCY_HEARTBEAT, EMCY_SYNC = 0x8130, 0x8100
-SYNC_MISSES = 3  # communication cycles without a SYNC before the drives stop by themselves
 
 
 def default_eds() -> Path:
@@ -53,6 +56,10 @@ class SimulatedCanDrives:
         self.ids = [int(i) for i in c.node_ids]
         self.master_id = int(c.master_id)
         self.dt = params.dt
+        # no SYNC for as long as the cell's drives allow a stale command stream (the plant
+        # node's rule: core/cell.py drive_stale_steps): the drives' own stop
+        self.sync_timeout_s = drive_stale_steps(params) * self.dt
+        self.ahead = 0  # periods the drives' own clock stepped that SYNCs have not caught up
         self.mechanism = SimulatedDrives(params)
         self.brake = JointBrake.from_params(params)
         self.net = canopen.Network()
@@ -64,10 +71,11 @@ class SimulatedCanDrives:
         self.targets = [0.0] * 4  # N m, the latest RPDO's, per drive
         self.applied = (0.0, 0.0, 0.0, 0.0)
         self.operational = False
-        self.running = False  # the mechanism's time runs (every drive was enabled once)
+        self.running = False  # the mechanism's time runs (a command came, all enabled)
         self.last_sync = 0.0
-        self.scales: list[c4.Scaling] = []
-        self.limits: list[float] = []
+        self.scales: list[c4.Scaling] = [c4.Scaling(1.0, 1)] * 4  # (read at NMT start)
+        self.limits = [0.0] * 4
+        self.started: set[int] = set()
         self.master_heartbeat: float | None = None
         self.lost: str | None = None  # why the command stream was judged lost
         self.periods = 0
@@ -93,27 +101,36 @@ class SimulatedCanDrives:
 
     # -- the bus's callbacks (the notifier's thread) -----------------------------------------
     def on_nmt(self, can_id: int, data: bytearray, timestamp: float) -> None:
-        if data and data[0] == 0x01:  # start remote node: configure from the OD, as written
-            with self.lock:
-                self.scales.clear()
-                self.limits.clear()
-                for i, node in enumerate(self.nodes):
-                    node.rpdo.read()
-                    node.tpdo.read()
-                    enc = node.sdo[0x608F]
-                    scale = c4.Scaling.from_objects(
-                        int(node.sdo[c4.RATED_TORQUE].raw),
-                        int(enc[1].raw) // max(int(enc[2].raw), 1))
-                    self.scales.append(scale)
-                    self.limits.append(scale.torque_nm(int(node.sdo[0x6072].raw)))
-                    node.rpdo[1].add_callback(self._rpdo_of(i))
-                self.operational = True
+        """NMT start of a drive (or of all: node ID 0): its PDOs from its object dictionary,
+        as the master wrote them in pre-operational."""
+        if len(data) < 2 or data[0] != 0x01:
+            return
+        with self.lock:
+            for i, node in enumerate(self.nodes):
+                if data[1] in (0, node.id) and i not in self.started:
+                    self._start(i)
+            self.operational = len(self.started) == len(self.nodes)
+
+    def _start(self, i: int) -> None:
+        node = self.nodes[i]
+        node.rpdo.read()
+        node.tpdo.read()
+        enc = node.sdo[0x608F]
+        self.scales[i] = c4.Scaling.from_objects(int(node.sdo[c4.RATED_TORQUE].raw),
+                                                 int(enc[1].raw) // max(int(enc[2].raw), 1))
+        self.limits[i] = self.scales[i].torque_nm(int(node.sdo[0x6072].raw))
+        node.rpdo[1].add_callback(self._rpdo_of(i))
+        self.started.add(i)
 
     def _rpdo_of(self, i: int):  # type: ignore[no-untyped-def]
         drive, scale, limit = self.drives[i], self.scales[i], self.limits[i]
 
         def on_rpdo(pdo_map: canopen.pdo.PdoMap) -> None:
             with self.lock:
+                if not self.running and all(d.state is c4.State.OPERATION_ENABLED
+                                            for d in self.drives):
+                    self.running = True  # a command to enabled drives: the time begins
+                    self.last_sync = time.monotonic()  # (the SYNC watchdog's too)
                 drive.controlword(int(pdo_map[c4.CONTROLWORD].raw))
                 tau = scale.torque_nm(int(pdo_map[c4.TARGET_TORQUE].raw))
                 self.targets[i] = max(-limit, min(limit, tau))
@@ -128,11 +145,13 @@ class SimulatedCanDrives:
             if not self.operational:
                 return
             self._check_master(self.last_sync)
-            if self.running:
+            if self.ahead > 0:
+                self.ahead -= 1  # the drives' own clock already moved this period
+            elif self.running:
                 self._step()
-            if all(d.state is c4.State.OPERATION_ENABLED for d in self.drives):
-                self.running = True
             self._transmit()
+            for d in self.drives:  # a fault reaction is torque-free at once: one cycle long
+                d.reaction_done()
 
     # -- the drives ------------------------------------------------------------------------
     def consumer_time_s(self, i: int) -> float:
@@ -179,8 +198,6 @@ class SimulatedCanDrives:
                 tau.append(self.targets[i])
             else:
                 tau.append(0.0)
-            if d.state is c4.State.FAULT_REACTION_ACTIVE:
-                d.reaction_done()  # torque-free at once: the reaction is done
         self.applied = (tau[0], tau[1], tau[2], tau[3])
         self.mechanism.write(self.applied)
         self.periods += 1
@@ -208,12 +225,14 @@ class SimulatedCanDrives:
                 now = time.monotonic()
                 self._check_master(now)
                 late = now - self.last_sync
-                if late <= SYNC_MISSES * self.dt:
+                if late <= self.sync_timeout_s:
                     continue
                 if self.lost is None:
                     self._lose(f"no SYNC for {late * 1e3:.0f} ms", EMCY_SYNC)
-                for _ in range(int(late / self.dt)):  # the time that passed, braking
+                n = int(late / self.dt)  # the time that passed, braking
+                for _ in range(n):
                     self._step()
+                self.ahead += n
                 self.last_sync = now
 
     def point(self) -> tuple[float, float]:
