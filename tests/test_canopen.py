@@ -233,3 +233,30 @@ def test_pmech_run_on_canopen_runs_at_the_rate_the_bus_carries(tmp_path):
                              cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert refused.returncode == 2 and "--rate 1000: 13 frames" in refused.stderr \
         and "at most 578 Hz" in refused.stderr
+
+
+def test_in_the_loop_thread_the_drives_own_stop_ends_the_run_at_rest_with_its_record():
+    """The cut heartbeat inside a loop run (virtual clock): the drives' quick stop is the
+    run's stop (policy: deadline, carried by the drives), followed to rest, then the end."""
+    params = can_params(**{"can.heartbeat_misses": 3})
+    hw = patient(CanopenDrives(params))
+    read = hw.read
+    n = iter(range(10 ** 9))
+
+    def cut_at_100():
+        if next(n) == 100:
+            hw.cut_heartbeat()
+        return read()
+    hw.read = cut_at_100
+    try:
+        vc = VirtualClock()
+        host = LoopHost(params, hw, PeriodClock(round(1e9 / 500.0), vc.now, vc.sleep_until),
+                        point=hw.point)
+        summary, series = host.run()
+    finally:
+        hw.close()
+    (stop,) = [s for s in summary["stops"] if s["node"] == "drives"]
+    assert stop["cause"] == "deadline" and stop["stop"] == "joint brake"
+    assert "quick stop active" in stop["reason"] and stop["step"] >= 100
+    assert stop["at_rest"] and summary["result"].startswith("stopped: drives:")
+    assert len(series) == stop["at_rest_step"] + 1  # the run ended at rest

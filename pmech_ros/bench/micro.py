@@ -228,6 +228,9 @@ def cmd_bench(args: argparse.Namespace) -> None:
     if args.what in ("loop", "all"):
         from .loop import bench_loop
         sections.append(bench_loop(args.duration if args.what == "loop" else 60.0))
+    if args.what in ("canopen", "all"):
+        from .canopen import bench_canopen
+        sections.append(bench_canopen(args.duration if args.what == "canopen" else 30.0))
     if args.what in ("kill", "all"):
         from .kill import bench_kill
         sections.append(bench_kill(args.runs))

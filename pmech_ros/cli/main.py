@@ -391,12 +391,14 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("bench", help="benchmarks that print figures",
                         description="Speed figures with baselines measured in the same run.")
     sp.add_argument("what", choices=("kinematics", "simulate", "planner", "cell", "layouts",
-                                     "driver", "loop", "kill", "bag", "soak", "logging",
+                                     "driver", "loop", "canopen", "kill", "bag", "soak",
+                                     "logging",
                                      "all"),
                     help="which benchmark")
     sp.add_argument("--out", help="write a markdown report")
     sp.add_argument("--duration", type=POSITIVE, default=600.0,
-                    help="soak length, s (loop: each way's, 60 s in all)")
+                    help="soak length, s (loop: each way's, 60 s in all; canopen: each "
+                    "way's, 30 s in all)")
     sp.add_argument("--points", type=COUNT, default=1_000_000,
                     help="points of the kinematics benchmark")
     sp.add_argument("--runs", type=COUNT, default=10,
