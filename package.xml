@@ -37,6 +37,9 @@
   <exec_depend>python3-ezdxf-pmech-pip</exec_depend>
   <!-- pmech sweep on a Dask cluster: a pip key of resource/rosdep.yaml (noble's is older) -->
   <exec_depend>python3-dask-distributed-pmech-pip</exec_depend>
+  <!-- pmech run with the canopen driver: CiA 402 drives over CANopen (a pip key of
+       resource/rosdep.yaml: noble has no canopen 2.4; it brings python-can) -->
+  <exec_depend>python3-canopen-pmech-pip</exec_depend>
   <!-- pip key of rosdistro: mcap-ros2-support depends on the `mcap` library (with zstandard
        and lz4) that the bag writer, reader, player and recorder import -->
   <exec_depend>mcap-ros2-support</exec_depend>

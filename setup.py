@@ -11,6 +11,8 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["tests"]),
+    # the simulated CiA 402 drive's EDS file (drivers/canopen_sim.py reads it beside itself)
+    package_data={package_name: ["drivers/eds/*.eds"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
@@ -42,6 +44,7 @@ setup(
             "job_queue_node = pmech_ros.cli.job:queue_main",
         ],
         # in-process drives for `pmech run --driver NAME` (drivers/registry.py)
-        "pmech_ros.drives": ["sim = pmech_ros.drivers.simulated:SimulatedDrives"],
+        "pmech_ros.drives": ["sim = pmech_ros.drivers.simulated:SimulatedDrives",
+                             "canopen = pmech_ros.drivers.canopen_drives:CanopenDrives"],
     },
 )

@@ -24,3 +24,10 @@ python3-dask-distributed-pmech-pip:
   debian:
     pip:
       packages: ["dask[distributed]==2026.11.0"]
+python3-canopen-pmech-pip:
+  ubuntu:
+    pip:
+      packages: [canopen==2.4.1]
+  debian:
+    pip:
+      packages: [canopen==2.4.1]

@@ -90,7 +90,7 @@ def drives():
 
 def test_bring_up_writes_the_mapping_and_mode_and_enables_every_drive(drives):
     assert drives.states == [c4.State.OPERATION_ENABLED] * 4
-    for node, remote in zip(drives.sim.nodes, drives.nodes, strict=True):
+    for node in drives.sim.nodes:
         assert node.sdo[c4.MODES_OF_OPERATION].raw == c4.CST
         # what the master wrote by SDO, in the drive's own object dictionary
         assert [v.index for v in node.tpdo[1]] == [c4.STATUSWORD, c4.TORQUE_ACTUAL,

@@ -163,8 +163,9 @@ def test_the_launch_file_starts_what_pmech_run_starts(monkeypatch, tmp_path, lay
 def test_the_launch_file_with_an_external_driver_starts_what_pmech_run_does(monkeypatch,
                                                                              tmp_path, layout,
                                                                              name):
-    """driver:=topic (external: its former name): no plant; the lifecycle_manager brings the driver up after the cell,
-    in either layout, waiting for every process that listens to joint_states."""
+    """driver:=topic (external: its former name): no plant; the lifecycle_manager brings the
+    driver up after the cell, in either layout, waiting for every process that listens to
+    joint_states."""
     from pmech_ros.rt.affinity import allowed, cpu_list
     cpus = allowed()
     if len(cpus) < 2:

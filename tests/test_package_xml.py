@@ -14,7 +14,8 @@ KEYS = {"numpy": "python3-numpy", "yaml": "python3-yaml",
         "mcap": "mcap-ros2-support", "mcap_ros2": "mcap-ros2-support",
         "rosbags": "python3-rosbags-pip", "hypothesis": "python3-hypothesis",
         "pytest": "python3-pytest", "scipy": "python3-scipy", "ezdxf": "python3-ezdxf-pmech-pip",
-        "distributed": "python3-dask-distributed-pmech-pip"}
+        "distributed": "python3-dask-distributed-pmech-pip",
+        "canopen": "python3-canopen-pmech-pip"}
 ROS = {"rclpy", "builtin_interfaces", "sensor_msgs", "std_msgs", "geometry_msgs",
        "diagnostic_msgs", "visualization_msgs", "rosgraph_msgs", "rcl_interfaces",
        "lifecycle_msgs", "std_srvs", "ament_index_python", "launch", "launch_ros",

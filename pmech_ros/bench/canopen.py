@@ -75,9 +75,10 @@ def bench_canopen(duration_s: float = 30.0) -> list[str]:
     rate = params.simulation.rate_hz
     offline, _ = sim.simulate(P.override(params, **{"simulation.duration_s": duration_s}))
     lock_um = offline["max_tracking_error_m"] * 1e6
+    why = choose_rate(P.override(params, **{"simulation.rate_hz": 1000.0}), False)[1]
     lines = [f"## canopen: CiA 402 drives on the virtual CAN bus, {rate:g} Hz, wall clock", "",
              f"{duration_s:g} s per way, normal scheduling; the rate is the one 1 Mbit/s "
-             f"carries ({choose_rate(P.override(params, **{'simulation.rate_hz': 1000.0}), False)[1]}); "
+             f"carries ({why}); "
              f"the offline lockstep run at {rate:g} Hz tracks {lock_um:.3g} µm", "",
              "| way | periods | overruns (skipped) | missed cycles | compute p99 / max ms "
              "| tracking µm | × lockstep | result |", "|---|---|---|---|---|---|---|---|"]

@@ -110,9 +110,9 @@ def cell(config: Path | Sequence[Path], params: Params, out: Path, sets: list[st
          ) -> list[NodeSpec]:
     """The processes of a cell, the recorder first (it must miss nothing). ``composed``: the
     loop's nodes (LOOP) in one loop_container; ``separate``: every node its own process.
-    ``driver="topic"`` (or ``external``, its former name): no plant (a drive driver stands in for it, started by someone
-    else), the supervisor watches the drives' effort echo. The managed nodes start
-    unconfigured either way (a lifecycle manager brings them up)."""
+    ``driver="topic"`` (or ``external``, its former name): no plant (a drive driver stands in
+    for it, started by someone else), the supervisor watches the drives' effort echo. The
+    managed nodes start unconfigured either way (a lifecycle manager brings them up)."""
     if layout not in ("composed", "separate"):
         raise ValueError(f"layout {layout!r}: not one of composed, separate")
     driver = "topic" if driver == "external" else driver

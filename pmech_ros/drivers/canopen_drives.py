@@ -12,12 +12,13 @@ start and CiA 402's path to *operation enabled* (core/cia402.py ``next_command``
 Each period: ``read`` sends the SYNC and waits for the eight TPDOs it answers; ``write``
 sends the four RPDOs. A late answer is waited for, never read stale (the period overruns);
 none for as long as the cell's drives allow a stale command stream (core/cell.py
-``drive_stale_steps``) is a missed cycle and a lost drive. A drive's heartbeat missing for ``can.heartbeat_misses`` periods is a lost drive;
-a fault state is the drive's fault (named with its EMCY); a drive in *quick stop active* is
-the drives' own stop (``stopping``). After a fault or a lost drive the master commands
-quick stop (controlword 0x02) to every drive: the faulted one is torque-free already, the
-others brake on their own encoders and hold (0x605A = 6), as the lost drive's state cannot
-be read to brake by. On ``interface: virtual`` the simulated drives
+``drive_stale_steps``) is a missed cycle and a lost drive. A drive's heartbeat missing for
+``can.heartbeat_misses`` periods is a lost drive; a fault state is the drive's fault (named
+with its EMCY); a drive in *quick stop active* is the drives' own stop (``stopping``). After
+a fault or a lost drive the master commands quick stop (controlword 0x02) to every drive:
+the faulted one is torque-free already, the others brake on their own encoders and hold
+(0x605A = 6), as the lost drive's state cannot be read to brake by. On ``interface:
+virtual`` the simulated drives
 (drivers/canopen_sim.py) are started on the same channel first.
 
 The bus must carry the loop's rate: core/canbus.py (``pmech run`` chooses the rate).
