@@ -81,6 +81,17 @@ def patient(hw):
     return hw
 
 
+def loop_run(params, hw):
+    """A run with the drives in the loop's thread on a virtual clock; the bus left after."""
+    try:
+        vc = VirtualClock()
+        host = LoopHost(params, hw, PeriodClock(round(1e9 / params.simulation.rate_hz),
+                                                vc.now, vc.sleep_until), point=hw.point)
+        return host.run()
+    finally:
+        hw.close()
+
+
 @pytest.fixture()
 def drives():
     hw = patient(CanopenDrives(can_params()))
@@ -124,13 +135,7 @@ def test_a_target_torque_acts_as_the_drive_rounds_it_and_clamps_to_its_max_torqu
 def test_a_closed_loop_run_tracks_within_twice_the_lockstep_run_at_the_bus_rate():
     params = can_params(**{"simulation.duration_s": 1.6})  # the first crossing, 0.775 s
     hw = patient(CanopenDrives(params))
-    try:
-        vc = VirtualClock()
-        host = LoopHost(params, hw, PeriodClock(round(1e9 / 500.0), vc.now, vc.sleep_until),
-                        point=hw.point)
-        summary, _ = host.run()
-    finally:
-        hw.close()
+    summary, _ = loop_run(params, hw)
     offline, _ = sim.simulate(params)
     assert hw.missed_total == 0 and summary.get("stop") == offline.get("stop")
     # the handover at the first crossing, at the offline run's steps
@@ -248,13 +253,7 @@ def test_in_the_loop_thread_the_drives_own_stop_ends_the_run_at_rest_with_its_re
             hw.cut_heartbeat()
         return read()
     hw.read = cut_at_100
-    try:
-        vc = VirtualClock()
-        host = LoopHost(params, hw, PeriodClock(round(1e9 / 500.0), vc.now, vc.sleep_until),
-                        point=hw.point)
-        summary, series = host.run()
-    finally:
-        hw.close()
+    summary, series = loop_run(params, hw)
     (stop,) = [s for s in summary["stops"] if s["node"] == "drives"]
     assert stop["cause"] == "deadline" and stop["stop"] == "joint brake"
     assert "quick stop active" in stop["reason"] and stop["step"] >= 100
