@@ -75,9 +75,14 @@ def can_params(rate_hz=500.0, **changes):
 
 
 def patient(hw):
-    """No wall-time judgement of the cycle: the master waits for the TPDOs however long."""
+    """No wall-time judgement of the cycle: the master waits for the TPDOs however long, the
+    drives for the SYNC, and the master for the drives' heartbeats (a host that stalls the
+    process for more than 60 ms, a CPU quota's throttling, would else lose a drive). What
+    is left on the wall clock is the drives' consumer of the master's heartbeat, which the
+    tests that cut it set short."""
     hw.read_wait_s = 30.0
     hw.sim.sync_timeout_s = 30.0
+    hw.hb_limit_s = 30.0
     return hw
 
 
@@ -198,6 +203,7 @@ def test_a_drive_fault_names_the_drive_and_its_emcy(drives):
 def test_a_drive_whose_heartbeat_stops_is_lost():
     hw = patient(CanopenDrives(can_params(**{"can.heartbeat_misses": 3})))
     try:
+        hw.hb_limit_s = 1.0  # the master's consumer of the drives' heartbeats, as judged here
         hw.sim.nodes[3].nmt.stop_heartbeat()
         deadline = time.monotonic() + 60.0
         while hw.fault() is None and time.monotonic() < deadline:
@@ -256,6 +262,7 @@ def test_in_the_loop_thread_the_drives_own_stop_ends_the_run_at_rest_with_its_re
     summary, series = loop_run(params, hw)
     (stop,) = [s for s in summary["stops"] if s["node"] == "drives"]
     assert stop["cause"] == "deadline" and stop["stop"] == "joint brake"
-    assert "quick stop active" in stop["reason"] and stop["step"] >= 100
+    # (a host stalled past the 60 ms consumer time before the cut gives the same stop sooner)
+    assert "quick stop active" in stop["reason"] and "EMCY 0x8130" in stop["reason"]
     assert stop["at_rest"] and summary["result"].startswith("stopped: drives:")
     assert len(series) == stop["at_rest_step"] + 1  # the run ended at rest

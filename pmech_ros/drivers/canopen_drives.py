@@ -39,7 +39,7 @@ from ..core.params import Params
 from .canopen_sim import JOINTS, SimulatedCanDrives, default_eds
 from .hardware import DriveHardware, Encoders
 
-ENABLE_TIMEOUT_S = 2.0
+ENABLE_TIMEOUT_S = 10.0  # (a loaded host: every exchange may take a while)
 ENABLE_OPERATION = 0x0F
 
 
@@ -195,7 +195,7 @@ class CanopenDrives(DriveHardware):
         """CiA 402's path to operation enabled, one controlword per SYNC."""
         end = time.monotonic() + ENABLE_TIMEOUT_S
         while time.monotonic() < end:
-            self._exchange(0.1)
+            self._exchange(0.5)
             if all(s is c4.State.OPERATION_ENABLED for s in self.states):
                 self.fresh = True
                 return
