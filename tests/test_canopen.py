@@ -82,6 +82,7 @@ def patient(hw):
     tests that cut it set short."""
     hw.read_wait_s = 30.0
     hw.sim.sync_timeout_s = 30.0
+    hw.sim.rpdo_deadline_s = [30.0] * 4
     hw.hb_limit_s = 30.0
     return hw
 
@@ -116,6 +117,7 @@ def test_bring_up_writes_the_mapping_and_mode_and_enables_every_drive(drives):
         assert node.tpdo[1].trans_type == 1 and node.rpdo[1].trans_type == 255
         assert node.sdo[0x1016][1].raw == (127 << 16) | 2000  # 100 misses of 20 ms
         assert node.sdo[0x1006].raw == 2000  # the 2 ms cycle, us
+        assert node.rpdo[1].event_timer == 70  # the stale limit: watchdog 50 ms + 20 ms
     # 0x6072: the supervisor's limits in per mille of the 20 N m rated torque
     assert [n.sdo[0x6072].raw for n in drives.sim.nodes] == [3000, 3000, 1000, 1000]
 
@@ -179,6 +181,19 @@ def test_a_cut_heartbeat_makes_the_drives_quick_stop_brake_to_rest_and_hold():
         assert hw.sim.drives[0].transitions[-1] == 11  # quick stop, and no resume (16)
     finally:
         hw.close()
+
+
+def test_commands_that_stop_coming_make_the_drives_quick_stop_on_their_rpdo_deadline(drives):
+    """The master goes on with SYNC but sends no RPDO (a loop thread that reads and never
+    writes): each drive's RPDO event timer runs out, and they stop by themselves."""
+    drives.read()
+    drives.write((0.0,) * 4)  # the mechanism's time begins
+    drives.sim.rpdo_deadline_s = [0.07] * 4  # as the master set it (the patient fixture's 30)
+    deadline = time.monotonic() + 60.0
+    while drives.stopping() is None and time.monotonic() < deadline:
+        drives.read()
+    assert "EMCY 0x8250" in drives.stopping() and drives.fault() is None
+    assert "no RPDO for" in drives.sim.lost
 
 
 def test_a_drive_fault_names_the_drive_and_its_emcy(drives):

@@ -1,4 +1,5 @@
 """`pmech check-driver`: is the drive driver running on this graph conformant to msg_docs/?
+(``--driver SPEC``: is that in-process DriveHardware fit for the loop's own thread?)
 Each check passes, warns or fails with its figures (drivers/checker.py, core/conformance.py);
 the exit code is 0 when none fails, 3 otherwise (as a cell run that lost control)."""
 
@@ -11,13 +12,17 @@ from .common import LostControl, load_config
 
 
 def cmd_check_driver(args: argparse.Namespace) -> None:
-    from ..drivers.checker import Checker
     p = load_config(args.config, args.set)
-    checker = Checker(p, args.namespace or "", args.probe_torque)
-    try:
-        checks = checker.run(args.driver_node)
-    finally:
-        checker.close()
+    if args.driver:  # a DriveHardware the loop's own thread would host (drivers/hw_checker.py)
+        from ..drivers import hw_checker
+        checks = hw_checker.check(args.driver, p, args.probe_torque)
+    else:
+        from ..drivers.checker import Checker
+        checker = Checker(p, args.namespace or "", args.probe_torque)
+        try:
+            checks = checker.run(args.driver_node)
+        finally:
+            checker.close()
     from ..core.conformance import verdict
     result = verdict(checks)
     if args.json:

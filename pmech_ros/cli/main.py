@@ -378,6 +378,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--driver-node", default="drive_driver", metavar="NAME",
                     help="a lifecycle driver that is not active is brought up for the check "
                     "and put back after it (default drive_driver)")
+    sp.add_argument("--driver", metavar="SPEC",
+                    help="check an in-process DriveHardware instead (canopen, a name "
+                    "registered under pmech_ros.drives, pkg.module:Class): bring-up, state, "
+                    "units, period budget, the drives' own stop on a stale command")
     sp.add_argument("--probe-torque", type=POSITIVE, default=0.05, metavar="NM",
                     help="amplitude of the probing torques, N m (default 0.05)")
     _json(sp, "the checks")

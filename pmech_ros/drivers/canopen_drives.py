@@ -5,7 +5,8 @@ Bring-up, in pre-operational, by SDO: cyclic synchronous torque mode (0x6060 = 1
 scaling read back (0x6076 rated torque, 0x608F encoder increments); 0x6072 max torque
 from ``supervisor.*_torque_limit_nm``; the drives' heartbeat (0x1017) and their consumer of
 the master's (0x1016); the communication cycle (0x1006); the PDO mapping written, not
-assumed: RPDO 1 controlword + target torque (255: acts on arrival), TPDO 1 statusword +
+assumed: RPDO 1 controlword + target torque (255: acts on arrival; its event timer, the
+drive's deadline for the next one, the cell's stale limit), TPDO 1 statusword +
 torque actual + position actual and TPDO 2 velocity actual (1: on every SYNC). Then NMT
 start and CiA 402's path to *operation enabled* (core/cia402.py ``next_command``).
 
@@ -131,6 +132,8 @@ class CanopenDrives(DriveHardware):
             node.rpdo.read()
             node.tpdo.read()
             self._map(node.rpdo[1], (c4.CONTROLWORD, c4.TARGET_TORQUE), 255)
+            # the drive's deadline for the next command: the cell's stale limit (ms)
+            node.rpdo[1].event_timer = max(1, round(self.read_wait_s * 1000))
             node.rpdo[2].enabled = False
             self._map(node.tpdo[1], (c4.STATUSWORD, c4.TORQUE_ACTUAL, c4.POSITION_ACTUAL), 1)
             self._map(node.tpdo[2], (c4.VELOCITY_ACTUAL,), 1)

@@ -13,10 +13,13 @@ What a drive does, as a drive in cyclic synchronous torque mode does it:
   microseconds later. The mechanism's time begins with the first command after every drive
   is enabled (the loop's first period), so the state the master read before it is the
   mechanism's first, as the lockstep plant's is, however long the cell took to start;
-* the master's heartbeat is consumed (0x1016): none for the consumer time, or no SYNC for
+* the master's heartbeat is consumed (0x1016): none for the consumer time, no RPDO within
+  its event timer (0x1400 sub 5: the deadline the master sets, the cell's stale limit), or
+  no SYNC for
   as long as the cell's drives allow a stale command stream (``supervisor.watchdog_s`` plus
   ``cell.DRIVE_GRACE_S``, as the plant node), is a lost command stream, and each drive
-  reacts as 0x6007 says (3: quick stop), sending EMCY 0x8130 (heartbeat) or 0x8100 (SYNC).
+  reacts as 0x6007 says (3: quick stop), sending EMCY 0x8130 (heartbeat), 0x8250 (RPDO
+  timeout) or 0x8100 (SYNC).
   The quick stop is the cell's joint brake on every joint (core/stop.py ``JointBrake``: the
   drives' own stop of the stop policy), which with 0x605A = 6 holds at rest. Without SYNC
   the mechanism still moves: the drives step it on their own clock, and the SYNCs that come
@@ -40,7 +43,7 @@ from .simulated import SimulatedDrives
 
 JOINTS = ("q1", "q2", "phi1", "phi2")
 SYNC_COB_ID = 0x80
-EMCY_HEARTBEAT, EMCY_SYNC = 0x8130, 0x8100
+EMCY_HEARTBEAT, EMCY_SYNC, EMCY_RPDO_TIMEOUT = 0x8130, 0x8100, 0x8250
 
 
 def default_eds() -> Path:
@@ -76,6 +79,8 @@ class SimulatedCanDrives:
         self.scales: list[c4.Scaling] = [c4.Scaling(1.0, 1)] * 4  # (read at NMT start)
         self.limits = [0.0] * 4
         self.started: set[int] = set()
+        self.rpdo_deadline_s = [0.0] * 4  # (read at NMT start; 0: not watched)
+        self.last_rpdo = [0.0] * 4
         self.master_heartbeat: float | None = None
         self.lost: str | None = None  # why the command stream was judged lost
         self.periods = 0
@@ -120,6 +125,8 @@ class SimulatedCanDrives:
                                                  int(enc[1].raw) // max(int(enc[2].raw), 1))
         self.limits[i] = self.scales[i].torque_nm(int(node.sdo[0x6072].raw))
         node.rpdo[1].add_callback(self._rpdo_of(i))
+        # RPDO 1's event timer (0x1400 sub 5, ms): the deadline for the next command
+        self.rpdo_deadline_s[i] = (node.rpdo[1].event_timer or 0) / 1000.0
         self.started.add(i)
 
     def _rpdo_of(self, i: int):  # type: ignore[no-untyped-def]
@@ -131,6 +138,8 @@ class SimulatedCanDrives:
                                             for d in self.drives):
                     self.running = True  # a command to enabled drives: the time begins
                     self.last_sync = time.monotonic()  # (the SYNC watchdog's too)
+                    self.last_rpdo = [self.last_sync] * 4
+                self.last_rpdo[i] = time.monotonic()
                 drive.controlword(int(pdo_map[c4.CONTROLWORD].raw))
                 tau = scale.torque_nm(int(pdo_map[c4.TARGET_TORQUE].raw))
                 self.targets[i] = max(-limit, min(limit, tau))
@@ -167,6 +176,11 @@ class SimulatedCanDrives:
                           now - self.master_heartbeat > limit):
             self._lose(f"no heartbeat from the master for {limit * 1e3:.0f} ms",
                        EMCY_HEARTBEAT)
+            return
+        for deadline, last in zip(self.rpdo_deadline_s, self.last_rpdo, strict=True):
+            if deadline > 0 and now - last > deadline:
+                self._lose(f"no RPDO for {(now - last) * 1e3:.0f} ms", EMCY_RPDO_TIMEOUT)
+                return
 
     def _lose(self, why: str, code: int) -> None:
         self.lost = why
