@@ -156,3 +156,19 @@ def test_cst_scaling_rounds_clamps_and_round_trips():
     assert abs(s.angle_rad(s.counts(1.0)) - 1.0) <= math.pi / 2 ** 23
     with pytest.raises(C.Cia402Error):
         C.Scaling(0.0, 1000)
+
+
+def test_a_drive_that_stopped_by_itself_is_not_resumed_by_the_enable_it_was_already_given():
+    """The master sent enable operation every cycle; the drive quick-stops on a lost stream;
+    the next cycle's enable (sent before the master saw the stop) must not resume it (16 is
+    the command's edge). Quick stop, then enable operation, does."""
+    d = C.Drive(abort_option=3, quick_stop_option=6)
+    d.initialised()
+    for word in (0x06, 0x07, 0x0F, 0x0F, 0x0F):
+        d.controlword(word)
+    d.communication_lost()
+    assert d.controlword(0x0F) is None and d.state is S.QUICK_STOP_ACTIVE
+    d.at_rest()  # option 6: holds in quick stop active
+    assert d.state is S.QUICK_STOP_ACTIVE and d.holding
+    assert d.controlword(0x02) is None  # quick stop in quick stop: no transition
+    assert d.controlword(0x0F) == 16 and d.state is S.OPERATION_ENABLED

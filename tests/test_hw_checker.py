@@ -47,8 +47,10 @@ def test_the_canopen_drives_pass_and_stop_by_themselves_on_a_stale_command():
     assert got["bring-up"].status == C.PASS and "500 Hz" in got["bring-up"].summary
     assert got["units and ranges"].status == C.PASS
     stale = got["stale command"]
-    # the drives' RPDO deadline (or, on a host that stalled the probing, a stop before it)
-    assert stale.status == C.PASS and "EMCY 0x8250" in stale.summary or \
+    # the drives' RPDO deadline, EMCY 0x8250 (on a host that stalls the process past the
+    # consumer time, their heartbeat consumer's may come first: also their own stop; one that
+    # stalled the probing past the stale limit leaves the check not judged)
+    assert stale.status == C.PASS and "the drives stopped by themselves" in stale.summary or \
         stale.status == C.WARN and stale.summary.startswith("not judged"), stale
     assert C.verdict(checks) == "pass"
 

@@ -185,8 +185,16 @@ class Drive:
     def controlword(self, word: int) -> int | None:
         """Obey a controlword; the transition it made (None: none)."""
         command = command_of(word, self.previous)
+        held = command_of(self.previous) if self.previous else None
         self.previous = word
         if command is None:
+            return None
+        if self.state is State.QUICK_STOP_ACTIVE and command is Command.ENABLE_OPERATION \
+                and held is Command.ENABLE_OPERATION:
+            # transition 16 on the command's edge: a master that merely goes on sending
+            # enable operation (it has not seen the stop yet) does not resume a drive that
+            # stopped by itself; it must command something else first, as it does on seeing
+            # the stop (quick stop, 0x02)
             return None
         nxt = TRANSITIONS.get((self.state, command))
         if nxt is None and command is Command.ENABLE_OPERATION and \
