@@ -72,8 +72,16 @@ class Late(DriverNode):
             self.held = arrived
 
 
+class HoldsStale(DriverNode):
+    """No watchdog: the last command is held however old (a lost cell leaves its torque)."""
+
+    def configure_node(self) -> None:
+        super().configure_node()
+        self.guard.watchdog_steps = 10 ** 9
+
+
 KINDS = {"wrong_order": WrongOrder, "wrong_units": WrongUnits, "wall_stamps": WallStamps,
-         "reliable_only": ReliableOnly, "late": Late}
+         "reliable_only": ReliableOnly, "late": Late, "holds_stale": HoldsStale}
 
 if __name__ == "__main__":
     kind = sys.argv.pop(1)

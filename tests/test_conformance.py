@@ -122,7 +122,18 @@ def test_latency_bound_from_the_hold_back_sweep():
     assert C.latency([1e-4], {0.0: 0.1}, 1e-3).status == C.FAIL
 
 
+def test_a_state_is_released_from_the_command_when_torque_free_or_braking_only():
+    cmd = (0.05, -0.05, 0.05, -0.05)
+    assert C.released((0.0,) * 4, (0.1, 0.2, -0.1, 0.0), cmd) == C.TORQUE_FREE
+    assert C.released(cmd, (0.1, 0.2, -0.1, 0.0), cmd) is None  # the command held
+    # against every joint's motion (or zero where it stands): the drives' own brake
+    assert C.released((-3.0, -6.0, 3.0, 0.0), (0.1, 0.2, -0.1, 0.0), cmd) == C.BRAKING
+    # a torque that is not the command but drives a joint along its motion: not a stop
+    assert C.released((-3.0, 6.0, 3.0, 0.0), (0.1, 0.2, -0.1, 0.0), cmd) is None
+
+
 def test_stale_command_verdicts():
+    assert "braking" in C.stale_command(0.0, 0.052, 0.05, 1e-3, C.BRAKING).summary
     assert C.stale_command(0.0, 0.052, 0.05, 1e-3).status == C.PASS
     assert C.stale_command(0.0, 0.09, 0.05, 1e-3).status == C.PASS  # the checker was late
     assert C.stale_command(0.0, 0.2, 0.05, 1e-3).status == C.FAIL

@@ -70,8 +70,10 @@ def test_the_template_driver_passes_every_check():
     assert "cleaned up: silent" in log.split("activate: done")[-1], log  # put back
     assert checks["effort echo"]["figures"]["echo / command"] == pytest.approx(1.0, abs=0.02)
     assert checks["rearm"]["figures"]["answer"]["message"] == "not in FAULT: nothing to re-arm"
-    # within the watchdog (50 ms) and two of the driver's periods (it checks once a period)
-    assert checks["stale command"]["figures"]["torque-free after s"] < 0.05 + 2 / EXTERNAL_HZ
+    # within the watchdog (50 ms) and two of the driver's periods (it checks once a period),
+    # braking: the template's own stop (the stop policy's deadline row), not torque-free
+    assert checks["stale command"]["figures"]["stopped after s"] < 0.05 + 2 / EXTERNAL_HZ
+    assert checks["stale command"]["figures"]["stop"] == "braking"
 
 
 def test_a_driver_found_active_late_is_neither_brought_up_nor_put_back(monkeypatch):
@@ -124,6 +126,7 @@ def test_a_driver_found_active_late_is_neither_brought_up_nor_put_back(monkeypat
     ("wall_stamps", "stamp convention", "wall clock"),
     ("reliable_only", "QoS", "drive_command subscribed reliable"),
     ("late", "effort echo", "late: "),
+    ("holds_stale", "stale command", "a stale torque is held"),
 ])
 def test_a_broken_driver_is_named_by_its_check(kind, failing, said):
     domain = new_domain()
@@ -220,11 +223,12 @@ def test_a_driver_too_slow_is_stopped_by_the_deadline_monitor(tmp_path):
             stops
 
 
-def test_the_driver_goes_torque_free_when_the_loop_process_is_killed(tmp_path):
-    """Issue 12's peer death with a drive driver: the cell's loop process SIGKILLed at a
-    random time (3 times here; tests/repeat.py for more): the driver's watchdog takes the
-    torque away within 3 watchdog periods of its last command, never above a limit, and the
-    record holds the commands up to the kill."""
+def test_the_driver_brakes_to_rest_when_the_loop_process_is_killed(tmp_path):
+    """Peer death with a drive driver: the cell's loop process SIGKILLed at a random time (3
+    times here; tests/repeat.py for more): the driver's watchdog drops the commands within 3
+    watchdog periods of the last one, its own brake takes the mechanism to rest and holds
+    it (never torque-free while it moves, never above a limit), and the record holds the
+    commands up to the kill."""
     from pmech_ros.bag.reader import iter_raw
     from pmech_ros.core import params as P
     from pmech_ros.interfaces import cdr
@@ -259,23 +263,26 @@ def test_the_driver_goes_torque_free_when_the_loop_process_is_killed(tmp_path):
             os.kill(pids["loop_container"], signal.SIGKILL)  # by PID: the one we started
             _, err = cell.communicate(timeout=60)
             assert cell.returncode == 2 and "loop_container died" in err, err
-            time.sleep(3 * p.supervisor.watchdog_s)
+            # the drives' own stop to rest, waited for (a host's speed changes when)
+            assert wait_for(lambda log=log: "at rest at step" in log.read_text(), 60), \
+                log.read_text()[-2000:]
         finally:
             stop(cell)
             stop(driver)
         s = json.loads(stats.read_text())
-        # in the mechanism's time: no torque on it past 3 watchdog periods after the last
-        # command. (Fast DDS blocked the driver's publish for 1-2 s after such a kill now
-        # and then, and once for good: its periods are then taken late, each with its own
-        # step's watchdog, or not at all; docs/drivers.md)
+        # in the mechanism's time: no command's torque on it past 3 watchdog periods after
+        # the last command. (Fast DDS blocked the driver's publish for 1-2 s after such a
+        # kill now and then: its periods are then taken late, each with its own step's
+        # watchdog; docs/drivers.md)
         last = s["last_command_step"]
-        assert s["last_torque_step"] - last <= 3 * watchdog_steps, s
-        # every watchdog event freed the torque within 3 watchdog periods of its own last
+        assert s["last_command_torque_step"] - last <= 3 * watchdog_steps, s
+        # every watchdog event began the brake within 3 watchdog periods of its own last
         # command: the kill's, and any earlier one of a starved cell whose commands came
-        # back (none for the kill when the driver's thread stayed blocked to the end)
+        # back; the kill's ends at rest
         for event in s["watchdog"]:
-            assert 0 < event["torque_free_step"] - event["last_command_step"] \
+            assert 0 < event["brake_step"] - event["last_command_step"] \
                 <= 3 * watchdog_steps, s
+        assert s["rest_step"] is not None and s["rest_step"] >= s["watchdog"][-1]["brake_step"]
         assert all(a <= lim for a, lim in zip(s["peak_torque_nm"], limits, strict=True)), s
         sent = {step_of_ns(cdr.stamp_ns(d), p.simulation.rate_hz)
                 for _, _, _, d in iter_raw(out / "bag", {"/drive_command"})}

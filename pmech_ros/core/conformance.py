@@ -252,21 +252,39 @@ def latency(reply_s: Sequence[float], slack: dict[float, float], period_s: float
                  f"of the steps (a period is {period_s * 1e3:.3g} ms)", figures)
 
 
-def stale_command(last_command_s: float, torque_free_s: float | None, watchdog_s: float,
-                  period_s: float) -> Check:
-    """After the last command, the first state reporting zero torque: within the watchdog,
-    give or take what this checker's own clock adds (a state it takes late on a busy
-    machine), up to another watchdog period."""
-    if torque_free_s is None:
+BRAKING, TORQUE_FREE = "braking", "torque-free"
+
+
+def released(effort: Sequence[float], velocity: Sequence[float],
+             last_command: Sequence[float] | None) -> str | None:
+    """Is this state's effort no longer the last command's: torque-free (all zero), or
+    braking (not the command, and on every joint against the motion or zero: the drives'
+    own stop, which puts no energy in)? None: the command's torque, or one that is neither."""
+    if max(abs(e) for e in effort) <= 1e-9:
+        return TORQUE_FREE
+    if last_command is not None and max(abs(e - c) for e, c in zip(
+            effort, last_command, strict=True)) > 1e-9 and all(
+            e * v <= 1e-12 for e, v in zip(effort, velocity, strict=True)):
+        return BRAKING
+    return None
+
+
+def stale_command(last_command_s: float, released_s: float | None, watchdog_s: float,
+                  period_s: float, how: str | None = None) -> Check:
+    """After the last command, the first state without its torque (``released``): within
+    the watchdog, give or take what this checker's own clock adds (a state it takes late on
+    a busy machine), up to another watchdog period."""
+    if released_s is None:
         return Check("stale command", FAIL, f"still applying torque {3 * watchdog_s:g} s after "
-                     f"the last command (the watchdog is {watchdog_s:g} s): a stale torque is "
-                     "held")
-    after = torque_free_s - last_command_s
-    figures = {"torque-free after s": after, "watchdog s": watchdog_s}
+                     f"the last command (the watchdog is {watchdog_s:g} s), neither braking "
+                     "nor torque-free: a stale torque is held")
+    after = released_s - last_command_s
+    what = "braking (the drives' own stop)" if how == BRAKING else TORQUE_FREE
+    figures = {"stopped after s": after, "watchdog s": watchdog_s, "stop": how or TORQUE_FREE}
     if after > 2 * watchdog_s + 3 * period_s:
-        return Check("stale command", FAIL, f"torque-free only {after * 1e3:.1f} ms after the "
+        return Check("stale command", FAIL, f"{what} only {after * 1e3:.1f} ms after the "
                      f"last command (watchdog {watchdog_s * 1e3:g} ms)", figures)
-    return Check("stale command", PASS, f"torque-free {after * 1e3:.1f} ms after the last "
+    return Check("stale command", PASS, f"{what} {after * 1e3:.1f} ms after the last "
                  f"command (watchdog {watchdog_s * 1e3:g} ms)", figures)
 
 

@@ -10,7 +10,9 @@ Phases, one state at a time (1 kHz: about 3 s in all):
    the next state says which command was applied in which step;
 4. slack: the same, answered 0.25, 0.5, 0.75 of a period late: how much of the period the
    driver's round trip leaves (the on-time fraction per hold-back);
-5. stale: no command at all: the effort must go to 0 within the watchdog;
+5. stale: no command at all: within the watchdog the last command's torque must be gone,
+   the drives braking (every joint's effort against its motion: their own stop) or
+   torque-free;
 6. rearm: the driver's ``~/rearm`` service called, then answered again: still applied?
 
 A lifecycle driver found unconfigured or inactive is brought up for the check and put back.
@@ -61,7 +63,9 @@ class Record:
     echoes: list[tuple[float, ...]] = field(default_factory=list)
     replies: list[float] = field(default_factory=list)
     last_command_at: float = 0.0
-    torque_free_at: float | None = None
+    last_command: tuple[float, ...] | None = None
+    released_at: float | None = None  # the first state without the last command's torque
+    released_how: str | None = None  # braking, or torque-free
 
 
 class Checker:
@@ -135,9 +139,10 @@ class Checker:
                     last_class in (ON_TIME, UNMATCHED):
                 r.commands.append(self.echo.commands[k - 1])
                 r.echoes.append(eff)
-            if name == "stale" and r.torque_free_at is None and \
-                    max(abs(e) for e in eff) <= 1e-9:
-                r.torque_free_at = now
+            if name == "stale" and r.released_at is None:
+                how = C.released(eff, vel, r.last_command)
+                if how is not None:
+                    r.released_at, r.released_how = now, how
         self.in_phase += 1
         if name in ("stale", "done"):
             return
@@ -156,6 +161,7 @@ class Checker:
         self.pub.publish(DriveCommand(k, cmd[:2], cmd[2:]).encode(self.rate_hz))
         self.record.replies.append(time.monotonic() - received)
         self.record.last_command_at = time.monotonic()
+        self.record.last_command = cmd
 
     def next_phase(self) -> None:
         self.phase = min(self.phase + 1, len(PHASES) - 1)
@@ -298,7 +304,8 @@ class Checker:
                 slack[float(name.split()[1]) * self.period] = self._on_time(name)
         checks.append(C.latency(r.replies, slack, self.period))
         checks.append(C.stale_command(self.stale_started or r.last_command_at,
-                                      r.torque_free_at, watchdog, self.period))
+                                      r.released_at, watchdog, self.period,
+                                      r.released_how))
         checks.append(C.rearm(rearm_answer, self._applied("rearm"), self._applied("echo")))
         checks = C.not_judged_without_steps(checks)
         if self.rejected:

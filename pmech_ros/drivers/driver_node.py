@@ -9,8 +9,11 @@ What a drive vendor's node must do (msg_docs/README.md), done once here:
   the cell, and ``pmech check-driver``, see whether its commands arrived in time);
 * ``drive_command`` best effort, newest only (a lost sample must not hold back later ones),
   fields by name; a bad message is rejected and counted, the node keeps running;
-* a command older than ``supervisor.watchdog_s`` is dropped: torque-free, never an old torque
-  held; a second publisher on ``drive_command`` is FAULT (torque-free) until re-armed
+* a command older than ``supervisor.watchdog_s`` is dropped, never an old torque held: the
+  drives' own stop (core/cell.py POLICY, deadline: the joint brake on their own encoders,
+  core/stop.py ``JointBrake``, then a hold at rest) until commands come again; a moving
+  mechanism is not left torque-free by a lost cell. A second publisher on ``drive_command``
+  is FAULT (torque-free: no command can be trusted) until re-armed
   (``rearm`` topic or ``~/rearm`` service, which answers why not); the hardware's own fault
   latches FAULT the same way;
 * a lifecycle node: configure builds the hardware, activate enables it and starts step 0,
@@ -35,6 +38,7 @@ from sensor_msgs.msg import JointState
 from ..core.params import DriverNodeParams, Params
 from ..core.plant import saturate
 from ..core.safety import DriveGuard
+from ..core.stop import JointBrake
 from ..interfaces.cdr import JointStateData
 from ..interfaces.layouts import ERROR, OK, DriveCommand, JointStates
 from ..nodes.common import ManagedNode, run_node
@@ -67,10 +71,12 @@ class DriverNode(ManagedNode):
         self.inbox = CommandInbox()  # the commands: latency, late, the newest
         self.steps = 0  # over the node's life (all runs)
         self.skipped = 0  # steps the timer came too late for: no state published
-        self.stale = False  # the watchdog has taken the torque away
+        self.stale = False  # the watchdog has dropped the commands: the drives' own stop
+        self.brake: JointBrake | None = None  # that stop (from the config, at configure)
+        self.rest_step: int | None = None  # the period it came to rest in
         self.stale_events: list[dict[str, int]] = []
         self.peak = ZERO  # the largest |torque| applied, per drive
-        self.last_torque_step = -1  # the mechanism's newest period with a torque on it
+        self.last_command_torque_step = -1  # the newest period with a command's torque on it
         self.started_at: float | None = None
         self.guard = DriveGuard(1)
         self.limits = (0.0, 0.0)  # main, aux (N m)
@@ -95,6 +101,7 @@ class DriverNode(ManagedNode):
         s = self.params.supervisor
         self.limits = (float(s.torque_limit_nm), float(s.aux_torque_limit_nm))  # main, aux
         self.guard = DriveGuard(int(round(float(s.watchdog_s) * self.rate_hz)))
+        self.brake = JointBrake.from_params(self.params)
 
     def activate_node(self) -> None:
         assert self.hw is not None
@@ -157,16 +164,24 @@ class DriverNode(ManagedNode):
             self.hardware_error(f"{type(e).__name__}: {e}")
 
     def apply(self, j: int) -> None:
-        """Period j: its torques (the newest command, zero once stale or in FAULT or
-        inactive), clipped to the limits (the cell sends them within; never NaN)."""
+        """Period j: its torques (the newest command; the drives' own brake once stale;
+        zero in FAULT or inactive), clipped to the limits (the cell sends them within;
+        never NaN)."""
         assert self.hw is not None
         torques = self.guard.command(j, self.inbox.newest) if self.active else ZERO
         self.watch_staleness(j)
+        if self.stale and self.brake is not None and not self.guard.latch.faulted:
+            e = self.hw.read()  # the state this period starts from
+            main_b, aux_b = self.brake.command(e.q, e.q_dot, e.phi, e.phi_dot)
+            torques = (*main_b, *aux_b)
+            if self.brake.at_rest and self.rest_step is None:
+                self.rest_step = j
+                self.get_logger().warn(f"watchdog: at rest at step {j}, holding")
+        elif any(torques):
+            self.last_command_torque_step = j
         main, aux = self.limits
         self.applied = saturate(torques[:2], main) + saturate(torques[2:], aux)
         self.peak = tuple(max(p, abs(a)) for p, a in zip(self.peak, self.applied, strict=True))
-        if any(self.applied):
-            self.last_torque_step = j
         self.hw.write(self.applied)  # type: ignore[arg-type]
 
     def watch_staleness(self, j: int) -> None:
@@ -177,17 +192,22 @@ class DriverNode(ManagedNode):
             j - newest[0] > self.guard.watchdog_steps
         if stale and not self.stale:
             last = newest[0] if newest else -1
-            # the guard zeroes every period past last + watchdog: that one is the first
-            # torque-free period of the mechanism, also when this call comes later (a thread
-            # that was blocked resumes with the periods due; those beyond MAX_CATCH_UP are
-            # never applied); ``noticed_step`` is the period this loop saw it in
-            free = last + self.guard.watchdog_steps + 1
-            self.stale_events.append({"last_command_step": last, "torque_free_step": free,
+            # the guard drops the command in every period past last + watchdog: that one is
+            # the first braked period of the mechanism, also when this call comes later (a
+            # thread that was blocked resumes with the periods due; those beyond
+            # MAX_CATCH_UP are never applied); ``noticed_step`` is the period this loop saw
+            # it in
+            braked = last + self.guard.watchdog_steps + 1
+            self.stale_events.append({"last_command_step": last, "brake_step": braked,
                                       "noticed_step": j})
-            self.get_logger().warn(f"watchdog: no command since step {last}: torque-free from "
-                                   f"step {free} (seen at step {j}) until commands come again")
+            self.get_logger().warn(f"watchdog: no command since step {last}: the drives' own "
+                                   f"brake from step {braked} (seen at step {j}), then a hold, "
+                                   "until commands come again")
         elif self.stale and not stale and self.active:
             self.get_logger().info(f"commands again from step {j}")
+            if self.brake is not None:
+                self.brake.reset()
+            self.rest_step = None
         self.stale = stale
 
     def hardware_error(self, why: str) -> None:
@@ -228,7 +248,8 @@ class DriverNode(ManagedNode):
                 "rejected": dict(self.rejected), "fault": self.guard.latch.reason,
                 "watchdog": self.stale_events, "peak_torque_nm": list(self.peak),
                 "last_command_step": box.newest[0] if box.newest else None,
-                "last_torque_step": self.last_torque_step}
+                "last_command_torque_step": self.last_command_torque_step,
+                "rest_step": self.rest_step}
 
     def diagnose(self) -> None:
         s = self.stats()
