@@ -124,7 +124,7 @@ def test_latency_bound_from_the_hold_back_sweep():
 
 def test_a_state_is_released_from_the_command_when_torque_free_or_braking_only():
     cmd = (0.05, -0.05, 0.05, -0.05)
-    assert C.released((0.0,) * 4, (0.1, 0.2, -0.1, 0.0), cmd) == C.TORQUE_FREE
+    assert C.released((0.0,) * 4, (0.1, 0.2, -0.1, 0.0), cmd) == C.FREE
     assert C.released(cmd, (0.1, 0.2, -0.1, 0.0), cmd) is None  # the command held
     # against every joint's motion (or zero where it stands): the drives' own brake
     assert C.released((-3.0, -6.0, 3.0, 0.0), (0.1, 0.2, -0.1, 0.0), cmd) == C.BRAKING

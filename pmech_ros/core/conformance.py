@@ -252,7 +252,7 @@ def latency(reply_s: Sequence[float], slack: dict[float, float], period_s: float
                  f"of the steps (a period is {period_s * 1e3:.3g} ms)", figures)
 
 
-BRAKING, TORQUE_FREE = "braking", "torque-free"
+BRAKING, FREE = "braking", "torque-free"  # how a state is released from the command
 
 
 def released(effort: Sequence[float], velocity: Sequence[float],
@@ -261,7 +261,7 @@ def released(effort: Sequence[float], velocity: Sequence[float],
     braking (not the command, and on every joint against the motion or zero: the drives'
     own stop, which puts no energy in)? None: the command's torque, or one that is neither."""
     if max(abs(e) for e in effort) <= 1e-9:
-        return TORQUE_FREE
+        return FREE
     if last_command is not None and max(abs(e - c) for e, c in zip(
             effort, last_command, strict=True)) > 1e-9 and all(
             e * v <= 1e-12 for e, v in zip(effort, velocity, strict=True)):
@@ -279,8 +279,8 @@ def stale_command(last_command_s: float, released_s: float | None, watchdog_s: f
                      f"the last command (the watchdog is {watchdog_s:g} s), neither braking "
                      "nor torque-free: a stale torque is held")
     after = released_s - last_command_s
-    what = "braking (the drives' own stop)" if how == BRAKING else TORQUE_FREE
-    figures = {"stopped after s": after, "watchdog s": watchdog_s, "stop": how or TORQUE_FREE}
+    what = "braking (the drives' own stop)" if how == BRAKING else FREE
+    figures = {"stopped after s": after, "watchdog s": watchdog_s, "stop": how or FREE}
     if after > 2 * watchdog_s + 3 * period_s:
         return Check("stale command", FAIL, f"{what} only {after * 1e3:.1f} ms after the "
                      f"last command (watchdog {watchdog_s * 1e3:g} ms)", figures)
