@@ -305,3 +305,24 @@ def test_the_nearest_point_on_the_path_of_lines_and_arcs():
                                      0.005 + 0.005 * math.sin(0.3)])
     assert dist[1] == pytest.approx(1e-4)
     assert np.allclose(dist, distance_to_path(moves, pts))
+
+
+def test_m4_power_follows_the_power_curve_with_its_minimum_and_grbl_is_the_default():
+    from pmech_ros.core import job as J
+    from pmech_ros.core import params as P
+    assert J.laser_power("dynamic", 0.8, 0.1, 0.05, "main") == pytest.approx(0.4)  # grbl
+    assert J.laser_power("dynamic", 0.8, 0.1, 0.2, "main") == pytest.approx(0.8)  # held
+    p = P.override(P.load_file(PAPER), **{"job.power_curve": [0.5, 0.8, 1.0, 1.0],
+                                          "job.power_min": 0.1})
+    curve = J.PowerCurve.from_params(p)
+    # through (0, 0), (0.5, 0.8), (1, 1): at a quarter of the feed 0.4, at 3/4 0.9
+    assert J.laser_power("dynamic", 1.0, 0.1, 0.025, "main", curve) == pytest.approx(0.4)
+    assert J.laser_power("dynamic", 0.5, 0.1, 0.075, "main", curve) == pytest.approx(0.45)
+    # the laser's minimum while on; nothing when off, stopped or at zero power
+    assert J.laser_power("dynamic", 1.0, 0.1, 0.0, "main", curve) == pytest.approx(0.1)
+    assert J.laser_power("dynamic", 1.0, 0.1, 0.05, "stop", curve) == 0.0
+    assert J.laser_power("dynamic", 0.0, 0.1, 0.05, "main", curve) == 0.0
+    assert J.laser_power("constant", 0.3, 0.1, 0.0, "main", curve) == 0.3  # M3: no curve
+    for bad in ([0.5], [0.5, 0.8, 0.4, 1.0], [0.0, 0.5], [1.0, 1.5]):
+        with pytest.raises(P.ConfigError, match="job.power_curve"):
+            P.override(p, **{"job.power_curve": bad})

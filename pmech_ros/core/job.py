@@ -4,8 +4,9 @@ laser each step, and judge the cut.
 
 The laser, per step: off on rapids and unless the supervisor's authority is one that
 follows the path (main, aux, redundant): so within the very step of a FAULT, a stop or a
-hold (the interlock). ``M3``: the programmed power. ``M4``: power x (speed / programmed
-feed), grbl's laser mode, with the path's planned speed, as grbl scales by its planner's:
+hold (the interlock). ``M3``: the programmed power. ``M4``: power x the power curve at
+(speed / programmed feed) (``job.power_curve``; by default linear: grbl's laser mode), never
+below ``job.power_min`` while the beam is on, with the path's planned speed, as grbl scales by its planner's:
 the speed measured from the encoders carries their noise (on the realistic profile it
 spread the energy per length by +-38 %). The energy per length deposited is judged on the
 true speed, so a tracking error shows in it.
@@ -127,13 +128,39 @@ def peak_torque(params: Params, job_plan: JobPlan, rate_hz: float = 1000.0) -> f
     return float(np.max(np.abs(torque[clear]))) if clear.any() else 0.0
 
 
-def laser_power(mode: str, power: float, feed: float, speed: float, authority: str) -> float:
+@dataclass(frozen=True)
+class PowerCurve:
+    """M4's power against speed (``job.power_curve``, ``job.power_min``): the programmed
+    power times the curve at speed / feed, linear between its points and (0, 0), held past
+    the last; never below the laser's minimum while the beam is on. The default, [1, 1]
+    and no minimum, is grbl's laser mode: power in proportion to speed, up to the feed."""
+
+    speeds: tuple[float, ...] = (1.0,)
+    powers: tuple[float, ...] = (1.0,)
+    minimum: float = 0.0
+
+    @classmethod
+    def from_params(cls, params: Params) -> PowerCurve:
+        c = tuple(float(v) for v in params.job.power_curve)
+        return cls(c[0::2], c[1::2], float(params.job.power_min))
+
+    def __call__(self, ratio: float) -> float:
+        return float(np.interp(ratio, (0.0, *self.speeds), (0.0, *self.powers)))
+
+
+LINEAR = PowerCurve()
+
+
+def laser_power(mode: str, power: float, feed: float, speed: float, authority: str,
+                curve: PowerCurve = LINEAR) -> float:
     """The laser command (0..1) of one step (see the module docstring)."""
     if mode == "off" or authority not in FOLLOWING:
         return 0.0
     if mode == "constant":
         return power
-    return power * min(speed / feed, 1.0) if feed > 0 else 0.0
+    if feed <= 0 or power <= 0:
+        return 0.0
+    return max(power * curve(speed / feed), curve.minimum)
 
 
 @dataclass
@@ -183,7 +210,7 @@ def settled(params: Params, job_plan: JobPlan) -> _Settled:
     """The plan as the loop's reference law: fed each period's mean acceleration, held at
     its end for job.settle_s (offline and in every node of the cell alike)."""
     job_plan.hold_s = params.dt
-    return _Settled(job_plan, float(params.job.settle_s))
+    return _Settled(job_plan, float(params.job.settle_s), PowerCurve.from_params(params))
 
 
 def run(params: Params, moves: list[Move]) -> JobRun:
@@ -205,8 +232,9 @@ def run(params: Params, moves: list[Move]) -> JobRun:
 class _Settled:
     """The job plan, held at its end for ``settle`` s (the loop's last transient)."""
 
-    def __init__(self, plan_: JobPlan, settle: float):
+    def __init__(self, plan_: JobPlan, settle: float, curve: PowerCurve = LINEAR):
         self.plan = plan_
+        self.curve = curve
         self.duration: float | None = float(plan_.duration or 0.0) + settle
 
     def sample1(self, t: float) -> tuple[Any, Any, Any]:
@@ -220,7 +248,8 @@ class _Settled:
         planned speed): what the supervisor publishes on ``laser`` each step."""
         tk = min(t, float(self.plan.duration or 0.0))
         mode, power, feed = self.plan.laser_at(tk)
-        return laser_power(mode, power, feed, math.hypot(*self.plan.sample1(tk)[1]), authority)
+        return laser_power(mode, power, feed, math.hypot(*self.plan.sample1(tk)[1]), authority,
+                           self.curve)
 
 
 def series_of_run(params: Params, moves: list[Move], job_plan: JobPlan, loop_series: Array,
@@ -234,7 +263,7 @@ def series_of_run(params: Params, moves: list[Move], job_plan: JobPlan, loop_ser
     t, x, y = col["t"], col["x"], col["y"]
     rows = []
     end = float(job_plan.duration or 0.0)
-    law = _Settled(job_plan, 0.0)
+    law = _Settled(job_plan, 0.0, PowerCurve.from_params(params))
     for k in range(len(t)):
         tk = min(float(t[k]), end)
         mode, _, _ = job_plan.laser_at(tk)

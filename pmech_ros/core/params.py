@@ -458,6 +458,13 @@ class JobParams:
         low=-10.0, high=10.0)
     ignore_z: bool = _spec("bool", False, "", "G-code Z words are dropped (the mechanism has "
                            "no Z); false: a Z word is refused, naming its line")
+    power_curve: tuple[float, ...] = _spec(
+        "float_array", (1.0, 1.0), "", "M4's power against speed: pairs (speed / programmed "
+        "feed, power / programmed power), speeds increasing, through (0, 0) and held past "
+        "the last; [1, 1]: grbl's linear M4", low=0.0, high=100.0)
+    power_min: float = _spec("float", 0.0, "", "the laser's smallest stable power (of full "
+                             "power) while the beam is on: M4 never commands less", low=0.0,
+                             high=1.0)
     kerf_m: float = _spec("float", 0.0, "m", "the kerf width that G41 / G42 compensate half "
                           "of (G41.1 / G42.1 give theirs as D); 0: G41 / G42 are refused",
                           low=0.0, high=0.01)
@@ -878,6 +885,13 @@ def _cross_checks(p: Mapping[str, Any]) -> None:
             f"{p['supervisor.handover_torque_nm']}: must not exceed "
             f"'supervisor.torque_limit_nm' = {p['supervisor.torque_limit_nm']}"
         )
+    curve = list(p.get("job.power_curve", (1.0, 1.0)))
+    speeds, powers = curve[0::2], curve[1::2]
+    if len(curve) % 2 or not curve or speeds[0] <= 0 or any(
+            b <= a for a, b in zip(speeds, speeds[1:])) or any(v > 1.0 for v in powers):
+        raise ConfigError(
+            f"config key 'job.power_curve' = {curve}: pairs (speed / feed, power / programmed "
+            "power), speeds > 0 and increasing, powers 0 to 1")
     ids = list(p.get("can.node_ids", ()))
     if ids and (any(i != int(i) for i in ids) or len(set(ids)) != len(ids)
                 or p.get("can.master_id") in ids):
