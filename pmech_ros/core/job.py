@@ -6,9 +6,9 @@ The laser, per step: off on rapids and unless the supervisor's authority is one 
 follows the path (main, aux, redundant): so within the very step of a FAULT, a stop or a
 hold (the interlock). ``M3``: the programmed power. ``M4``: power x the power curve at
 (speed / programmed feed) (``job.power_curve``; by default linear: grbl's laser mode), never
-below ``job.power_min`` while the beam is on, with the path's planned speed, as grbl scales by its planner's:
-the speed measured from the encoders carries their noise (on the realistic profile it
-spread the energy per length by +-38 %). The energy per length deposited is judged on the
+below ``job.power_min`` while the beam is on, with the path's planned speed, as grbl scales
+by its planner's: the speed measured from the encoders carries their noise (on the
+realistic profile it spread the energy per length by +-38 %). The energy per length deposited is judged on the
 true speed, so a tracking error shows in it.
 """
 

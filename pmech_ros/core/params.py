@@ -887,8 +887,8 @@ def _cross_checks(p: Mapping[str, Any]) -> None:
         )
     curve = list(p.get("job.power_curve", (1.0, 1.0)))
     speeds, powers = curve[0::2], curve[1::2]
-    if len(curve) % 2 or not curve or speeds[0] <= 0 or any(
-            b <= a for a, b in zip(speeds, speeds[1:])) or any(v > 1.0 for v in powers):
+    rising = all(b > a for a, b in zip(speeds, speeds[1:], strict=False))
+    if len(curve) % 2 or not curve or speeds[0] <= 0 or not rising or max(powers) > 1.0:
         raise ConfigError(
             f"config key 'job.power_curve' = {curve}: pairs (speed / feed, power / programmed "
             "power), speeds > 0 and increasing, powers 0 to 1")
