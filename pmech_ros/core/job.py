@@ -8,8 +8,8 @@ hold (the interlock). ``M3``: the programmed power. ``M4``: power x the power cu
 (speed / programmed feed) (``job.power_curve``; by default linear: grbl's laser mode), never
 below ``job.power_min`` while the beam is on, with the path's planned speed, as grbl scales
 by its planner's: the speed measured from the encoders carries their noise (on the
-realistic profile it spread the energy per length by +-38 %). The energy per length deposited is judged on the
-true speed, so a tracking error shows in it.
+realistic profile it spread the energy per length by +-38 %). The energy per length
+deposited is judged on the true speed, so a tracking error shows in it.
 """
 
 from __future__ import annotations
