@@ -326,3 +326,35 @@ def test_m4_power_follows_the_power_curve_with_its_minimum_and_grbl_is_the_defau
     for bad in ([0.5], [0.5, 0.8, 0.4, 1.0], [0.0, 0.5], [1.0, 1.5]):
         with pytest.raises(P.ConfigError, match="job.power_curve"):
             P.override(p, **{"job.power_curve": bad})
+
+
+def test_a_pierce_from_the_config_dwells_before_each_contour_the_program_does_not_pierce():
+    from pmech_ros.core import job as J
+    from pmech_ros.core.gcode import parse
+    from pmech_ros.core import params as P
+    p = P.load_file(PAPER)
+    program = "\n".join(["G21 G90", "G0 X0 Y0", "M4 S1000 F6000", "G1 X10", "G1 Y10", "M5",
+                         "G0 X20 Y0", "M3 S800", "G4 P0.3", "G1 X30", "M5",
+                         "G0 X40 Y0", "M4 S500", "G1 X50"])
+    moves = parse(program, "t.nc", 1000.0, J.placement_of(p))
+    out = J.pierced(moves, 0.2, 0.0)
+    added = [m for m in out if m.kind == "dwell" and m not in moves]
+    # the first and the third contour; the second pierces itself (G4 P0.3, beam on)
+    assert [(m.line, m.dwell_s, m.laser, m.power) for m in added] == [
+        (4, 0.2, "constant", 1.0), (14, 0.2, "constant", 0.5)]
+    assert all(m.start == m.end == nxt.start for m, nxt in zip(out, out[1:], strict=False)
+               if m in added)
+    assert J.pierced(moves, 0.0, 0.5) == moves  # 0 s: as programmed
+
+
+def test_pmech_job_pierces_each_contour_at_the_configured_power(tmp_path):
+    r = pmech("job", str(JOBS / "bracket.nc"), "--config", str(PAPER), "--config",
+              str(JOBS / "bracket.yaml"), "--set", "job.pierce_s=0.1", "--set",
+              "job.pierce_power=0.5", "--out", str(tmp_path), "--json")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["result"] == "ok" and s["dwell_time_s"] == pytest.approx(0.4)  # 4 contours
+    assert s["contour_error_max_m"] <= 10e-6
+    csv = np.genfromtxt(tmp_path / "job.csv", delimiter=",", names=True)
+    at_rest_on = (csv["speed"] < 1e-4) & (csv["laser_power"] > 0)
+    assert np.isclose(csv["laser_power"][at_rest_on], 0.5).sum() * 1e-3 >= 0.3

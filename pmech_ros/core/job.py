@@ -187,10 +187,35 @@ def load_moves(params: Params, path: str) -> list[Move]:
     if not file.is_file():
         raise PlanError(f"{file}: No such file")
     if suffix == ".dxf":
-        return dxf.read(file, params, placement_of(params))
-    return parse(file.read_text(), str(file), float(params.job.s_max), placement_of(params),
-                 work_offsets=tuple(params.job.work_offsets), ignore_z=bool(params.job.ignore_z),
-                 kerf_m=float(params.job.kerf_m))
+        moves = dxf.read(file, params, placement_of(params))
+    else:
+        moves = parse(file.read_text(), str(file), float(params.job.s_max),
+                      placement_of(params), work_offsets=tuple(params.job.work_offsets),
+                      ignore_z=bool(params.job.ignore_z), kerf_m=float(params.job.kerf_m))
+    return pierced(moves, float(params.job.pierce_s), float(params.job.pierce_power))
+
+
+def pierced(moves: list[Move], pierce_s: float, power: float) -> list[Move]:
+    """A pierce before each contour (``job.pierce_s``, ``job.pierce_power``): where a cut
+    begins after a rapid, a laser-off move or the program's start, a dwell at rest with the
+    beam at the pierce power (0: the cut's own power), M3 (constant: M4's power would follow
+    the speed, none at rest). A contour the program pierces itself (a G4 dwell with the beam
+    on just before it, as CAM posts write) gets none added. 0 s: the program as written."""
+    if pierce_s <= 0:
+        return moves
+    out: list[Move] = []
+    before: Move | None = None
+    for m in moves:
+        cuts = m.kind in ("line", "arc") and m.laser != "off"
+        opens = before is None or before.laser == "off" or before.kind == "rapid"
+        pierced_here = before is not None and before.kind == "dwell" and before.laser != "off"
+        if cuts and opens and not pierced_here:
+            out.append(Move("dwell", m.start, m.start, None, "constant", power or m.power,
+                            m.line, where=f"{m.origin} (pierce, job.pierce_s)",
+                            dwell_s=pierce_s, gas=m.gas))
+        out.append(m)
+        before = m
+    return out
 
 
 def job_law(params: Params) -> traj.Law:

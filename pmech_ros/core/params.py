@@ -462,6 +462,12 @@ class JobParams:
         "float_array", (1.0, 1.0), "", "M4's power against speed: pairs (speed / programmed "
         "feed, power / programmed power), speeds increasing, through (0, 0) and held past "
         "the last; [1, 1]: grbl's linear M4", low=0.0, high=100.0)
+    pierce_s: float = _spec("float", 0.0, "s", "a pierce before each contour: a dwell at "
+                            "rest with the beam on where a cut begins after a rapid (none "
+                            "where the program dwells there itself); 0: as programmed",
+                            low=0.0, high=60.0)
+    pierce_power: float = _spec("float", 0.0, "", "the pierce's power (of full power); 0: "
+                                "the cut's own", low=0.0, high=1.0)
     power_min: float = _spec("float", 0.0, "", "the laser's smallest stable power (of full "
                              "power) while the beam is on: M4 never commands less", low=0.0,
                              high=1.0)
