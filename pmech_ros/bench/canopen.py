@@ -17,7 +17,7 @@ from ..core import simulation as sim
 from ..drivers.canopen_drives import CanopenDrives, choose_rate
 from ..drivers.host import LoopHost
 from ..drivers.simulated import SimulatedDrives
-from ..rt.env import tame_gc
+from ..rt.env import LOOP_YOUNG_THRESHOLD, tame_gc
 from ..rt.periodic import PeriodClock
 
 
@@ -32,7 +32,7 @@ def _params(duration_s: float) -> P.Params:
 def _run(params: P.Params, canopen: bool) -> dict[str, Any]:
     hw = CanopenDrives(params) if canopen else SimulatedDrives(params)
     try:
-        tame_gc()
+        tame_gc(LOOP_YOUNG_THRESHOLD)
         host = LoopHost(params, hw, PeriodClock(round(1e9 / params.simulation.rate_hz)),
                         None, hw.point)
         summary, _ = host.run()

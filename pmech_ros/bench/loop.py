@@ -17,7 +17,7 @@ from typing import Any
 from ..core import params as P
 from ..drivers.host import LoopHost, RecordWriter
 from ..drivers.simulated import SimulatedDrives
-from ..rt.env import tame_gc
+from ..rt.env import LOOP_YOUNG_THRESHOLD, tame_gc
 from ..rt.periodic import PeriodClock
 
 RATE_HZ = 1000.0
@@ -52,7 +52,7 @@ def one_run(duration_s: float, record: bool) -> dict[str, Any]:
             from ..bag.writer import JointStatesBag
             bag = JointStatesBag(Path(d) / "bag", params)
             writer = RecordWriter(bag.sample)
-        tame_gc()
+        tame_gc(LOOP_YOUNG_THRESHOLD)
         host = LoopHost(params, drives, PeriodClock(round(1e9 / RATE_HZ)),
                         writer.put if writer else None, drives.point)
         summary, _ = host.run()

@@ -45,7 +45,7 @@ def run_loop(args: argparse.Namespace, params: Params, out: Path, priority: int,
              driver: str = "sim") -> None:
     from ..drivers import registry
     from ..drivers.host import LoopHost, RecordWriter
-    from ..rt.env import tame_gc
+    from ..rt.env import LOOP_YOUNG_THRESHOLD, tame_gc
     from ..rt.periodic import PeriodClock
     from .common import UsageError
     from ..bag.writer import JointStatesBag
@@ -70,7 +70,7 @@ def run_loop(args: argparse.Namespace, params: Params, out: Path, priority: int,
     notes = [n for n in (realtime(priority), lock_memory()) if n]
     for note in notes:
         print(f"pmech run: {note}", file=sys.stderr, flush=True)
-    tame_gc()  # no full collection in a period (10-25 ms stalls otherwise)
+    tame_gc(LOOP_YOUNG_THRESHOLD)  # no full collection in a period, small young ones
     # the record's writer thread holds the GIL for up to the switch interval (5 ms by
     # default: 13 overruns in 3 s at 1 kHz); 0.1 ms hands it back to the loop in time
     sys.setswitchinterval(1e-4)

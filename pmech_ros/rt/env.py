@@ -37,9 +37,20 @@ def localhost_here() -> None:
     os.environ.setdefault(TRANSPORTS, "UDPv4")
 
 
-def tame_gc() -> None:
+# a young collection walks every object of the young generation: 50 000 of them took 15 ms,
+# 1 000 take 0.2-0.5 ms. The nodes keep the large one (few, rare collections: what their
+# soaks were measured with); the loop's own thread (drivers/host.py), whose record keeps a
+# row a period so that they pile up, takes the small one: a 60 s loop at 1 kHz had 2
+# overruns of 24 periods with the first, none with the second
+YOUNG_THRESHOLD = 50_000
+LOOP_YOUNG_THRESHOLD = 1_000
+
+
+def tame_gc(young: int = YOUNG_THRESHOLD) -> None:
     """Python's full collections stall for 10-25 ms; after start-up nothing long-lived is
-    created per step, so freeze what exists and keep only the cheap young generation."""
+    created per step, so freeze what exists, never collect the old generations (what
+    survives a young collection is kept anyway: a run's record), and collect the young one
+    every ``young`` allocations."""
     gc.collect()
     gc.freeze()
-    gc.set_threshold(50_000, 1_000_000, 1_000_000)
+    gc.set_threshold(young, 1_000_000, 1_000_000)
