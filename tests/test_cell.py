@@ -231,6 +231,19 @@ def spin_until(node, cond, timeout=20.0):
     return ok
 
 
+def call(node, client, request, tries=6, each_s=5.0):
+    """A service call's answer: asked again if none came within ``each_s`` (a service seen
+    ready may not yet have matched this client's reply reader, and its answer is then lost;
+    on a host held to one core's worth of CPU that lasted past 20 s). The calls here are
+    parameter reads, listings and sets, which a second asking does not change."""
+    for _ in range(tries):
+        fut = client.call_async(request)
+        if spin_until(node, fut.done, each_s):
+            return fut.result()
+        client.remove_pending_request(fut)
+    raise AssertionError(f"no answer to {type(request).__name__} in {tries * each_s:g} s")
+
+
 def test_params_file_and_overrides_reach_the_node(graph_node):
     domain, node = graph_node
     from rcl_interfaces.srv import GetParameters
@@ -239,11 +252,9 @@ def test_params_file_and_overrides_reach_the_node(graph_node):
     try:
         cli = node.create_client(GetParameters, "/supervisor_node/get_parameters")
         assert spin_until(node, lambda: cli.service_is_ready()), "no parameter service"
-        fut = cli.call_async(GetParameters.Request(names=[
+        v = call(node, cli, GetParameters.Request(names=[
             "supervisor.handover_torque_nm", "dynamics.mass", "supervisor.torque_limit_nm",
-            "control.working_mode"]))
-        assert spin_until(node, fut.done)
-        v = fut.result().values
+            "control.working_mode"])).values
         assert v[0].double_value == 25.0  # -p override
         assert v[1].integer_value == 5  # -p override, a YAML integer accepted for a float
         assert v[2].double_value == 60.0  # from the params file
@@ -345,11 +356,9 @@ def test_safety_parameters_are_read_only_and_others_range_checked(graph_node):
         assert spin_until(node, lambda: cli.service_is_ready())
 
         def set_double(name, value):
-            fut = cli.call_async(SetParameters.Request(parameters=[Parameter(
+            return call(node, cli, SetParameters.Request(parameters=[Parameter(
                 name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
-                                                double_value=value))]))
-            assert spin_until(node, fut.done)
-            return fut.result().results[0]
+                                                double_value=value))])).results[0]
 
         r = set_double("supervisor.torque_limit_nm", 500.0)  # safety: read-only
         assert not r.successful and "read-only" in r.reason
@@ -406,9 +415,8 @@ def test_each_node_declares_only_the_sections_it_reads(graph_node, tmp_path):
         for name in procs:
             cli = node.create_client(ListParameters, f"/{name}/list_parameters")
             assert spin_until(node, cli.service_is_ready), f"{name}: no parameter service"
-            fut = cli.call_async(ListParameters.Request())
-            assert spin_until(node, fut.done)
-            declared = {n.split(".", 1)[0] for n in fut.result().result.names if "." in n}
+            listed = call(node, cli, ListParameters.Request()).result.names
+            declared = {n.split(".", 1)[0] for n in listed if "." in n}
             assert declared == set(P.node_sections(name)), (name, declared)
     finally:
         for proc in procs.values():
