@@ -50,18 +50,13 @@ def run_loop(args: argparse.Namespace, params: Params, out: Path, priority: int,
     from .common import UsageError
     from ..bag.writer import JointStatesBag
     from .offline import Progress, write_run
-    from ..core.params import override
     try:
-        cls = registry.hardware_class(driver)
-        loop_rate = getattr(cls, "loop_rate", None)  # a fieldbus says what it carries
-        if loop_rate is not None:
-            rate, note = loop_rate(params, getattr(args, "rate", None) is not None)
-            if note is not None:
-                print(f"pmech run: {note}", file=sys.stderr, flush=True)
-            params = override(params, **{"simulation.rate_hz": rate})
-        drives = cls(params)  # type: ignore[call-arg]
+        drives, params, note = registry.build(driver, params,
+                                              getattr(args, "rate", None) is not None)
     except ValueError as e:
         raise UsageError(str(e)) from None
+    if note is not None:
+        print(f"pmech run: {note}", file=sys.stderr, flush=True)
     rate = float(params.simulation.rate_hz)
     # the true point where the hardware knows it (a simulation), else the encoders' estimate
     point = getattr(drives, "point", None)

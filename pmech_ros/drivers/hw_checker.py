@@ -35,17 +35,6 @@ PROBE_S = 0.3  # the probing phase
 STALE_MARGIN_S = 0.2  # past the stale limit, for the drives' own stop to be reported
 
 
-def _hardware(spec: str, params: Params) -> tuple[Any, Params, str]:
-    cls = registry.hardware_class(spec)
-    note = ""
-    loop_rate = getattr(cls, "loop_rate", None)
-    if loop_rate is not None:
-        rate, why = loop_rate(params, False)
-        params = override(params, **{"simulation.rate_hz": rate})
-        note = f" ({why})" if why else ""
-    return cls(params), params, note  # type: ignore[call-arg]
-
-
 def check(spec: str, params: Params, probe_torque: float) -> list[C.Check]:
     # the loop's own thread's settings (cli/loop_run.py): the GIL handed on within 0.1 ms,
     # not 5 (a fieldbus's receiving threads would otherwise hold the loop's periods)
@@ -53,11 +42,12 @@ def check(spec: str, params: Params, probe_torque: float) -> list[C.Check]:
     params = override(params, **{"simulation.start_at_rest": True})
     t0 = time.monotonic()
     try:
-        hw, params, note = _hardware(spec, params)
+        hw, params, why = registry.build(spec, params, rate_asked=False)
     except Exception as e:  # noqa: BLE001 (whatever a vendor's constructor raises is the finding)
         return [C.Check("bring-up", C.FAIL, str(e) if isinstance(e, ValueError)
                         else f"--driver {spec}: {type(e).__name__}: {e}")]
     rate = float(params.simulation.rate_hz)
+    note = f" ({why})" if why else ""
     checks = [C.Check("bring-up", C.PASS, f"{type(hw).__name__} built in "
                       f"{time.monotonic() - t0:.2f} s; {rate:g} Hz{note}", {"rate_hz": rate})]
     try:

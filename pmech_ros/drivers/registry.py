@@ -9,7 +9,7 @@ import importlib
 from importlib.metadata import entry_points
 from typing import Any
 
-from ..core.params import Params
+from ..core.params import Params, override
 from .hardware import DriveHardware
 
 GROUP = "pmech_ros.drives"
@@ -62,3 +62,18 @@ def hardware_class(spec: str) -> type[DriveHardware]:
 def load(spec: str, params: Params) -> DriveHardware:
     """The hardware for ``spec``, built; ValueError naming what is wrong."""
     return hardware_class(spec)(params)  # type: ignore[call-arg]
+
+
+def build(spec: str, params: Params, rate_asked: bool
+          ) -> tuple[DriveHardware, Params, str | None]:
+    """The hardware for ``spec`` built at the rate it runs at: a fieldbus class says what
+    its bus carries (``loop_rate(params, asked)``: core/canbus.py), others run at the
+    configured one. The hardware, the run's parameters at that rate, and a note when the
+    rate is not the configured one."""
+    cls = hardware_class(spec)
+    note = None
+    loop_rate = getattr(cls, "loop_rate", None)
+    if loop_rate is not None:
+        rate, note = loop_rate(params, rate_asked)
+        params = override(params, **{"simulation.rate_hz": rate})
+    return cls(params), params, note  # type: ignore[call-arg]
