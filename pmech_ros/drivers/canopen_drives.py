@@ -37,7 +37,7 @@ from ..core import canbus
 from ..core import cia402 as c4
 from ..core.cell import drive_stale_steps
 from ..core.params import Params
-from .canopen_sim import JOINTS, SimulatedCanDrives, default_eds
+from .canopen_sim import JOINTS, SimulatedCanDrives, default_eds, scaling_of
 from .hardware import DriveHardware, Encoders
 
 ENABLE_TIMEOUT_S = 10.0  # (a loaded host: every exchange may take a while)
@@ -74,7 +74,6 @@ class CanopenDrives(DriveHardware):
         self.read_wait_s = drive_stale_steps(params) * self.dt
         self.hb_s = float(c.heartbeat_s)
         self.hb_limit_s = int(c.heartbeat_misses) * self.hb_s
-        self.missed_limit = 1  # (one whole read_wait_s)
         eds = Path(c.eds) if c.eds else default_eds()
         if not eds.is_file():
             raise ValueError(f"can.eds = {c.eds!r}: no such file")
@@ -90,7 +89,7 @@ class CanopenDrives(DriveHardware):
         self.nodes: list[canopen.RemoteNode] = []
         self.scales: list[c4.Scaling] = []
         self.emcy: list[str | None] = [None] * 4
-        self.missed = [0] * 4  # cycles in a row
+        self.missed = [0] * 4  # cycles in a row without the drive's TPDOs (each a whole wait)
         self.missed_total = 0
         self.got = [0] * 4
         self.done = threading.Event()
@@ -122,9 +121,7 @@ class CanopenDrives(DriveHardware):
         name = f"node {node_id} ({JOINTS[i]})"
         try:
             node.sdo[c4.MODES_OF_OPERATION].raw = c4.CST
-            enc = node.sdo[0x608F]
-            scale = c4.Scaling.from_objects(int(node.sdo[c4.RATED_TORQUE].raw),
-                                            int(enc[1].raw) // max(int(enc[2].raw), 1))
+            scale = scaling_of(node)
             node.sdo[0x6072].raw = min(scale.target_torque(limit_nm), 0xFFFF)
             node.sdo[0x1017].raw = round(self.hb_s * 1000)
             node.sdo[0x1016][1].raw = (master_id << 16) | round(self.hb_limit_s * 1000)
@@ -259,7 +256,7 @@ class CanopenDrives(DriveHardware):
             seen = self.nodes[i].nmt.timestamp
             if seen is not None and now - seen > self.hb_limit_s:
                 return f"{name}: no heartbeat for {(now - seen) * 1e3:.0f} ms (lost)"
-            if self.missed[i] >= self.missed_limit:
+            if self.missed[i]:  # no answer within a whole read_wait_s
                 return f"{name}: no TPDO for {self.missed[i]} cycles (lost)"
         return None
 

@@ -46,6 +46,14 @@ SYNC_COB_ID = 0x80
 EMCY_HEARTBEAT, EMCY_SYNC, EMCY_RPDO_TIMEOUT = 0x8130, 0x8100, 0x8250
 
 
+def scaling_of(node: canopen.LocalNode | canopen.RemoteNode) -> c4.Scaling:
+    """A drive's CST scaling from its object dictionary (0x6076 rated torque, 0x608F encoder
+    increments per motor revolution), by SDO for the master, locally for the drive."""
+    enc = node.sdo[0x608F]
+    return c4.Scaling.from_objects(int(node.sdo[c4.RATED_TORQUE].raw),
+                                   int(enc[1].raw) // max(int(enc[2].raw), 1))
+
+
 def default_eds() -> Path:
     return Path(__file__).with_name("eds") / "pmech_cst_drive.eds"
 
@@ -120,9 +128,7 @@ class SimulatedCanDrives:
         node = self.nodes[i]
         node.rpdo.read()
         node.tpdo.read()
-        enc = node.sdo[0x608F]
-        self.scales[i] = c4.Scaling.from_objects(int(node.sdo[c4.RATED_TORQUE].raw),
-                                                 int(enc[1].raw) // max(int(enc[2].raw), 1))
+        self.scales[i] = scaling_of(node)
         self.limits[i] = self.scales[i].torque_nm(int(node.sdo[0x6072].raw))
         node.rpdo[1].add_callback(self._rpdo_of(i))
         # RPDO 1's event timer (0x1400 sub 5, ms): the deadline for the next command
